@@ -1,0 +1,5 @@
+"""``python -m afpsim`` runs the command line."""
+
+from afpsim.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,250 @@
+"""Run configuration: frozen dataclasses whose defaults are the embedded demo.
+
+A TOML file is read once at the edge (:func:`load_config`), every key checked
+against the dataclass fields and every value against its allowed range, and
+the result is a typed :class:`Config`; nothing inside afpsim reads dicts.
+
+Units are SI (m, s, N) except where the key names its unit (``alpha_deg``):
+fiber angles are entered in degrees as every AFP ply book writes them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomllib
+
+from afpsim.errors import ConfigError
+
+
+def _bounds(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    choices: tuple[str, ...] | None = None,
+    doc: str = "",
+) -> dict[str, Any]:
+    return {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "choices": choices, "doc": doc}
+
+
+def _describe(meta: dict[str, Any]) -> str:
+    if meta.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    lo_s = "" if lo is None else f"{lo:g} {'<' if meta['lo_open'] else '<='} "
+    hi_s = "" if hi is None else f" {'<' if meta['hi_open'] else '<='} {hi:g}"
+    return f"{lo_s}value{hi_s}"
+
+
+@dataclass(frozen=True)
+class MandrelConfig:
+    """The RAE M2129 S-inlet, scaled (DESIGN.md section 3).
+
+    The base sizes are the published unscaled duct; ``scale`` multiplies all of
+    them. ``n_sections`` / ``n_around`` of 0 let the mesher pick the counts that
+    meet ``chordal_error_m``.
+    """
+
+    scale: float = field(default=3.0, metadata=_bounds(0.0, 100.0, lo_open=True))
+    base_length_m: float = field(default=0.4572, metadata=_bounds(0.0, None, lo_open=True))
+    offset_ratio: float = field(default=0.3, metadata=_bounds(0.0, 10.0))
+    base_throat_diameter_m: float = field(default=0.1288, metadata=_bounds(0.0, None, lo_open=True))
+    base_face_diameter_m: float = field(default=0.1524, metadata=_bounds(0.0, None, lo_open=True))
+    chordal_error_m: float = field(default=1.0e-4, metadata=_bounds(1.0e-7, 0.01))
+    n_sections: int = field(default=0, metadata=_bounds(0, 100_000))
+    n_around: int = field(default=0, metadata=_bounds(0, 100_000))
+
+
+@dataclass(frozen=True)
+class MachineConfig:
+    """Which machine file to use and the machine options.
+
+    ``file`` empty means the packaged ``models/machine.toml``.
+    ``continuous_mandrel`` lifts the mandrel's +-180 deg limit of Table 1 for
+    courses that wind round the part (hoop, steep helix).
+    """
+
+    file: str = ""
+    continuous_mandrel: bool = False
+
+
+@dataclass(frozen=True)
+class ProcessConfig:
+    """AFP process parameters (literature defaults, reference/facts.md)."""
+
+    tow_width_m: float = field(default=0.00635, metadata=_bounds(0.0, 0.1, lo_open=True))
+    tow_count: int = field(default=8, metadata=_bounds(1, 64))
+    layup_speed_m_s: float = field(default=0.5, metadata=_bounds(0.0, 2.0, lo_open=True))
+    compaction_force_n: float = field(default=300.0, metadata=_bounds(0.0, 2000.0, lo_open=True))
+    min_steering_radius_m: float = field(default=1.0, metadata=_bounds(0.0, None, lo_open=True))
+
+
+@dataclass(frozen=True)
+class CourseConfig:
+    """One desired course (tow-band centreline) on the mandrel.
+
+    ``s0_m`` is the start station (0 at the entry, L at the engine face),
+    ``phi0_deg`` the start angle round the section, ``alpha_deg`` the fiber
+    angle from the local axial direction towards X_phi. The course stops at the
+    trim limits ``[trim_start_m, L - trim_end_m]`` or after ``turns`` turns
+    round the part when ``turns`` > 0.
+    """
+
+    kind: str = field(default="constant_angle", metadata=_bounds(choices=("constant_angle", "geodesic")))
+    s0_m: float = field(default=0.05, metadata=_bounds(0.0, None))
+    phi0_deg: float = field(default=0.0, metadata=_bounds(-360.0, 360.0))
+    alpha_deg: float = field(default=45.0, metadata=_bounds(-90.0, 90.0))
+    spacing_m: float = field(default=0.002, metadata=_bounds(0.0, None, lo_open=True))
+    trim_start_m: float = field(default=0.05, metadata=_bounds(0.0, None))
+    trim_end_m: float = field(default=0.05, metadata=_bounds(0.0, None))
+    turns: float = field(default=0.0, metadata=_bounds(0.0, 100.0))
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """MuJoCo scene options."""
+
+    timestep_s: float = field(default=0.001, metadata=_bounds(1.0e-5, 0.01))
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything one run needs; the defaults are the embedded demo."""
+
+    mandrel: MandrelConfig = field(default_factory=MandrelConfig)
+    machine: MachineConfig = field(default_factory=MachineConfig)
+    process: ProcessConfig = field(default_factory=ProcessConfig)
+    course: CourseConfig = field(default_factory=CourseConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+
+
+def _coerce(key: str, value: Any, tp: Any) -> Any:
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} = {value!r} must be true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} = {value!r} must be an integer")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} = {value!r} must be a number")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} = {value!r} must be finite")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} = {value!r} must be a string")
+        return value
+    raise TypeError(f"unsupported config field type {tp!r} for {key}")
+
+
+def _check_range(key: str, value: Any, meta: dict[str, Any]) -> None:
+    if not meta:
+        return
+    if meta.get("choices"):
+        if value not in meta["choices"]:
+            raise ConfigError(f"{key} = {value!r} is not allowed; allowed: {_describe(meta)}")
+        return
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad_lo = lo is not None and (value <= lo if meta["lo_open"] else value < lo)
+    bad_hi = hi is not None and (value >= hi if meta["hi_open"] else value > hi)
+    if bad_lo or bad_hi:
+        raise ConfigError(f"{key} = {value!r} is out of range; allowed: {_describe(meta)}")
+
+
+def _build(cls: type[Any], data: dict[str, Any], prefix: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        key = f"{prefix}{name}"
+        if name not in fields:
+            where = f"section [{prefix[:-1]}]" if prefix else "the top level"
+            raise ConfigError(f"unknown key '{key}' in {where}; valid keys: {', '.join(fields)}")
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            if not isinstance(value, dict):
+                raise ConfigError(f"'{key}' must be a table [{key}]")
+            kwargs[name] = _build(tp, value, f"{key}.")  # type: ignore[arg-type]
+            continue
+        coerced = _coerce(key, value, tp)
+        _check_range(key, coerced, dict(fields[name].metadata))
+        kwargs[name] = coerced
+    return cls(**kwargs)
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    """Validate a parsed TOML document and return the typed configuration.
+
+    Raises:
+        ConfigError: on an unknown key (naming it and the valid keys), a value
+            of the wrong type, or a value outside its allowed range.
+    """
+    cfg: Config = _build(Config, data, "")
+    return cfg
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read and validate a TOML configuration file; ``None`` gives the default."""
+    if path is None:
+        return Config()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"--config {p}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"--config {p}: not valid TOML ({exc})") from None
+    return config_from_dict(data)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def config_to_toml(cfg: Config) -> str:
+    """Render a configuration as TOML that :func:`load_config` reads back identically."""
+    lines: list[str] = ["# afpsim configuration (SI units; *_deg keys in degrees)"]
+    for section in dataclasses.fields(cfg):
+        sub = getattr(cfg, section.name)
+        lines.append("")
+        if sub.__doc__:
+            lines.append(f"# {sub.__doc__.strip().splitlines()[0]}")
+        lines.append(f"[{section.name}]")
+        for f in dataclasses.fields(sub):
+            meta = dict(f.metadata)
+            note = (
+                f"  # {_describe(meta)}"
+                if meta and (meta.get("lo") is not None or meta.get("hi") is not None or meta.get("choices"))
+                else ""
+            )
+            lines.append(f"{f.name} = {_toml_value(getattr(sub, f.name))}{note}")
+    return "\n".join(lines) + "\n"
+
+
+def replace(cfg: Any, **changes: Any) -> Any:
+    """Return a copy of a frozen config section with some fields changed, re-validated."""
+    out = dataclasses.replace(cfg, **changes)
+    fields = {f.name: f for f in dataclasses.fields(out)}
+    for name, value in changes.items():
+        meta = dict(fields[name].metadata)
+        if not dataclasses.is_dataclass(value):
+            _check_range(name, value, meta)
+    return out

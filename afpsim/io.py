@@ -1,0 +1,100 @@
+"""Atomic file output: every file is written to a temporary name and renamed.
+
+A crash or Ctrl-C therefore never leaves a half-written file under its final
+name. :class:`OutputDir` groups the files of one command: they are staged in a
+hidden temporary folder inside the target and renamed into place only when the
+whole command succeeded, so a failed run adds nothing to the output folder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
+    final = Path(path)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".part", dir=final.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """Write a text file atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_json(path: str | Path, data: Any) -> None:
+    """Write JSON atomically (indented, keys in insertion order)."""
+    write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+
+
+def write_csv(path: str | Path, header: Sequence[str], columns: ArrayLike) -> None:
+    """Write a numeric CSV with a header line atomically.
+
+    Args:
+        path: Target file.
+        header: Column names.
+        columns: Array of shape ``(n_rows, len(header))``.
+    """
+    data = np.asarray(columns, dtype=float)
+    if data.ndim != 2 or data.shape[1] != len(header):
+        raise ValueError(f"CSV {path}: data shape {data.shape} does not match {len(header)} columns")
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=",".join(header), comments="", fmt="%.12g")
+
+
+class OutputDir:
+    """Stage a command's output files and publish them together.
+
+    Use as a context manager; ``path(name)`` gives where to write a file. On a
+    clean exit every staged file is renamed into the target folder; on an
+    exception (including KeyboardInterrupt) the staging folder is removed and
+    the target folder is left as it was.
+    """
+
+    def __init__(self, target: str | Path) -> None:
+        self.target = Path(target)
+        self._stage: Path | None = None
+
+    def __enter__(self) -> OutputDir:
+        self.target.mkdir(parents=True, exist_ok=True)
+        self._stage = Path(tempfile.mkdtemp(prefix=".afpsim-", dir=self.target))
+        return self
+
+    def path(self, name: str) -> Path:
+        """Where to write output file ``name`` while the command runs."""
+        if self._stage is None:
+            raise RuntimeError("OutputDir used outside its with-block")
+        return self._stage / name
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        stage = self._stage
+        self._stage = None
+        if stage is None:
+            return
+        try:
+            if exc_type is None:
+                for item in sorted(stage.iterdir()):
+                    os.replace(item, self.target / item.name)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)

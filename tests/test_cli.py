@@ -1,0 +1,91 @@
+"""The command line: outputs, exit codes and one-line errors with no partial files."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from afpsim.config import Config, config_to_toml, load_config
+from afpsim.machine import default_machine_path
+
+
+def afpsim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "afpsim", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_config_prints_the_default_as_loadable_toml(tmp_path: Path) -> None:
+    res = afpsim("config")
+    assert res.returncode == 0, res.stderr
+    (tmp_path / "c.toml").write_text(res.stdout)
+    assert load_config(tmp_path / "c.toml") == Config()
+
+
+def test_scene_writes_a_standalone_scene(tmp_path: Path) -> None:
+    import mujoco
+
+    res = afpsim("scene", "--out", str(tmp_path / "o"), "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == ""
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["mandrel.stl", "scene.xml"]
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "o" / "scene.xml")).njnt == 7
+
+
+def _reversed_range_machine(tmp_path: Path) -> Path:
+    text = default_machine_path().read_text().replace("range_m = [-1.1, 1.1]", "range_m = [1.1, -1.1]")
+    assert "[1.1, -1.1]" in text
+    path = tmp_path / "machine.toml"
+    path.write_text(text)
+    return path
+
+
+BAD_INPUTS = {
+    "zero scale": ("[mandrel]\nscale = 0.0\n", "mandrel.scale"),
+    "negative scale": ("[mandrel]\nscale = -2.0\n", "mandrel.scale"),
+    "negative length": ("[mandrel]\nbase_length_m = -0.4\n", "mandrel.base_length_m"),
+    "zero diameter": ("[mandrel]\nbase_throat_diameter_m = 0\n", "mandrel.base_throat_diameter_m"),
+    "radius above bend radius": ("[mandrel]\noffset_ratio = 2.0\n", "offset_ratio"),
+    "unknown key": ("[mandrel]\nscael = 3.0\n", "mandrel.scael"),
+    "unknown section": ("[mandrell]\nscale = 3.0\n", "mandrell"),
+    "too few sections": ("[mandrel]\nn_sections = 5\nn_around = 16\n", "mandrel.n_sections"),
+    "not toml": ("[mandrel\n", "not valid TOML"),
+}
+
+
+@pytest.mark.parametrize("command", ["scene", "run"])
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input_exits_2_with_one_line_and_no_files(tmp_path: Path, case: str, command: str) -> None:
+    text, key = BAD_INPUTS[case]
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    out = tmp_path / "out"
+    res = afpsim(command, "--config", str(cfg), "--out", str(out))
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0], res.stderr
+    assert "Traceback" not in res.stderr
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_reversed_joint_range_in_machine_file_exits_2(tmp_path: Path) -> None:
+    machine = _reversed_range_machine(tmp_path)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[machine]\nfile = "{machine}"\n')
+    out = tmp_path / "out"
+    res = afpsim("scene", "--config", str(cfg), "--out", str(out))
+    assert res.returncode == 2
+    line = res.stderr.strip()
+    assert "\n" not in line and "range_m" in line and "wrong order" in line and "lower < upper" in line
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_bad_arguments_exit_2_with_one_line() -> None:
+    res = afpsim("scene", "--bogus")
+    assert res.returncode == 2
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_default_config_text_is_what_afpsim_config_prints() -> None:
+    assert afpsim("config").stdout == config_to_toml(Config())
