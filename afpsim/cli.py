@@ -64,14 +64,39 @@ def _cmd_path(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.plan import write_plan_outputs
+
+    report = write_plan_outputs(cfg, args.out)["plan"]
+    _say(
+        args,
+        f"planned {report['n_poses']} poses x {report['psi_samples']} angles in {report['timings']['total_s']:.3f} s; "
+        f"lay-up {report['layup_time_s']:.2f} s, min |sin theta6| {report['min_sin_theta6']:.3f}",
+    )
+    return 0
+
+
+def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.plan import write_pose_manifold
+
+    summary = write_pose_manifold(cfg, args.out, args.pose)
+    _say(args, f"wrote {Path(args.out) / 'manifold.png'} for sample {summary['pose']} (s = {summary['s_m']:.3f} m)")
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.run import run_pipeline
+    from afpsim.run import run_pipeline, summary_table
 
-    report = run_pipeline(cfg, args.out, quiet=args.quiet or not sys.stderr.isatty())
-    if not args.quiet:
-        from afpsim.run import summary_table
+    report = run_pipeline(cfg, args.out, ik=args.ik, quiet=args.quiet or not sys.stderr.isatty(), spawn=args.spawn)
+    _say(args, summary_table(report))
+    return 0
 
-        print(summary_table(report))
+
+def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.bench import bench_table, run_bench
+
+    records = run_bench(cfg, args.out, quick=args.quick, quiet=args.quiet or not sys.stderr.isatty())
+    _say(args, bench_table(records))
     return 0
 
 
@@ -79,7 +104,10 @@ _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, boo
     "config": (_cmd_config, "print the configuration (default: the embedded demo) as TOML", False),
     "scene": (_cmd_scene, "write the MuJoCo scene (scene.xml + mandrel mesh)", True),
     "path": (_cmd_path, "write the desired course (desired_path.csv + course.png)", True),
+    "manifold": (_cmd_manifold, "draw the self-motion manifold of one course sample (Fig. 4)", True),
+    "plan": (_cmd_plan, "plan the course through the self-motion manifold (joint_trajectory.csv, report.json)", True),
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
+    "bench": (_cmd_bench, "compare the manifold planner with mink differential IK (bench.json/.md/.png)", True),
 }
 
 
@@ -94,6 +122,13 @@ def build_parser() -> argparse.ArgumentParser:
         if has_out:
             p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
         p.add_argument("--quiet", action="store_true", help="no progress or summary output")
+        if name == "manifold":
+            p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
+        if name == "run":
+            p.add_argument("--ik", choices=("manifold", "mink"), default="manifold", help="planner (default manifold)")
+            p.add_argument("--spawn", action="store_true", help="open the rerun viewer when one is available")
+        if name == "bench":
+            p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser
 
 

@@ -99,12 +99,66 @@ class CourseConfig:
 
     kind: str = field(default="constant_angle", metadata=_bounds(choices=("constant_angle", "geodesic")))
     s0_m: float = field(default=0.05, metadata=_bounds(0.0, None))
-    phi0_deg: float = field(default=0.0, metadata=_bounds(-360.0, 360.0))
+    phi0_deg: float = field(default=-175.0, metadata=_bounds(-360.0, 360.0))
     alpha_deg: float = field(default=45.0, metadata=_bounds(-90.0, 90.0))
     spacing_m: float = field(default=0.002, metadata=_bounds(0.0, None, lo_open=True))
     trim_start_m: float = field(default=0.05, metadata=_bounds(0.0, None))
     trim_end_m: float = field(default=0.05, metadata=_bounds(0.0, None))
     turns: float = field(default=0.0, metadata=_bounds(0.0, 100.0))
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """The manifold planner: grid, route cost, smoothing and time parameterization.
+
+    ``psi_samples`` mandrel angles over one turn (720 = 0.5 deg); the cost is
+    weighted joint travel (weights in the machine file) plus
+    ``margin_weight * (1 - margin/margin_threshold)^2`` per joint near a limit
+    (margin as a fraction of the range) and
+    ``singularity_weight * (1 - |sin theta6|/singularity_threshold)^2``; nodes
+    with ``|sin theta6| < min_sin_theta6`` are excluded. ``smoothing_m`` is the
+    Gaussian width, in arc length, that turns the grid route into a smooth
+    psi(s); ``limit_fraction`` the share of the velocity and acceleration
+    limits the time parameterization may use.
+    """
+
+    psi_samples: int = field(default=720, metadata=_bounds(8, 100_000))
+    margin_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
+    margin_threshold: float = field(default=0.1, metadata=_bounds(0.0, 0.5, lo_open=True))
+    singularity_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
+    singularity_threshold: float = field(default=0.5, metadata=_bounds(0.0, 1.0, lo_open=True))
+    min_sin_theta6: float = field(default=0.05, metadata=_bounds(0.0, 1.0, hi_open=True))
+    smoothing_m: float = field(default=0.02, metadata=_bounds(0.0, None))
+    limit_fraction: float = field(default=0.95, metadata=_bounds(0.0, 1.0, lo_open=True))
+    control_rate_hz: float = field(default=1000.0, metadata=_bounds(1.0, 100_000.0))
+
+
+@dataclass(frozen=True)
+class BaselineConfig:
+    """The numerical baseline: mink differential IK tracking the course pose by pose.
+
+    Each pose is iterated to ``position_tolerance_m`` / ``orientation_tolerance_rad``
+    or ``max_iterations``, seeded from the previous pose; the first pose starts
+    from ``home`` (joint order mandrel, x, y, z, wrist1, wrist2, wrist3; rad / m),
+    which is also the posture task's target.
+    """
+
+    position_tolerance_m: float = field(default=1.0e-7, metadata=_bounds(0.0, 0.01, lo_open=True))
+    orientation_tolerance_rad: float = field(default=1.0e-6, metadata=_bounds(0.0, 0.1, lo_open=True))
+    max_iterations: int = field(default=200, metadata=_bounds(1, 100_000))
+    posture_cost: float = field(default=1.0e-3, metadata=_bounds(0.0, None))
+    damping: float = field(default=1.0e-9, metadata=_bounds(0.0, None))
+    home: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0471975511965976, 0.0)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The MuJoCo placement simulation (compaction unit, contact, servos, moves)."""
+
+    compaction_stroke_m: float = field(default=0.02, metadata=_bounds(0.0, 0.2, lo_open=True))
+    approach_m: float = field(default=0.03, metadata=_bounds(0.0, 0.5))
+    approach_time_s: float = field(default=0.5, metadata=_bounds(0.0, 60.0))
+    settle_time_s: float = field(default=0.3, metadata=_bounds(0.0, 60.0))
 
 
 @dataclass(frozen=True)
@@ -122,6 +176,9 @@ class Config:
     machine: MachineConfig = field(default_factory=MachineConfig)
     process: ProcessConfig = field(default_factory=ProcessConfig)
     course: CourseConfig = field(default_factory=CourseConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
 
 
@@ -144,6 +201,15 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{key} = {value!r} must be a string")
         return value
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key} = {value!r} must be a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(f"{key}[{i}]", v, args[0]) for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{key} = {value!r} must have {len(args)} entries")
+        return tuple(_coerce(f"{key}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args, strict=True)))
     raise TypeError(f"unsupported config field type {tp!r} for {key}")
 
 
@@ -153,6 +219,10 @@ def _check_range(key: str, value: Any, meta: dict[str, Any]) -> None:
     if meta.get("choices"):
         if value not in meta["choices"]:
             raise ConfigError(f"{key} = {value!r} is not allowed; allowed: {_describe(meta)}")
+        return
+    if isinstance(value, tuple):
+        for i, v in enumerate(value):
+            _check_range(f"{key}[{i}]", v, meta)
         return
     lo, hi = meta.get("lo"), meta.get("hi")
     bad_lo = lo is not None and (value <= lo if meta["lo_open"] else value < lo)
@@ -210,6 +280,8 @@ def load_config(path: str | Path | None) -> Config:
 
 
 def _toml_value(value: Any) -> str:
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):

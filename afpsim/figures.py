@@ -9,7 +9,7 @@ interactive backend. Every file is saved atomically.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -20,7 +20,11 @@ from afpsim.io import atomic_path
 from afpsim.mandrel import SDuct
 
 if TYPE_CHECKING:
+    from afpsim.config import Config
+    from afpsim.machine import Machine
+    from afpsim.manifold import IKSolutions
     from afpsim.paths import Course
+    from afpsim.plan import Plan
 
 _BAND_QUADS = 400
 """Most quads used to fill the tow band in 3-D (more only slows the render)."""
@@ -122,4 +126,143 @@ def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
     ax_k.set_title(f"steering: smallest radius {course.min_radius_m:.3g} m")
     ax_k.legend(loc="best", fontsize=8)
 
+    _save(fig, path)
+
+
+_BRANCH_COLOURS = ("tab:blue", "tab:orange")
+_WRAP_STYLES = ("--", "-", ":")
+
+
+def _pose_panels(
+    axes: list[Any], psi: np.ndarray, sol: IKSolutions, feasible: np.ndarray, machine: Machine, mark: np.ndarray | None
+) -> None:
+    """Fig. 4 analogue: each joint of one pose against psi, one colour per branch.
+
+    ``sol`` holds one pose (N = 1); ``feasible`` is ``(N_SLOTS, 1, M)``.
+    Infeasible stretches are faded, limits dashed, ``mark`` (7,) the chosen joints.
+    """
+    from afpsim.machine import JOINT_NAMES
+    from afpsim.manifold import WRAPS
+
+    deg = np.degrees(psi)
+    bw = sol.branch_wrist()[:, :, 0, :]  # (2, 3, M)
+    scale = [1.0, 1.0, 1.0, 1.0, 180 / np.pi, 180 / np.pi, 180 / np.pi]
+    units = ["rad", "m", "m", "m", "deg", "deg", "deg"]
+    for ax, j in zip(axes, range(1, 7), strict=False):
+        for bi in range(2):
+            for ki, k in enumerate(WRAPS):
+                if j <= 3:
+                    if ki != 1:
+                        continue
+                    y = sol.gantry[j - 1, 0]
+                    ok = feasible[bi * len(WRAPS) : (bi + 1) * len(WRAPS), 0].any(axis=0)
+                else:
+                    y = bw[bi, j - 4] + (2 * np.pi * k if j == 6 else 0.0)
+                    if j != 6 and ki != 1:
+                        continue
+                    ok = (
+                        feasible[bi * len(WRAPS) + ki, 0]
+                        if j == 6
+                        else feasible[bi * len(WRAPS) : (bi + 1) * len(WRAPS), 0].any(axis=0)
+                    )
+                y = y * scale[j]
+                colour = _BRANCH_COLOURS[bi]
+                style = _WRAP_STYLES[ki] if j == 6 else "-"
+                jumps = np.abs(np.diff(y)) > 0.5 * (360 if j >= 4 else 1e9)
+                y_line = y.copy()
+                y_line[1:][jumps] = np.nan
+                ax.plot(deg, y_line, style, color=colour, alpha=0.18, lw=1.0)
+                y_ok = np.where(ok, y_line, np.nan)
+                label = f"b={'+1' if bi == 0 else '-1'}" + (f", k={k:+d}" if j == 6 else "")
+                if j <= 3 and bi == 1:
+                    label = "gantry (both branches)"
+                ax.plot(deg, y_ok, style, color=colour if j > 3 else "tab:green", lw=1.6, label=label)
+        lo, hi = machine.lower[j] * scale[j], machine.upper[j] * scale[j]
+        for v in (lo, hi):
+            ax.axhline(v, color="k", ls="--", lw=0.8)
+        if mark is not None:
+            ax.plot(np.degrees(_wrap_pi(mark[0])), mark[j] * scale[j], "k*", ms=10, label="chosen")
+        ax.set_title(f"{JOINT_NAMES[j]} [{units[j]}]", fontsize=9)
+        ax.set_xlim(-180, 180)
+        ax.set_xticks([-180, -90, 0, 90, 180])
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].set_xlabel("mandrel angle psi [deg]", fontsize=8)
+    axes[-1].legend(fontsize=6, loc="best")
+
+
+def _wrap_pi(a: np.ndarray | float) -> np.ndarray:
+    return np.asarray((np.asarray(a) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def plot_pose_manifold(
+    psi: np.ndarray,
+    sol: IKSolutions,
+    feasible: np.ndarray,
+    machine: Machine,
+    path: str | Path,
+    *,
+    title: str = "",
+    mark: np.ndarray | None = None,
+) -> None:
+    """``manifold.png`` of one pose: the paper's Fig. 4, each joint against psi."""
+    fig = Figure(figsize=(12, 6.5))
+    axes = [fig.add_subplot(2, 3, i + 1) for i in range(6)]
+    _pose_panels(axes, psi, sol, feasible, machine, mark)
+    fig.suptitle(title or "self-motion manifold of one pose (faded: outside the joint limits)")
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Path) -> None:
+    """``manifold.png`` of a plan: the course's manifold map with the chosen route.
+
+    Top: over (arc length x psi), the cheapest node penalty of any slot
+    (grey where no slot is feasible) with the DP route and the smooth psi(s).
+    Bottom: the Fig. 4 curves of the tightest pose with the planned joints.
+    """
+    from afpsim.manifold import ClosedFormIK
+    from afpsim.plan import cost_weights, course_poses, feasible_nodes
+    from afpsim.selection import node_costs
+
+    if plan.route is None or plan.psi_grid is None:
+        raise ValueError("a manifold map needs a manifold plan")
+    route, grid = plan.route, plan.psi_grid
+    ik = ClosedFormIK(machine)
+    T = course_poses(plan.course)
+    sol, feasible = ik.manifold(T, grid)
+    feasible = feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
+    node = node_costs(sol, feasible, cost_weights(cfg, machine)).min(axis=0)  # (N, M)
+    s = plan.course.arc_length
+    deg = np.degrees(grid)
+
+    fig = Figure(figsize=(13, 9.5))
+    gs = fig.add_gridspec(3, 3, height_ratios=[1.6, 1, 1])
+    ax = fig.add_subplot(gs[0, :])
+    shown = np.ma.masked_invalid(np.where(np.isfinite(node), node, np.nan)).T
+    ax.set_facecolor("0.82")
+    im = ax.pcolormesh(s, deg, shown, shading="auto", cmap="viridis", vmin=0.0, vmax=max(float(np.nanmax(shown)), 1e-9))
+    fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
+    route_psi = np.degrees(_wrap_pi(route.psi(grid)))
+    smooth_psi = np.degrees(_wrap_pi(plan.q[:, 0]))
+    for y, style, label in ((route_psi, "w.", "DP route (grid)"), (smooth_psi, "r-", "refined psi(s)")):
+        y = y.copy()
+        y[1:][np.abs(np.diff(y)) > 180] = np.nan
+        ax.plot(s, y, style, ms=1.5, lw=1.4, label=label)
+    ax.set_xlabel("course arc length s [m]")
+    ax.set_ylabel("mandrel angle psi [deg]")
+    ax.set_ylim(-180, 180)
+    ax.set_title(
+        f"manifold map: {plan.course.n_samples} poses x {grid.size} angles x 6 slots; "
+        "grey = no feasible joint solution"
+    )
+    ax.legend(loc="upper left", fontsize=8)
+    tight = int(plan.report["tightest_pose"]["index"])
+    ax.axvline(s[tight], color="w", ls=":", lw=1)
+    one = ik.solve(T[tight : tight + 1], grid)
+    one_f = feasible_nodes(one, one.feasible(), cfg.plan.min_sin_theta6)
+    axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
+    _pose_panels(axes, grid, one, one_f, machine, plan.q[tight])
+    fig.suptitle(f"tightest pose: sample {tight} at s = {s[tight]:.3f} m (Fig. 4 analogue, star = plan)", y=0.995)
+    fig.tight_layout()
     _save(fig, path)

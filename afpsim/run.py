@@ -35,7 +35,9 @@ def versions() -> dict[str, str]:
     }
 
 
-def run_pipeline(cfg: Config, out_dir: str | Path, *, quiet: bool = True) -> dict[str, Any]:
+def run_pipeline(
+    cfg: Config, out_dir: str | Path, *, ik: str = "manifold", quiet: bool = True, spawn: bool = False
+) -> dict[str, Any]:
     """Run every stage that exists and write its outputs and ``report.json``.
 
     Args:

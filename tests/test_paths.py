@@ -361,7 +361,7 @@ def test_steering_violations_are_reported_once(courses: dict[str, tuple[SDuct, C
         ({"s0_m": 0.01}, "course.s0_m", "outside the trim limits"),
         ({"spacing_m": 0.0}, "course.spacing_m", "0 < value"),
         ({"spacing_m": -0.002}, "course.spacing_m", "0 < value"),
-        ({"spacing_m": 5.0}, "course.spacing_m", "is larger than the course (1.8644"),
+        ({"spacing_m": 5.0, "phi0_deg": 0.0}, "course.spacing_m", "is larger than the course (1.8644"),
         ({"trim_start_m": 0.8, "trim_end_m": 0.6}, "course.trim_start_m", "overlap"),
         ({"trim_end_m": -0.1}, "course.trim_end_m", "0 <= value"),
         ({"alpha_deg": 90.0}, "course.turns", "hoop"),

@@ -1,0 +1,391 @@
+"""The manifold planner: course -> self-motion manifold -> global route -> smooth plan.
+
+``plan_course`` is a pure function (configuration in, :class:`Plan` out) so a
+batch of courses can run on a process pool:
+
+1. the desired course (tool poses in M) from :mod:`afpsim.paths`;
+2. the closed-form self-motion manifold of every pose over M mandrel angles
+   (:mod:`afpsim.manifold`) and its node penalties;
+3. the banded dynamic program for the globally cheapest feasible route
+   (:mod:`afpsim.selection`);
+4. refinement: a smooth psi(s) inside the corridor the route found, joints
+   recomputed exactly from the closed form (so the planned tool pose is exact
+   whatever psi(s) is);
+5. time parameterization under the joint limits with the lay-up speed as the
+   cap on ds/dt (:mod:`afpsim.timing`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import gaussian_filter1d
+
+from afpsim.config import Config
+from afpsim.errors import InfeasiblePathError
+from afpsim.io import OutputDir, write_csv, write_json
+from afpsim.kinematics import T_mandrel_tcp, pose_error
+from afpsim.machine import JOINT_NAMES, Machine, load_machine
+from afpsim.mandrel import SDuct
+from afpsim.manifold import N_SLOTS, ClosedFormIK, IKSolutions
+from afpsim.paths import Course, course_summary, generate_course, write_desired_path_csv
+from afpsim.selection import CostWeights, Route, band_width, banded_dp, node_costs, reachable_until, route_joints
+from afpsim.timing import Trajectory, time_parameterize
+
+FloatArray = NDArray[np.float64]
+
+TRAJECTORY_HEADER = ("t", *JOINT_NAMES)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned course.
+
+    Attributes:
+        course: The desired course.
+        q: Joint vector at every course sample (exact closed form), ``(N, 7)``.
+        sin_theta6: Distance to the wrist singularity at every sample, ``(N,)``.
+        route: The DP route on the (pose x psi) grid (None for a numerical plan).
+        psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
+        trajectory: The time parameterization.
+        report: Metrics and timings (JSON-serialisable).
+    """
+
+    course: Course
+    q: FloatArray
+    sin_theta6: FloatArray
+    route: Route | None
+    psi_grid: FloatArray | None
+    trajectory: Trajectory
+    report: dict[str, Any]
+
+
+def course_poses(course: Course) -> FloatArray:
+    """Desired tool poses T_mandrel_tcp of a course, ``(N, 4, 4)``."""
+    T = np.zeros((course.n_samples, 4, 4))
+    T[:, :3, :3] = course.R_mandrel_tcp
+    T[:, :3, 3] = course.p_mandrel_tcp
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def machine_for(cfg: Config) -> Machine:
+    """The machine a configuration names, with its options applied."""
+    return load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
+
+
+def psi_grid(samples: int) -> FloatArray:
+    """Mandrel-angle grid over one turn, [-pi, pi) [rad]."""
+    return np.linspace(-math.pi, math.pi, samples, endpoint=False)
+
+
+def cost_weights(cfg: Config, machine: Machine) -> CostWeights:
+    """The route cost of a configuration."""
+    p = cfg.plan
+    return CostWeights(
+        machine.cost_weights, p.margin_weight, p.margin_threshold, p.singularity_weight, p.singularity_threshold
+    )
+
+
+def step_times(course: Course, layup_speed: float) -> FloatArray:
+    """Time between consecutive samples at lay-up speed [s], ``(N - 1,)``."""
+    out: FloatArray = np.diff(course.arc_length) / layup_speed
+    return out
+
+
+def feasible_nodes(sol: IKSolutions, feasible: NDArray[np.bool_], min_sin_theta6: float) -> NDArray[np.bool_]:
+    """Joint-limit feasibility with the singularity floor applied, ``(N_SLOTS, N, M)``."""
+    out: NDArray[np.bool_] = feasible & (sol.sin_theta6 >= min_sin_theta6)[None]
+    return out
+
+
+def plan_course(cfg: Config, machine: Machine | None = None, course: Course | None = None) -> Plan:
+    """Plan one course with the parameterized self-motion manifold.
+
+    Args:
+        cfg: Validated configuration.
+        machine: The cell; default: the one ``cfg`` names.
+        course: The desired course; default: generated from ``cfg``.
+
+    Raises:
+        InfeasiblePathError: no route meets the limits; the message names the
+            arc-length interval and the joint that blocks it.
+    """
+    t_start = time.perf_counter()
+    timings: dict[str, float] = {}
+    machine = machine or machine_for(cfg)
+    if course is None:
+        t0 = time.perf_counter()
+        course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+        timings["course_s"] = time.perf_counter() - t0
+    T = course_poses(course)
+    ik = ClosedFormIK(machine)
+    grid = psi_grid(cfg.plan.psi_samples)
+    continuous = not machine.joints[0].limited
+    weights = cost_weights(cfg, machine)
+    dt = step_times(course, cfg.process.layup_speed_m_s)
+
+    t0 = time.perf_counter()
+    sol, feasible = ik.manifold(T, grid)
+    feasible = feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
+    node = node_costs(sol, feasible, weights)
+    timings["manifold_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    route = banded_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights, continuous=continuous)
+    timings["dp_s"] = time.perf_counter() - t0
+    if route is None:
+        raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, continuous))
+
+    t0 = time.perf_counter()
+    q_route = route_joints(sol, route)
+    q, sin6 = refine(ik, T, course, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6)
+    timings["refine_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    traj = time_parameterize(
+        course.arc_length,
+        q,
+        machine.velocity_limits,
+        machine.acceleration_limits,
+        cfg.process.layup_speed_m_s,
+        limit_fraction=cfg.plan.limit_fraction,
+    )
+    timings["timing_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+
+    report = plan_report(cfg, machine, course, sol, feasible, route, grid, q, sin6, traj, weights, timings)
+    return Plan(course, q, sin6, route, grid, traj, report)
+
+
+def refine(
+    ik: ClosedFormIK,
+    T: FloatArray,
+    course: Course,
+    route: Route,
+    q_route: FloatArray,
+    smoothing_m: float,
+    machine: Machine,
+    min_sin_theta6: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Smooth psi(s) inside the route's corridor; joints from the closed form.
+
+    The route's psi is a staircase on the grid. A Gaussian of width
+    ``smoothing_m`` (arc length) smooths it; wherever the smoothed value would
+    leave the joint limits or come closer to the singularity than allowed,
+    the smoothing is pulled back towards the route (which is feasible by
+    construction) until every sample is inside.
+
+    Returns:
+        ``(q (N, 7), |sin theta6| (N,))``.
+    """
+    psi_route = q_route[:, 0]
+    spacing = float(np.mean(np.diff(course.arc_length))) if course.n_samples > 1 else 1.0
+    sigma = smoothing_m / spacing
+    psi_smooth = gaussian_filter1d(psi_route, sigma, mode="nearest") if sigma > 0 else psi_route
+    lam = np.ones_like(psi_route)
+    lo, hi = machine.lower, machine.upper
+    for _ in range(30):
+        psi = psi_route + lam * (psi_smooth - psi_route)
+        q = ik.solve_slot(T, psi, route.branch, q_route[:, 6])
+        sin6 = np.abs(np.sin(q[:, 5]))
+        bad = np.any((q < lo) | (q > hi), axis=1) | (sin6 < min_sin_theta6)
+        if not bad.any():
+            return q, sin6
+        grow = np.convolve(bad.astype(float), np.ones(2 * max(int(sigma), 1) + 1), mode="same") > 0
+        lam = np.where(grow, 0.5 * lam, lam)
+        lam[bad & (lam < 1e-3)] = 0.0
+        lam = np.minimum(lam, gaussian_filter1d(lam, max(sigma, 1.0) / 2, mode="nearest"))
+    lam[:] = 0.0
+    q = ik.solve_slot(T, psi_route, route.branch, q_route[:, 6])
+    return q, np.abs(np.sin(q[:, 5]))
+
+
+def _interval(course: Course, i0: int, i1: int) -> str:
+    s = course.arc_length
+    return f"s = {s[i0]:.3f}..{s[min(i1, len(s) - 1)]:.3f} m (samples {i0}..{i1})"
+
+
+def diagnose(
+    cfg: Config,
+    machine: Machine,
+    course: Course,
+    sol: IKSolutions,
+    feasible: NDArray[np.bool_],
+    node: FloatArray,
+    dt: FloatArray,
+    continuous: bool,
+) -> str:
+    """One line: where the course cannot be followed and which joint blocks it."""
+    names = JOINT_NAMES
+    empty = np.asarray(~feasible.any(axis=(0, 2)), dtype=bool)
+    n_poses = int(empty.size)
+    if empty.any():
+        i0 = int(np.argmax(empty))
+        i1 = i0
+        while i1 + 1 < n_poses and empty[i1 + 1]:
+            i1 += 1
+        blockers = []
+        for j in range(7):
+            lo, hi = sol.lower.copy(), sol.upper.copy()
+            lo[j], hi[j] = -math.inf, math.inf
+            relaxed = dataclasses.replace(sol, lower=lo, upper=hi).feasible()[:, i0 : i1 + 1]
+            relaxed &= (sol.sin_theta6[i0 : i1 + 1] >= cfg.plan.min_sin_theta6)[None]
+            if relaxed.any(axis=(0, 2)).all():
+                blockers.append(names[j])
+        what = (
+            f"the range of joint {' or '.join(repr(b) for b in blockers)} blocks it"
+            if blockers
+            else "no single joint's range frees it (outside the workspace or at the wrist singularity)"
+        )
+        return f"no joint solution at any mandrel angle for {_interval(course, i0, i1)}: {what}"
+    dead = reachable_until(sol, node, dt, machine.velocity_limits, continuous)
+    last = max(dead - 1, 0)
+    blockers = []
+    for j in range(7):
+        lo, hi = sol.lower.copy(), sol.upper.copy()
+        lo[j], hi[j] = -math.inf, math.inf
+        relaxed_sol = dataclasses.replace(sol, lower=lo, upper=hi)
+        relaxed = feasible_nodes(relaxed_sol, relaxed_sol.feasible(), cfg.plan.min_sin_theta6)
+        relaxed_node = np.where(relaxed, 0.0, np.inf)
+        if reachable_until(relaxed_sol, relaxed_node, dt, machine.velocity_limits, continuous) == n_poses:
+            blockers.append(f"the range of joint {names[j]!r}")
+    for j in range(7):
+        v = machine.velocity_limits.copy()
+        v[j] *= 10.0
+        if band_width(float(sol.psi[1] - sol.psi[0]), dt, v[0]) < sol.psi.size // 2:
+            if reachable_until(sol, node, dt, v, continuous) == n_poses:
+                blockers.append(f"the velocity limit of joint {names[j]!r} at {cfg.process.layup_speed_m_s:g} m/s")
+    hint = " (set machine.continuous_mandrel = true)" if "the range of joint 'mandrel'" in blockers else ""
+    what = " or ".join(blockers) if blockers else "the joint ranges and velocity limits together"
+    return f"no feasible route beyond {_interval(course, last, dead)}: {what} blocks it{hint}"
+
+
+def plan_report(
+    cfg: Config,
+    machine: Machine,
+    course: Course,
+    sol: IKSolutions,
+    feasible: NDArray[np.bool_],
+    route: Route,
+    grid: FloatArray,
+    q: FloatArray,
+    sin6: FloatArray,
+    traj: Trajectory,
+    weights: CostWeights,
+    timings: dict[str, float],
+) -> dict[str, Any]:
+    """Metrics of a plan for ``report.json``."""
+    lo, hi = machine.lower, machine.upper
+    margins: dict[str, Any] = {}
+    for j, name in enumerate(JOINT_NAMES):
+        m = float(np.min(np.minimum(q[:, j] - lo[j], hi[j] - q[:, j])))
+        frac = m / (hi[j] - lo[j]) if math.isfinite(hi[j] - lo[j]) else None
+        margins[name] = {"min_margin": m if math.isfinite(m) else None, "min_margin_fraction": frac}
+    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
+    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
+    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
+    width = feasible.any(axis=0).mean(axis=1)  # feasible share of psi per pose
+    tight = int(np.argmin(width))
+    slot_share = feasible.mean(axis=(1, 2))
+    T_plan = T_mandrel_tcp(machine, q)
+    dp, da = pose_error(T_plan, course_poses(course))
+    return {
+        "method": "manifold",
+        "n_poses": int(course.n_samples),
+        "psi_samples": int(grid.size),
+        "band": band_width(
+            float(grid[1] - grid[0]), step_times(course, cfg.process.layup_speed_m_s), machine.velocity_limits[0]
+        ),
+        "slots": int(N_SLOTS),
+        "feasible_share_per_slot": [float(v) for v in slot_share],
+        "branches_feasible": int(sum(1 for b in range(2) if slot_share[3 * b : 3 * b + 3].sum() > 0)),
+        "route_branch": "b=+1" if int(route.branch[0]) == 0 else "b=-1",
+        "branch_switches": int(np.count_nonzero(np.diff(route.branch))),
+        "route_cost": float(route.cost),
+        "cost_weights": {
+            "joint": dict(zip(JOINT_NAMES, map(float, weights.joint), strict=True)),
+            "margin": weights.margin,
+            "margin_threshold": weights.margin_threshold,
+            "singularity": weights.singularity,
+            "singularity_threshold": weights.singularity_threshold,
+        },
+        "limit_margins": margins,
+        "min_sin_theta6": float(np.min(sin6)),
+        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
+        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
+        "layup_time_s": float(traj.duration),
+        "max_pos_err_mm": float(dp.max() * 1e3),
+        "max_ang_err_deg": float(np.degrees(da.max())),
+        "tightest_pose": {
+            "index": tight,
+            "s_m": float(course.arc_length[tight]),
+            "feasible_psi_share": float(width[tight]),
+        },
+        "joint_travel": dict(zip(JOINT_NAMES, map(float, np.sum(np.abs(np.diff(q, axis=0)), axis=0)), strict=True)),
+        "trajectory_samples": int(t.size),
+        "timings": timings,
+    }
+
+
+def write_trajectory_csv(path: str | Path, traj: Trajectory, rate_hz: float) -> None:
+    """``joint_trajectory.csv``: header ``t,mandrel,x,y,z,wrist1,wrist2,wrist3`` at the control rate."""
+    t, q, _, _ = traj.sample_uniform(rate_hz)
+    write_csv(path, TRAJECTORY_HEADER, np.column_stack([t, q]))
+
+
+def write_plan_outputs(cfg: Config, out_dir: str | Path) -> dict[str, Any]:
+    """``afpsim plan``: desired_path.csv, joint_trajectory.csv, manifold.png, report.json."""
+    from afpsim.figures import plot_manifold_map
+
+    machine = machine_for(cfg)
+    plan = plan_course(cfg, machine)
+    report = {"plan": plan.report, "course": course_summary(plan.course), "config": dataclasses.asdict(cfg)}
+    with OutputDir(out_dir) as out:
+        write_desired_path_csv(out.path("desired_path.csv"), plan.course)
+        write_trajectory_csv(out.path("joint_trajectory.csv"), plan.trajectory, cfg.plan.control_rate_hz)
+        plot_manifold_map(cfg, machine, plan, out.path("manifold.png"))
+        write_json(out.path("report.json"), report)
+    return report
+
+
+def write_pose_manifold(cfg: Config, out_dir: str | Path, pose: int) -> dict[str, Any]:
+    """``afpsim manifold --pose K``: the Fig. 4 analogue of one course sample.
+
+    Raises:
+        ConfigError: if ``pose`` is not a sample index of the course.
+    """
+    from afpsim.errors import ConfigError
+    from afpsim.figures import plot_pose_manifold
+    from afpsim.manifold import feasible_intervals
+
+    machine = machine_for(cfg)
+    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    if not 0 <= pose < course.n_samples:
+        raise ConfigError(f"--pose {pose} is out of range; allowed: 0 <= value <= {course.n_samples - 1}")
+    grid = psi_grid(cfg.plan.psi_samples)
+    sol = ClosedFormIK(machine).solve(course_poses(course)[pose : pose + 1], grid)
+    feasible = feasible_nodes(sol, sol.feasible(), cfg.plan.min_sin_theta6)
+    intervals = {
+        f"slot{s}": [[math.degrees(a), math.degrees(b)] for a, b in feasible_intervals(grid, feasible[s, 0])]
+        for s in range(N_SLOTS)
+    }
+    summary = {"pose": pose, "s_m": float(course.arc_length[pose]), "feasible_intervals_deg": intervals}
+    with OutputDir(out_dir) as out:
+        plot_pose_manifold(
+            grid,
+            sol,
+            feasible,
+            machine,
+            out.path("manifold.png"),
+            title=f"self-motion manifold of sample {pose} (s = {course.arc_length[pose]:.3f} m); faded: infeasible",
+        )
+        write_json(out.path("manifold.json"), summary)
+    return summary

@@ -1,0 +1,456 @@
+"""Global selection of a joint route through the self-motion manifold of a course.
+
+Nodes are (pose i, mandrel-angle sample j, slot s) with the slots of
+:mod:`afpsim.manifold` (wrist branch x wrist3 wrap). An edge joins consecutive
+poses when every joint's change fits its velocity limit in the time the tow
+takes to cover the sample spacing at lay-up speed. The mandrel's own limit
+turns that into a band of ``k`` samples, so dynamic programming costs
+O(N M k) instead of the O(N M^2) of a dense ladder graph (Descartes-style
+planners); :func:`dense_ladder_dp` is that dense reference, kept for the tests
+and the benchmark.
+
+Within the band only one target slot can be continuous with a given source
+slot: the same wrist branch, and the wrist3 wrap that keeps the change under
+pi (a branch flip moves wrist1 by pi). The banded DP relies on that and checks
+that the velocity limits make it exact (``v_max * dt < pi`` for the wrist).
+
+Cost of a route: the weighted joint travel ``sum_i sum_j w_j |dq_j|`` plus, at
+every node, a margin-to-limit and a wrist-singularity penalty
+(:func:`node_costs`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from afpsim.manifold import N_SLOTS, TWO_PI, WRAPS, IKSolutions
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+_NW = len(WRAPS)
+
+
+@dataclass(frozen=True)
+class Route:
+    """The optimal route: one node per pose.
+
+    Attributes:
+        j: Mandrel-angle sample per pose, ``(N,)``.
+        slot: Slot per pose, ``(N,)``.
+        turns: Whole turns of the mandrel added to ``psi[j]`` per pose (non-zero
+            only for a continuous mandrel), ``(N,)``.
+        cost: Total cost of the route.
+    """
+
+    j: IntArray
+    slot: IntArray
+    turns: IntArray
+    cost: float
+
+    @property
+    def branch(self) -> IntArray:
+        """Wrist branch index per pose (0: b = +1, 1: b = -1)."""
+        out: IntArray = self.slot // _NW
+        return out
+
+    def psi(self, grid: FloatArray) -> FloatArray:
+        """Unwrapped mandrel angle per pose [rad]."""
+        out: FloatArray = grid[self.j] + TWO_PI * self.turns
+        return out
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the route cost.
+
+    Attributes:
+        joint: Per-joint weight of the motion [1/rad or 1/m], ``(7,)``.
+        margin: Weight of the margin-to-limit penalty per node.
+        margin_threshold: Margin, as a fraction of the joint's range, below
+            which the penalty starts.
+        singularity: Weight of the wrist-singularity penalty per node.
+        singularity_threshold: |sin theta6| below which that penalty starts.
+    """
+
+    joint: FloatArray
+    margin: float
+    margin_threshold: float
+    singularity: float
+    singularity_threshold: float
+
+
+def _ramp(x: FloatArray, threshold: float) -> FloatArray:
+    """(1 - x / threshold)^2 below the threshold, 0 above."""
+    r = np.clip(1.0 - x / threshold, 0.0, None)
+    out: FloatArray = r * r
+    return out
+
+
+def node_costs(sol: IKSolutions, feasible: BoolArray, weights: CostWeights) -> FloatArray:
+    """Penalty of every node, inf where infeasible, ``(N_SLOTS, N, M)``.
+
+    ``margin * sum_j ramp(margin_j / range_j)`` over the limited joints plus
+    ``singularity * ramp(|sin theta6|)``. Computed in cache-sized blocks of
+    poses on every core.
+    """
+    N = sol.sin_theta6.shape[0]
+    out = np.empty(feasible.shape)
+    rows = max(1, 32_768 // max(sol.sin_theta6.shape[1], 1))
+    starts = range(0, N, rows)
+
+    def block(a: int) -> None:
+        b = min(a + rows, N)
+        psi = sol.psi if np.ndim(sol.psi) == 1 else sol.psi[a:b]
+        part = IKSolutions(psi, sol.gantry[:, a:b], sol.wrist[:, a:b], sol.sin_theta6[a:b], sol.lower, sol.upper)
+        _node_costs_into(part, feasible[:, a:b], weights, out[:, a:b])
+
+    with ThreadPoolExecutor(min(os.cpu_count() or 1, 8)) as pool:
+        list(pool.map(block, starts))
+    return out
+
+
+def _node_costs_into(sol: IKSolutions, feasible: BoolArray, weights: CostWeights, out: FloatArray) -> None:
+    lo, hi = sol.lower, sol.upper
+    threshold = weights.margin_threshold
+
+    def pen(q: FloatArray, i: int) -> FloatArray | float:
+        if not (math.isfinite(lo[i]) and math.isfinite(hi[i])):
+            return 0.0
+        mid, half = 0.5 * (lo[i] + hi[i]), 0.5 * (hi[i] - lo[i])
+        # margin / range = (half - |q - mid|) / (2 half); ramp = (1 - that / threshold)^2 below it
+        r = np.abs(q - mid)
+        r *= 1.0 / (2.0 * half * threshold)
+        r += 1.0 - 1.0 / (2.0 * threshold)
+        np.clip(r, 0.0, None, out=r)
+        r *= r
+        return r
+
+    shared = weights.singularity * _ramp(sol.sin_theta6, weights.singularity_threshold)
+    shared += weights.margin * (
+        pen(sol.psi_grid, 0) + pen(sol.gantry[0], 1) + pen(sol.gantry[1], 2) + pen(sol.gantry[2], 3)
+    )
+    bw = sol.branch_wrist()
+    for bi in range(2):
+        branch = shared + weights.margin * (pen(bw[bi, 0], 4) + pen(bw[bi, 1], 5))
+        for ki, k in enumerate(WRAPS):
+            s = bi * _NW + ki
+            out[s] = branch + weights.margin * pen(bw[bi, 2] + TWO_PI * k, 6)
+    out[~feasible] = np.inf
+
+
+def band_width(psi_step: float, dt: FloatArray, v_mandrel: float) -> int:
+    """Largest sample jump k the mandrel's velocity limit allows in any step."""
+    return int(np.floor(v_mandrel * float(np.max(dt)) / psi_step + 1e-9))
+
+
+@dataclass(frozen=True)
+class _Instance:
+    """What both DPs read: joint planes per branch and the step limits."""
+
+    gantry: FloatArray  # (3, N, M)
+    bw: FloatArray  # (2, 3, N, M)
+    psi: FloatArray  # (M,)
+    node: FloatArray  # (N_SLOTS, N, M)
+    dq_max: FloatArray  # (N - 1, 7)
+    weights: FloatArray  # (7,)
+    continuous: bool
+
+
+def _instance(
+    sol: IKSolutions, node: FloatArray, dt: FloatArray, v_max: FloatArray, weights: FloatArray, continuous: bool
+) -> _Instance:
+    psi = np.asarray(sol.psi, dtype=float)
+    if psi.ndim != 1:
+        raise ValueError("route selection needs one psi grid shared by all poses")
+    dq_max = np.asarray(dt, dtype=float)[:, None] * np.asarray(v_max, dtype=float)[None, :]
+    if np.any(dq_max[:, 4:7] >= math.pi):
+        raise ValueError("wrist velocity limit x step time >= pi: slots are no longer separated; use a finer spacing")
+    return _Instance(sol.gantry, sol.branch_wrist(), psi, node, dq_max, np.asarray(weights, dtype=float), continuous)
+
+
+_CHUNK_STEPS = 64
+
+
+def _edges(inst: _Instance, i0: int, i1: int, deltas: IntArray) -> tuple[FloatArray, NDArray[np.int32]]:
+    """Banded edges of steps i0..i1-1 (pose i to i+1), all at once.
+
+    For every target node (slot s_t, sample j_t) and band offset d (source
+    sample j_t - d), returns the edge cost (inf where any joint would exceed
+    its velocity limit, where the source wrap does not exist or the source
+    sample is off the grid) and the flat source node index ``s_s * M + j_s``.
+
+    Returns:
+        ``edge_cost (n, N_SLOTS, D, M)`` and ``source (n, N_SLOTS, D, M)``.
+    """
+    M = inst.psi.size
+    jt = np.arange(M)
+    js = jt[None, :] - deltas[:, None]  # (D, M)
+    valid = inst.continuous | ((js >= 0) & (js < M))
+    js = js % M
+    steps = np.arange(i0, i1)
+    lim = inst.dq_max[i0:i1]  # (n, 7)
+    w = inst.weights
+    dpsi = inst.psi[jt][None, :] - inst.psi[js]
+    if inst.continuous:
+        dpsi -= TWO_PI * np.rint(dpsi / TWO_PI)
+    adpsi = np.abs(dpsi)[None]  # (1, D, M)
+    ok = valid[None] & (adpsi <= lim[:, 0, None, None])  # (n, D, M)
+    cost = np.broadcast_to(w[0] * adpsi, ok.shape).copy()
+    for k in range(3):
+        g = inst.gantry[k]
+        d = np.abs(g[steps + 1][:, None, :] - g[steps][:, js])  # (n, D, M)
+        ok &= d <= lim[:, 1 + k, None, None]
+        cost += w[1 + k] * d
+    bw = inst.bw
+    now = bw[:, :, steps + 1][:, :, :, None, :]  # (2, 3, n, 1, M)
+    prev = bw[:, :, steps][:, :, :, js]  # (2, 3, n, D, M)
+    d1 = np.abs(now[:, 0] - prev[:, 0])  # (2, n, D, M)
+    d2 = np.abs(now[:, 1] - prev[:, 1])
+    raw3 = now[:, 2] - prev[:, 2]
+    # continuity: v_t - v_s = raw3 - 2 pi n (|.| <= pi) with v = base + 2 pi k gives k_source = k_target + n
+    n_wrap = np.rint(raw3 / TWO_PI)
+    d3 = np.abs(raw3 - TWO_PI * n_wrap)
+    shift = n_wrap.astype(np.int64)
+    edge_ok = ok[None] & (d1 <= lim[None, :, 4, None, None]) & (d2 <= lim[None, :, 5, None, None])
+    edge_ok &= d3 <= lim[None, :, 6, None, None]
+    edge_cost = cost[None] + w[4] * d1 + w[5] * d2 + w[6] * d3  # (2, n, D, M)
+    n, D = i1 - i0, len(deltas)
+    out_cost = np.empty((n, N_SLOTS, D, M))
+    out_src = np.empty((n, N_SLOTS, D, M), dtype=np.int32)
+    for bi in range(2):
+        for kt in range(_NW):
+            ks = kt + shift[bi]
+            good = edge_ok[bi] & (ks >= 0) & (ks < _NW)
+            s_t = bi * _NW + kt
+            out_cost[:, s_t] = np.where(good, edge_cost[bi], np.inf)
+            out_src[:, s_t] = (bi * _NW + np.clip(ks, 0, _NW - 1)) * M + js[None]
+    return out_cost, out_src
+
+
+def _edge_chunks(inst: _Instance, deltas: IntArray) -> Iterator[tuple[int, int, tuple[FloatArray, NDArray[np.int32]]]]:
+    """Edges chunk by chunk, the next chunks computed on other cores meanwhile."""
+    N = inst.node.shape[1]
+    bounds = [(c0, min(c0 + _CHUNK_STEPS, N - 1)) for c0 in range(0, N - 1, _CHUNK_STEPS)]
+    workers = max(1, min(os.cpu_count() or 1, 4))
+    with ThreadPoolExecutor(workers) as pool:
+        pending = [pool.submit(_edges, inst, a, b, deltas) for a, b in bounds[:workers]]
+        for n, (a, b) in enumerate(bounds):
+            result = pending[n].result()
+            pending[n] = None  # type: ignore[call-overload]
+            if n + workers < len(bounds):
+                pending.append(pool.submit(_edges, inst, *bounds[n + workers], deltas))
+            yield a, b, result
+
+
+def _deltas(inst: _Instance, dt: FloatArray, v_mandrel: float) -> IntArray:
+    M = inst.psi.size
+    step_psi = float(inst.psi[1] - inst.psi[0]) if M > 1 else TWO_PI
+    k = min(band_width(step_psi, np.asarray(dt), v_mandrel), M // 2)
+    return np.arange(-k, k + 1)
+
+
+def banded_dp(
+    sol: IKSolutions,
+    node: FloatArray,
+    dt: FloatArray,
+    v_max: FloatArray,
+    weights: FloatArray,
+    *,
+    continuous: bool = False,
+) -> Route | None:
+    """Minimum-cost feasible route, O(N M k) with k the mandrel band.
+
+    Args:
+        sol: Closed-form solutions on the (N, M) grid with one psi grid.
+        node: Node penalties ``(N_SLOTS, N, M)``, inf where infeasible.
+        dt: Time between consecutive poses at lay-up speed [s], ``(N - 1,)``.
+        v_max: Joint velocity limits ``(7,)``.
+        weights: Joint-motion weights ``(7,)``.
+        continuous: Mandrel without limits: psi wraps round.
+
+    Returns:
+        The optimal :class:`Route`, or ``None`` when no feasible route exists.
+    """
+    inst = _instance(sol, node, dt, v_max, weights, continuous)
+    N, M = node.shape[1], node.shape[2]
+    deltas = _deltas(inst, dt, float(v_max[0]))
+    cost = node[:, 0].reshape(-1).copy()
+    back = np.zeros((N, N_SLOTS * M), dtype=np.int32)
+    for c0, c1, (edge_cost, source) in _edge_chunks(inst, deltas):
+        for i in range(c0, c1):
+            ec = edge_cost[i - c0].reshape(N_SLOTS, len(deltas), M)
+            src = source[i - c0].reshape(N_SLOTS, len(deltas), M)
+            cand = cost[src] + ec
+            pick = np.argmin(cand, axis=1)  # (S, M)
+            best = np.take_along_axis(cand, pick[:, None, :], axis=1)[:, 0, :].reshape(-1)
+            back[i + 1] = np.take_along_axis(src, pick[:, None, :], axis=1)[:, 0, :].reshape(-1)
+            cost = best + node[:, i + 1].reshape(-1)
+        if not np.isfinite(cost).any():
+            return None
+    end = int(np.argmin(cost))
+    total = float(cost[end])
+    if not math.isfinite(total):
+        return None
+    nodes = np.empty(N, dtype=np.int64)
+    nodes[-1] = end
+    for i in range(N - 1, 0, -1):
+        nodes[i - 1] = back[i, nodes[i]]
+    slots, js_out = np.divmod(nodes, M)
+    return Route(js_out, slots, _turns(inst.psi, js_out, continuous), total)
+
+
+def _turns(psi: FloatArray, j: IntArray, continuous: bool) -> IntArray:
+    """Whole mandrel turns that keep psi continuous along a route."""
+    if not continuous:
+        return np.zeros(len(j), dtype=np.int64)
+    raw = psi[j]
+    jumps = np.diff(raw)
+    wraps = np.concatenate([[0], np.cumsum(-np.rint(jumps / TWO_PI))]).astype(np.int64)
+    return wraps
+
+
+def route_cost(sol: IKSolutions, node: FloatArray, route: Route, weights: FloatArray) -> float:
+    """Cost of a given route by direct evaluation (scalar reference)."""
+    q = route_joints(sol, route)
+    total = float(sum(node[s, i, j] for i, (s, j) in enumerate(zip(route.slot, route.j, strict=True))))
+    return total + float(np.sum(np.abs(np.diff(q, axis=0)) * weights))
+
+
+def route_joints(sol: IKSolutions, route: Route) -> FloatArray:
+    """Joint vectors of the route's nodes, wrist3 unwrapped along the route, ``(N, 7)``."""
+    N = len(route.j)
+    idx = np.arange(N)
+    bw = sol.branch_wrist()
+    q = np.empty((N, 7))
+    q[:, 0] = route.psi(np.asarray(sol.psi, dtype=float))
+    q[:, 1:4] = sol.gantry[:, idx, route.j].T
+    bi = route.branch
+    q[:, 4] = bw[bi, 0, idx, route.j]
+    q[:, 5] = bw[bi, 1, idx, route.j]
+    k = route.slot % _NW
+    q[:, 6] = bw[bi, 2, idx, route.j] + TWO_PI * (np.asarray(WRAPS)[k])
+    return q
+
+
+def dense_ladder_dp(
+    sol: IKSolutions,
+    node: FloatArray,
+    dt: FloatArray,
+    v_max: FloatArray,
+    weights: FloatArray,
+    *,
+    continuous: bool = False,
+) -> Route | None:
+    """Reference: the dense ladder graph, every (j, s) to every (j', s'), O(N M^2 S^2).
+
+    The edge test is the plain one: every joint's change, with the slot's
+    explicit wrist3 value, within ``v_max * dt``; no band, no slot pruning.
+    """
+    inst = _instance(sol, node, dt, v_max, weights, continuous)
+    N, M = node.shape[1], node.shape[2]
+    psi = inst.psi
+    q = np.empty((N, N_SLOTS, M, 7))
+    for bi in range(2):
+        for ki, kk in enumerate(WRAPS):
+            s = bi * _NW + ki
+            q[:, s, :, 0] = psi
+            q[:, s, :, 1:4] = np.moveaxis(inst.gantry, 0, -1)
+            q[:, s, :, 4:7] = np.moveaxis(inst.bw[bi], 0, -1)
+            q[:, s, :, 6] += TWO_PI * kk
+    cost = node[:, 0].reshape(-1)  # (S*M,)
+    back = np.zeros((N, N_SLOTS * M), dtype=np.int64)
+    for i in range(N - 1):
+        a = q[i].reshape(-1, 7)
+        b = q[i + 1].reshape(-1, 7)
+        d = b[None, :, :] - a[:, None, :]  # (src, dst, 7)
+        if continuous:
+            d[..., 0] = (d[..., 0] + math.pi) % TWO_PI - math.pi
+        ad = np.abs(d)
+        ok = np.all(ad <= inst.dq_max[i], axis=-1)
+        edge = np.where(ok, ad @ inst.weights, np.inf)
+        total = cost[:, None] + edge
+        back[i + 1] = np.argmin(total, axis=0)
+        cost = total[back[i + 1], np.arange(total.shape[1])] + node[:, i + 1].reshape(-1)
+        if not np.isfinite(cost).any():
+            return None
+    end = int(np.argmin(cost))
+    if not math.isfinite(cost[end]):
+        return None
+    nodes = np.empty(N, dtype=np.int64)
+    nodes[-1] = end
+    for i in range(N - 1, 0, -1):
+        nodes[i - 1] = back[i, nodes[i]]
+    slots, js = np.divmod(nodes, M)
+    return Route(js, slots, _turns(psi, js, continuous), float(cost[end]))
+
+
+def exhaustive_search(
+    sol: IKSolutions,
+    node: FloatArray,
+    dt: FloatArray,
+    v_max: FloatArray,
+    weights: FloatArray,
+) -> float:
+    """Brute force over every node sequence (tiny instances only); the optimal cost or inf."""
+    inst = _instance(sol, node, dt, v_max, weights, False)
+    N, M = node.shape[1], node.shape[2]
+    q = np.empty((N, N_SLOTS, M, 7))
+    for bi in range(2):
+        for ki, kk in enumerate(WRAPS):
+            s = bi * _NW + ki
+            q[:, s, :, 0] = inst.psi
+            q[:, s, :, 1:4] = np.moveaxis(inst.gantry, 0, -1)
+            q[:, s, :, 4:7] = np.moveaxis(inst.bw[bi], 0, -1)
+            q[:, s, :, 6] += TWO_PI * kk
+    best = math.inf
+
+    def walk(i: int, s: int, j: int, acc: float) -> None:
+        nonlocal best
+        if acc >= best:
+            return
+        if i == N - 1:
+            best = acc
+            return
+        for s2 in range(N_SLOTS):
+            for j2 in range(M):
+                c = node[s2, i + 1, j2]
+                if not math.isfinite(c):
+                    continue
+                d = np.abs(q[i + 1, s2, j2] - q[i, s, j])
+                if np.all(d <= inst.dq_max[i]):
+                    walk(i + 1, s2, j2, acc + float(d @ inst.weights) + c)
+
+    for s0 in range(N_SLOTS):
+        for j0 in range(M):
+            if math.isfinite(node[s0, 0, j0]):
+                walk(0, s0, j0, float(node[s0, 0, j0]))
+    return best
+
+
+def reachable_until(sol: IKSolutions, node: FloatArray, dt: FloatArray, v_max: FloatArray, continuous: bool) -> int:
+    """Index of the first pose no feasible route reaches (N if the course is routable).
+
+    Forward propagation of the reachable node set along the banded edges.
+    """
+    inst = _instance(sol, node, dt, v_max, np.zeros(7), continuous)
+    N = node.shape[1]
+    deltas = _deltas(inst, dt, float(v_max[0]))
+    reach = np.isfinite(node[:, 0]).reshape(-1)
+    if not reach.any():
+        return 0
+    for c0, c1, (edge_cost, source) in _edge_chunks(inst, deltas):
+        for i in range(c0, c1):
+            ok = np.isfinite(edge_cost[i - c0]) & reach[source[i - c0]]
+            reach = ok.any(axis=1).reshape(-1) & np.isfinite(node[:, i + 1]).reshape(-1)
+            if not reach.any():
+                return i + 1
+    return N
