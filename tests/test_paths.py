@@ -307,7 +307,7 @@ def test_hoop_winds_its_turns_on_one_section(alpha_deg: float) -> None:
     assert np.all(c.s == 0.7)
     assert c.length_m == pytest.approx(2.0 * math.pi * r, rel=1e-10)
     assert c.n_samples == math.floor(2.0 * math.pi * r / c.spacing_m) + 1
-    np.testing.assert_allclose(c.phi, math.copysign(1.0, alpha_deg) * c.arc_length / r, atol=1e-10)
+    np.testing.assert_allclose(c.phi - c.phi[0], math.copysign(1.0, alpha_deg) * c.arc_length / r, atol=1e-10)
 
 
 def test_turns_stop_a_steep_helix() -> None:
