@@ -116,7 +116,9 @@ class PlanConfig:
     ``margin_weight * (1 - margin/margin_threshold)^2`` per joint near a limit
     (margin as a fraction of the range) and
     ``singularity_weight * (1 - |sin theta6|/singularity_threshold)^2``; nodes
-    with ``|sin theta6| < min_sin_theta6`` are excluded. ``smoothing_m`` is the
+    with ``|sin theta6| < min_sin_theta6`` are excluded. The DP stages are
+    spaced so the mandrel's band spans at least ``min_band`` samples (see
+    plan.dp_stages). ``smoothing_m`` is the
     Gaussian width, in arc length, that turns the grid route into a smooth
     psi(s); ``limit_fraction`` the share of the velocity and acceleration
     limits the time parameterization may use.
@@ -129,6 +131,7 @@ class PlanConfig:
     singularity_threshold: float = field(default=0.5, metadata=_bounds(0.0, 1.0, lo_open=True))
     min_sin_theta6: float = field(default=0.05, metadata=_bounds(0.0, 1.0, hi_open=True))
     smoothing_m: float = field(default=0.02, metadata=_bounds(0.0, None))
+    min_band: int = field(default=4, metadata=_bounds(1, 1000))
     limit_fraction: float = field(default=0.95, metadata=_bounds(0.0, 1.0, lo_open=True))
     control_rate_hz: float = field(default=1000.0, metadata=_bounds(1.0, 100_000.0))
 

@@ -243,18 +243,21 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     ax.set_facecolor("0.82")
     im = ax.pcolormesh(s, deg, shown, shading="auto", cmap="viridis", vmin=0.0, vmax=max(float(np.nanmax(shown)), 1e-9))
     fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
+    stages = plan.route_index if plan.route_index is not None else np.arange(len(s))
     route_psi = np.degrees(_wrap_pi(route.psi(grid)))
     smooth_psi = np.degrees(_wrap_pi(plan.q[:, 0]))
-    for y, style, label in ((route_psi, "w.", "DP route (grid)"), (smooth_psi, "r-", "refined psi(s)")):
+    for x, y, style, label in (
+        (s[stages], route_psi, "w.", "DP route (grid, stages)"),
+        (s, smooth_psi, "r-", "refined psi(s)"),
+    ):
         y = y.copy()
         y[1:][np.abs(np.diff(y)) > 180] = np.nan
-        ax.plot(s, y, style, ms=1.5, lw=1.4, label=label)
+        ax.plot(x, y, style, ms=1.5, lw=1.4, label=label)
     ax.set_xlabel("course arc length s [m]")
     ax.set_ylabel("mandrel angle psi [deg]")
     ax.set_ylim(-180, 180)
     ax.set_title(
-        f"manifold map: {plan.course.n_samples} poses x {grid.size} angles x 6 slots; "
-        "grey = no feasible joint solution"
+        f"manifold map: {plan.course.n_samples} poses x {grid.size} angles x 6 slots; grey = no feasible joint solution"
     )
     ax.legend(loc="upper left", fontsize=8)
     tight = int(plan.report["tightest_pose"]["index"])
@@ -263,6 +266,9 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     one_f = feasible_nodes(one, one.feasible(), cfg.plan.min_sin_theta6)
     axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
     _pose_panels(axes, grid, one, one_f, machine, plan.q[tight])
-    fig.suptitle(f"tightest pose: sample {tight} at s = {s[tight]:.3f} m (Fig. 4 analogue, star = plan)", y=0.995)
+    axes[1].set_title(
+        f"tightest pose: sample {tight}, s = {s[tight]:.3f} m (Fig. 4 analogue, star = plan)\n{axes[1].get_title()}",
+        fontsize=9,
+    )
     fig.tight_layout()
     _save(fig, path)

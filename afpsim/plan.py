@@ -53,6 +53,7 @@ class Plan:
         q: Joint vector at every course sample (exact closed form), ``(N, 7)``.
         sin_theta6: Distance to the wrist singularity at every sample, ``(N,)``.
         route: The DP route on the (pose x psi) grid (None for a numerical plan).
+        route_index: The course samples the DP stages sit on, ``(n_stages,)``.
         psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
         trajectory: The time parameterization.
         report: Metrics and timings (JSON-serialisable).
@@ -62,6 +63,7 @@ class Plan:
     q: FloatArray
     sin_theta6: FloatArray
     route: Route | None
+    route_index: NDArray[np.int64] | None
     psi_grid: FloatArray | None
     trajectory: Trajectory
     report: dict[str, Any]
@@ -139,15 +141,31 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["manifold_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    route = banded_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights, continuous=continuous)
-    timings["dp_s"] = time.perf_counter() - t0
-    if route is None:
+    stages = dp_stages(course, grid, machine.velocity_limits[0], cfg.process.layup_speed_m_s, cfg.plan.min_band)
+    q = None
+    for attempt in (stages, np.arange(course.n_samples)):
+        route = banded_dp(
+            take_poses(sol, attempt),
+            node[:, attempt],
+            np.diff(course.arc_length[attempt]) / cfg.process.layup_speed_m_s,
+            machine.velocity_limits,
+            machine.cost_weights,
+            continuous=continuous,
+        )
+        timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
+        if route is None:
+            break
+        t0 = time.perf_counter()
+        q_route = route_joints(take_poses(sol, attempt), route)
+        refined = refine(ik, T, course, attempt, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6)
+        timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t0
+        if refined is not None:
+            q, sin6 = refined
+            stages = attempt
+            break
+        t0 = time.perf_counter()
+    if route is None or q is None:
         raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, continuous))
-
-    t0 = time.perf_counter()
-    q_route = route_joints(sol, route)
-    q, sin6 = refine(ik, T, course, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6)
-    timings["refine_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     traj = time_parameterize(
@@ -161,51 +179,90 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
-    report = plan_report(cfg, machine, course, sol, feasible, route, grid, q, sin6, traj, weights, timings)
-    return Plan(course, q, sin6, route, grid, traj, report)
+    report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
+    return Plan(course, q, sin6, route, stages, grid, traj, report)
+
+
+def dp_stages(
+    course: Course, grid: FloatArray, v_mandrel: float, layup_speed: float, min_band: int
+) -> NDArray[np.int64]:
+    """Course samples the DP stages sit on: every m-th sample, and the last.
+
+    On a grid of step dpsi the mandrel can only move whole samples per stage,
+    so a one-sample band would quantise its speed to dpsi/dt or zero (a hoop
+    at 0.5 m/s needs 2.4 rad/s; one 0.5 deg sample per 4 ms step allows 2.2).
+    Stages m samples apart give a band of at least ``min_band`` samples, so
+    the speed quantum is at most 1/min_band of the limit; the refinement puts
+    the joints of the samples in between on the same closed form.
+    """
+    n = course.n_samples
+    if n < 3:
+        return np.arange(n)
+    dt = float(np.mean(np.diff(course.arc_length))) / layup_speed
+    dpsi = float(grid[1] - grid[0])
+    m = max(1, math.ceil(min_band * dpsi / (v_mandrel * dt) - 1e-9))
+    idx = np.arange(0, n, m)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return idx
+
+
+def take_poses(sol: IKSolutions, idx: NDArray[np.int64]) -> IKSolutions:
+    """The solutions of a subset of poses."""
+    psi = sol.psi if np.ndim(sol.psi) == 1 else sol.psi[idx]
+    return IKSolutions(psi, sol.gantry[:, idx], sol.wrist[:, idx], sol.sin_theta6[idx], sol.lower, sol.upper)
 
 
 def refine(
     ik: ClosedFormIK,
     T: FloatArray,
     course: Course,
+    stages: NDArray[np.int64],
     route: Route,
     q_route: FloatArray,
     smoothing_m: float,
     machine: Machine,
     min_sin_theta6: float,
-) -> tuple[FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray] | None:
     """Smooth psi(s) inside the route's corridor; joints from the closed form.
 
-    The route's psi is a staircase on the grid. A Gaussian of width
-    ``smoothing_m`` (arc length) smooths it; wherever the smoothed value would
-    leave the joint limits or come closer to the singularity than allowed,
-    the smoothing is pulled back towards the route (which is feasible by
-    construction) until every sample is inside.
+    The route's psi is a staircase on the grid at the DP stages. It is
+    interpolated to every course sample and smoothed by a Gaussian of width
+    ``smoothing_m`` (arc length); wherever the smoothed value would leave the
+    joint limits or come closer to the singularity than allowed, the
+    smoothing is pulled back towards the interpolated route until every
+    sample is inside. Every joint comes from the closed form at the final
+    psi(s), so the tool pose is exact whatever psi(s) is.
 
     Returns:
-        ``(q (N, 7), |sin theta6| (N,))``.
+        ``(q (N, 7), |sin theta6| (N,))``, or None when even the unsmoothed
+        route leaves the limits between its stages.
     """
-    psi_route = q_route[:, 0]
-    spacing = float(np.mean(np.diff(course.arc_length))) if course.n_samples > 1 else 1.0
+    s = course.arc_length
+    psi_route = np.interp(s, s[stages], q_route[:, 0])
+    q7_near = np.interp(s, s[stages], q_route[:, 6])
+    branch = route.branch[np.clip(np.searchsorted(stages, np.arange(course.n_samples), side="right") - 1, 0, None)]
+    spacing = float(np.mean(np.diff(s))) if course.n_samples > 1 else 1.0
     sigma = smoothing_m / spacing
     psi_smooth = gaussian_filter1d(psi_route, sigma, mode="nearest") if sigma > 0 else psi_route
     lam = np.ones_like(psi_route)
     lo, hi = machine.lower, machine.upper
-    for _ in range(30):
-        psi = psi_route + lam * (psi_smooth - psi_route)
-        q = ik.solve_slot(T, psi, route.branch, q_route[:, 6])
+
+    def solve(psi: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        q = ik.solve_slot(T, psi, branch, q7_near)
         sin6 = np.abs(np.sin(q[:, 5]))
-        bad = np.any((q < lo) | (q > hi), axis=1) | (sin6 < min_sin_theta6)
+        return q, sin6, np.any((q < lo) | (q > hi), axis=1) | (sin6 < min_sin_theta6)
+
+    for _ in range(30):
+        q, sin6, bad = solve(psi_route + lam * (psi_smooth - psi_route))
         if not bad.any():
             return q, sin6
         grow = np.convolve(bad.astype(float), np.ones(2 * max(int(sigma), 1) + 1), mode="same") > 0
         lam = np.where(grow, 0.5 * lam, lam)
         lam[bad & (lam < 1e-3)] = 0.0
         lam = np.minimum(lam, gaussian_filter1d(lam, max(sigma, 1.0) / 2, mode="nearest"))
-    lam[:] = 0.0
-    q = ik.solve_slot(T, psi_route, route.branch, q_route[:, 6])
-    return q, np.abs(np.sin(q[:, 5]))
+    q, sin6, bad = solve(psi_route)
+    return None if bad.any() else (q, sin6)
 
 
 def _interval(course: Course, i0: int, i1: int) -> str:
@@ -248,23 +305,30 @@ def diagnose(
         return f"no joint solution at any mandrel angle for {_interval(course, i0, i1)}: {what}"
     dead = reachable_until(sol, node, dt, machine.velocity_limits, continuous)
     last = max(dead - 1, 0)
-    blockers = []
+    reach: dict[str, int] = {}
     for j in range(7):
         lo, hi = sol.lower.copy(), sol.upper.copy()
         lo[j], hi[j] = -math.inf, math.inf
         relaxed_sol = dataclasses.replace(sol, lower=lo, upper=hi)
         relaxed = feasible_nodes(relaxed_sol, relaxed_sol.feasible(), cfg.plan.min_sin_theta6)
         relaxed_node = np.where(relaxed, 0.0, np.inf)
-        if reachable_until(relaxed_sol, relaxed_node, dt, machine.velocity_limits, continuous) == n_poses:
-            blockers.append(f"the range of joint {names[j]!r}")
+        reach[f"the range of joint {names[j]!r}"] = reachable_until(
+            relaxed_sol, relaxed_node, dt, machine.velocity_limits, continuous
+        )
     for j in range(7):
         v = machine.velocity_limits.copy()
         v[j] *= 10.0
         if band_width(float(sol.psi[1] - sol.psi[0]), dt, v[0]) < sol.psi.size // 2:
-            if reachable_until(sol, node, dt, v, continuous) == n_poses:
-                blockers.append(f"the velocity limit of joint {names[j]!r} at {cfg.process.layup_speed_m_s:g} m/s")
-    hint = " (set machine.continuous_mandrel = true)" if "the range of joint 'mandrel'" in blockers else ""
+            reach[f"the velocity limit of joint {names[j]!r}"] = reachable_until(sol, node, dt, v, continuous)
+    furthest = max(reach.values())
+    blockers = [k for k, v in reach.items() if v == furthest and v > dead]
+    hints = []
+    if any("range of joint 'mandrel'" in b for b in blockers):
+        hints.append("set machine.continuous_mandrel = true")
+    if any("velocity limit" in b for b in blockers):
+        hints.append(f"lower process.layup_speed_m_s = {cfg.process.layup_speed_m_s:g}")
     what = " or ".join(blockers) if blockers else "the joint ranges and velocity limits together"
+    hint = f" ({'; '.join(hints)})" if hints else ""
     return f"no feasible route beyond {_interval(course, last, dead)}: {what} blocks it{hint}"
 
 
@@ -275,6 +339,7 @@ def plan_report(
     sol: IKSolutions,
     feasible: NDArray[np.bool_],
     route: Route,
+    stages: NDArray[np.int64],
     grid: FloatArray,
     q: FloatArray,
     sin6: FloatArray,
@@ -301,8 +366,12 @@ def plan_report(
         "method": "manifold",
         "n_poses": int(course.n_samples),
         "psi_samples": int(grid.size),
+        "dp_stages": int(len(stages)),
+        "dp_stride": int(stages[1] - stages[0]) if len(stages) > 1 else 1,
         "band": band_width(
-            float(grid[1] - grid[0]), step_times(course, cfg.process.layup_speed_m_s), machine.velocity_limits[0]
+            float(grid[1] - grid[0]),
+            np.diff(course.arc_length[stages]) / cfg.process.layup_speed_m_s,
+            float(machine.velocity_limits[0]),
         ),
         "slots": int(N_SLOTS),
         "feasible_share_per_slot": [float(v) for v in slot_share],

@@ -1,0 +1,113 @@
+"""Speed of the manifold planner (issue 4's targets), measured in one run.
+
+    python benchmarks/bench_plan.py [--repeat 7]
+
+1. The whole-course manifold (default course, M = 720, all six slots) against
+   the time numpy takes to write an array of the same size (fresh allocation
+   and fill, as the manifold's own outputs are); target: within 3x.
+2. The banded DP against the dense ladder-graph DP (every sample to every
+   sample, every slot to every slot) on the same instance; target: >= 20x
+   faster with the same optimum.
+3. The whole plan (course + manifold + DP + refinement + time
+   parameterization) of the default course; target: under 1 s on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from afpsim.config import Config
+from afpsim.mandrel import SDuct
+from afpsim.manifold import ClosedFormIK
+from afpsim.paths import generate_course
+from afpsim.plan import (
+    cost_weights,
+    course_poses,
+    dp_stages,
+    feasible_nodes,
+    machine_for,
+    plan_course,
+    psi_grid,
+)
+from afpsim.selection import banded_dp, dense_ladder_dp, node_costs
+
+
+def best_of(fn: Callable[[], Any], repeat: int) -> tuple[float, float, Any]:
+    """(best, median) wall time [s] of ``repeat`` calls after one warm-up, and the last result."""
+    result = fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), statistics.median(times), result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7)
+    args = parser.parse_args()
+    cfg = Config()
+    machine = machine_for(cfg)
+    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    T = course_poses(course)
+    grid = psi_grid(cfg.plan.psi_samples)
+    ik = ClosedFormIK(machine)
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"python {platform.python_version()}, numpy {np.__version__}"
+    )
+
+    # 1. manifold vs writing an array of the same size
+    t_man, t_man_med, (sol, feasible) = best_of(lambda: ik.manifold(T, grid), args.repeat)
+    nbytes = sol.gantry.nbytes + sol.wrist.nbytes + sol.sin_theta6.nbytes + feasible.nbytes
+    t_write, t_write_med, _ = best_of(lambda: np.full(nbytes // 8, 1.0), args.repeat)
+    print(
+        f"\n1. whole-course manifold: {course.n_samples} poses x {grid.size} angles x 6 slots "
+        f"({nbytes / 1e6:.1f} MB out)"
+    )
+    print(f"   manifold      best {t_man * 1e3:7.1f} ms   median {t_man_med * 1e3:7.1f} ms")
+    print(f"   numpy write   best {t_write * 1e3:7.1f} ms   median {t_write_med * 1e3:7.1f} ms")
+    print(f"   ratio (best)  {t_man / t_write:.2f}x   (median {t_man_med / t_write_med:.2f}x)   target <= 3x")
+
+    # 2. banded vs dense DP on one instance
+    small_grid = psi_grid(180)
+    stages = dp_stages(course, small_grid, machine.velocity_limits[0], cfg.process.layup_speed_m_s, 1)[:100]
+    s_sol, s_feas = ik.manifold(T[stages], small_grid)
+    s_feas = feasible_nodes(s_sol, s_feas, cfg.plan.min_sin_theta6)
+    s_node = node_costs(s_sol, s_feas, cost_weights(cfg, machine))
+    dt = np.diff(course.arc_length[stages]) / cfg.process.layup_speed_m_s
+    v, w = machine.velocity_limits, machine.cost_weights
+    t_band, _, banded = best_of(lambda: banded_dp(s_sol, s_node, dt, v, w), args.repeat)
+    t_dense, _, dense = best_of(lambda: dense_ladder_dp(s_sol, s_node, dt, v, w), 1)
+    print(
+        f"\n2. DP on {len(stages)} stages x {small_grid.size} angles x 6 slots (default course, every "
+        f"{int(stages[1] - stages[0])}th sample)"
+    )
+    print(f"   banded DP     {t_band * 1e3:9.1f} ms   cost {banded.cost:.12g}")
+    print(f"   dense ladder  {t_dense * 1e3:9.1f} ms   cost {dense.cost:.12g}")
+    same = abs(banded.cost - dense.cost) <= 1e-9 * abs(dense.cost)
+    print(f"   speed-up {t_dense / t_band:.0f}x   same optimum: {same}   target >= 20x")
+
+    # 3. whole plan
+    t0 = time.perf_counter()
+    first = plan_course(cfg, machine)
+    t_first = time.perf_counter() - t0
+    t_plan, t_plan_med, plan = best_of(lambda: plan_course(cfg, machine), args.repeat)
+    print(f"\n3. whole plan of the default course ({course.n_samples} samples, M = {grid.size})")
+    print(f"   first call {t_first:.3f} s, then best {t_plan:.3f} s, median {t_plan_med:.3f} s   target < 1 s")
+    stages_t = {k: round(v * 1e3, 1) for k, v in plan.report["timings"].items()}
+    print(f"   stages [ms]: {stages_t}")
+    del first
+
+
+if __name__ == "__main__":
+    main()
