@@ -341,6 +341,20 @@ def route_joints(sol: IKSolutions, route: Route) -> FloatArray:
     return q
 
 
+def _slot_joints(inst: _Instance) -> FloatArray:
+    """Explicit joint vector of every node, ``(N, N_SLOTS, M, 7)`` (small instances)."""
+    N, M = inst.node.shape[1], inst.node.shape[2]
+    q = np.empty((N, N_SLOTS, M, 7))
+    for bi in range(2):
+        for ki, kk in enumerate(WRAPS):
+            s = bi * _NW + ki
+            q[:, s, :, 0] = inst.psi
+            q[:, s, :, 1:4] = np.moveaxis(inst.gantry, 0, -1)
+            q[:, s, :, 4:7] = np.moveaxis(inst.bw[bi], 0, -1)
+            q[:, s, :, 6] += TWO_PI * kk
+    return q
+
+
 def dense_ladder_dp(
     sol: IKSolutions,
     node: FloatArray,
@@ -358,14 +372,7 @@ def dense_ladder_dp(
     inst = _instance(sol, node, dt, v_max, weights, continuous)
     N, M = node.shape[1], node.shape[2]
     psi = inst.psi
-    q = np.empty((N, N_SLOTS, M, 7))
-    for bi in range(2):
-        for ki, kk in enumerate(WRAPS):
-            s = bi * _NW + ki
-            q[:, s, :, 0] = psi
-            q[:, s, :, 1:4] = np.moveaxis(inst.gantry, 0, -1)
-            q[:, s, :, 4:7] = np.moveaxis(inst.bw[bi], 0, -1)
-            q[:, s, :, 6] += TWO_PI * kk
+    q = _slot_joints(inst)
     cost = node[:, 0].reshape(-1)  # (S*M,)
     back = np.zeros((N, N_SLOTS * M), dtype=np.int64)
     for i in range(N - 1):
@@ -403,14 +410,7 @@ def exhaustive_search(
     """Brute force over every node sequence (tiny instances only); the optimal cost or inf."""
     inst = _instance(sol, node, dt, v_max, weights, False)
     N, M = node.shape[1], node.shape[2]
-    q = np.empty((N, N_SLOTS, M, 7))
-    for bi in range(2):
-        for ki, kk in enumerate(WRAPS):
-            s = bi * _NW + ki
-            q[:, s, :, 0] = inst.psi
-            q[:, s, :, 1:4] = np.moveaxis(inst.gantry, 0, -1)
-            q[:, s, :, 4:7] = np.moveaxis(inst.bw[bi], 0, -1)
-            q[:, s, :, 6] += TWO_PI * kk
+    q = _slot_joints(inst)
     best = math.inf
 
     def walk(i: int, s: int, j: int, acc: float) -> None:
