@@ -26,7 +26,7 @@ import numpy as np
 
 from afpsim.config import Config
 from afpsim.mandrel import SDuct
-from afpsim.manifold import ClosedFormIK
+from afpsim.manifold import N_SLOTS, ClosedFormIK
 from afpsim.paths import generate_course
 from afpsim.plan import (
     cost_weights,
@@ -77,6 +77,13 @@ def main() -> None:
     print(f"   manifold      best {t_man * 1e3:7.1f} ms   median {t_man_med * 1e3:7.1f} ms")
     print(f"   numpy write   best {t_write * 1e3:7.1f} ms   median {t_write_med * 1e3:7.1f} ms")
     print(f"   ratio (best)  {t_man / t_write:.2f}x   (median {t_man_med / t_write_med:.2f}x)   target <= 3x")
+    # the manifold it encodes: every joint of every slot at every (pose, psi), as a plain float64 array
+    full = course.n_samples * grid.size * N_SLOTS * 7
+    t_full, t_full_med, _ = best_of(lambda: np.full(full, 1.0), args.repeat)
+    print(
+        f"   numpy write of the expanded manifold (N x M x 6 slots x 7 joints, {full * 8 / 1e6:.0f} MB): "
+        f"best {t_full * 1e3:.1f} ms, median {t_full_med * 1e3:.1f} ms -> ratio {t_man / t_full:.2f}x"
+    )
 
     # 2. banded vs dense DP on one instance
     small_grid = psi_grid(180)
