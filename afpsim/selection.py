@@ -180,20 +180,29 @@ def _instance(
 _CHUNK_STEPS = 64
 
 
-def _edges(inst: _Instance, i0: int, i1: int, deltas: IntArray) -> tuple[FloatArray, NDArray[np.int32]]:
+def _edges(
+    inst: _Instance,
+    i0: int,
+    i1: int,
+    deltas: IntArray,
+    branches: tuple[int, ...] = (0, 1),
+    cols: IntArray | None = None,
+) -> tuple[FloatArray, NDArray[np.int32]]:
     """Banded edges of steps i0..i1-1 (pose i to i+1), all at once.
 
-    For every target node (slot s_t, sample j_t) and band offset d (source
-    sample j_t - d), returns the edge cost (inf where any joint would exceed
-    its velocity limit, where the source wrap does not exist or the source
-    sample is off the grid) and the flat source node index ``s_s * M + j_s``.
+    For every target node (slot of ``branches``, sample in ``cols``) and band
+    offset d (source sample j_t - d), returns the edge cost (inf where any
+    joint would exceed its velocity limit, where the source wrap does not
+    exist or the source sample is off the grid) and the flat source node
+    index ``s_s * M + j_s``. Targets are the slots of ``branches`` in order
+    (3 per branch) and the samples ``cols`` (default: all).
 
     Returns:
-        ``edge_cost (n, N_SLOTS, D, M)`` and ``source (n, N_SLOTS, D, M)``.
+        ``edge_cost (n, S, D, C)`` and ``source (n, S, D, C)``.
     """
     M = inst.psi.size
-    jt = np.arange(M)
-    js = jt[None, :] - deltas[:, None]  # (D, M)
+    jt = np.arange(M) if cols is None else cols
+    js = jt[None, :] - deltas[:, None]  # (D, C)
     valid = inst.continuous | ((js >= 0) & (js < M))
     js = js % M
     steps = np.arange(i0, i1)
@@ -202,18 +211,18 @@ def _edges(inst: _Instance, i0: int, i1: int, deltas: IntArray) -> tuple[FloatAr
     dpsi = inst.psi[jt][None, :] - inst.psi[js]
     if inst.continuous:
         dpsi -= TWO_PI * np.rint(dpsi / TWO_PI)
-    adpsi = np.abs(dpsi)[None]  # (1, D, M)
-    ok = valid[None] & (adpsi <= lim[:, 0, None, None])  # (n, D, M)
+    adpsi = np.abs(dpsi)[None]  # (1, D, C)
+    ok = valid[None] & (adpsi <= lim[:, 0, None, None])  # (n, D, C)
     cost = np.broadcast_to(w[0] * adpsi, ok.shape).copy()
     for k in range(3):
         g = inst.gantry[k]
-        d = np.abs(g[steps + 1][:, None, :] - g[steps][:, js])  # (n, D, M)
+        d = np.abs(g[steps + 1][:, jt][:, None, :] - g[steps][:, js])  # (n, D, C)
         ok &= d <= lim[:, 1 + k, None, None]
         cost += w[1 + k] * d
-    bw = inst.bw
-    now = bw[:, :, steps + 1][:, :, :, None, :]  # (2, 3, n, 1, M)
-    prev = bw[:, :, steps][:, :, :, js]  # (2, 3, n, D, M)
-    d1 = np.abs(now[:, 0] - prev[:, 0])  # (2, n, D, M)
+    bw = inst.bw[list(branches)]  # (B, 3, N, M)
+    now = bw[:, :, steps + 1][:, :, :, jt][:, :, :, None, :]  # (B, 3, n, 1, C)
+    prev = bw[:, :, steps][:, :, :, js]  # (B, 3, n, D, C)
+    d1 = np.abs(now[:, 0] - prev[:, 0])  # (B, n, D, C)
     d2 = np.abs(now[:, 1] - prev[:, 1])
     raw3 = now[:, 2] - prev[:, 2]
     # continuity: v_t - v_s = raw3 - 2 pi n (|.| <= pi) with v = base + 2 pi k gives k_source = k_target + n
@@ -222,33 +231,57 @@ def _edges(inst: _Instance, i0: int, i1: int, deltas: IntArray) -> tuple[FloatAr
     shift = n_wrap.astype(np.int64)
     edge_ok = ok[None] & (d1 <= lim[None, :, 4, None, None]) & (d2 <= lim[None, :, 5, None, None])
     edge_ok &= d3 <= lim[None, :, 6, None, None]
-    edge_cost = cost[None] + w[4] * d1 + w[5] * d2 + w[6] * d3  # (2, n, D, M)
+    edge_cost = cost[None] + w[4] * d1 + w[5] * d2 + w[6] * d3  # (B, n, D, C)
     n, D = i1 - i0, len(deltas)
-    out_cost = np.empty((n, N_SLOTS, D, M))
-    out_src = np.empty((n, N_SLOTS, D, M), dtype=np.int32)
-    for bi in range(2):
+    out_cost = np.empty((n, len(branches) * _NW, D, len(jt)))
+    out_src = np.empty((n, len(branches) * _NW, D, len(jt)), dtype=np.int32)
+    for b, bi in enumerate(branches):
         for kt in range(_NW):
-            ks = kt + shift[bi]
-            good = edge_ok[bi] & (ks >= 0) & (ks < _NW)
-            s_t = bi * _NW + kt
-            out_cost[:, s_t] = np.where(good, edge_cost[bi], np.inf)
-            out_src[:, s_t] = (bi * _NW + np.clip(ks, 0, _NW - 1)) * M + js[None]
+            ks = kt + shift[b]
+            good = edge_ok[b] & (ks >= 0) & (ks < _NW)
+            out_cost[:, b * _NW + kt] = np.where(good, edge_cost[b], np.inf)
+            out_src[:, b * _NW + kt] = (bi * _NW + np.clip(ks, 0, _NW - 1)) * M + js[None]
     return out_cost, out_src
 
 
-def _edge_chunks(inst: _Instance, deltas: IntArray) -> Iterator[tuple[int, int, tuple[FloatArray, NDArray[np.int32]]]]:
-    """Edges chunk by chunk, the next chunks computed on other cores meanwhile."""
-    N = inst.node.shape[1]
+def _active(node: FloatArray) -> tuple[tuple[int, ...], NDArray[np.bool_]]:
+    """Branches with any feasible node, and the feasible samples per pose ``(N, M)`` of those branches.
+
+    Edges into infeasible nodes can never be on a route, so the DP skips them.
+    """
+    finite = np.isfinite(node)  # (S, N, M)
+    branches = tuple(bi for bi in range(2) if finite[bi * _NW : (bi + 1) * _NW].any())
+    rows = [s for bi in branches for s in range(bi * _NW, (bi + 1) * _NW)]
+    return branches, finite[rows].any(axis=0) if rows else np.zeros(node.shape[1:], dtype=bool)
+
+
+def _edge_chunks(
+    inst: _Instance, deltas: IntArray
+) -> Iterator[tuple[int, int, NDArray[np.int64], tuple[FloatArray, NDArray[np.int32]]]]:
+    """Edges chunk by chunk, restricted to feasible targets; later chunks computed meanwhile.
+
+    Yields ``(i0, i1, targets, (edge_cost, source))`` with ``targets`` the flat
+    indices ``slot * M + j`` of the target nodes, in the order of the edge arrays.
+    """
+    N, M = inst.node.shape[1], inst.node.shape[2]
+    branches, feasible = _active(inst.node)
     bounds = [(c0, min(c0 + _CHUNK_STEPS, N - 1)) for c0 in range(0, N - 1, _CHUNK_STEPS)]
+    slots = np.array([bi * _NW + k for bi in branches for k in range(_NW)], dtype=np.int64)
+
+    def job(a: int, b: int) -> tuple[NDArray[np.int64], tuple[FloatArray, NDArray[np.int32]]]:
+        cols = np.flatnonzero(feasible[a + 1 : b + 1].any(axis=0))
+        targets = (slots[:, None] * M + cols[None, :]).reshape(-1)
+        return targets, _edges(inst, a, b, deltas, branches, cols)
+
     workers = max(1, min(os.cpu_count() or 1, 4))
     with ThreadPoolExecutor(workers) as pool:
-        pending = [pool.submit(_edges, inst, a, b, deltas) for a, b in bounds[:workers]]
+        pending = [pool.submit(job, a, b) for a, b in bounds[:workers]]
         for n, (a, b) in enumerate(bounds):
-            result = pending[n].result()
+            targets, result = pending[n].result()
             pending[n] = None  # type: ignore[call-overload]
             if n + workers < len(bounds):
-                pending.append(pool.submit(_edges, inst, *bounds[n + workers], deltas))
-            yield a, b, result
+                pending.append(pool.submit(job, *bounds[n + workers]))
+            yield a, b, targets, result
 
 
 def _deltas(inst: _Instance, dt: FloatArray, v_mandrel: float) -> IntArray:
@@ -284,16 +317,15 @@ def banded_dp(
     N, M = node.shape[1], node.shape[2]
     deltas = _deltas(inst, dt, float(v_max[0]))
     cost = node[:, 0].reshape(-1).copy()
+    node_flat = node.transpose(1, 0, 2).reshape(N, -1)  # (N, S * M)
     back = np.zeros((N, N_SLOTS * M), dtype=np.int32)
-    for c0, c1, (edge_cost, source) in _edge_chunks(inst, deltas):
+    for c0, c1, targets, (edge_cost, source) in _edge_chunks(inst, deltas):
         for i in range(c0, c1):
-            ec = edge_cost[i - c0].reshape(N_SLOTS, len(deltas), M)
-            src = source[i - c0].reshape(N_SLOTS, len(deltas), M)
-            cand = cost[src] + ec
-            pick = np.argmin(cand, axis=1)  # (S, M)
-            best = np.take_along_axis(cand, pick[:, None, :], axis=1)[:, 0, :].reshape(-1)
-            back[i + 1] = np.take_along_axis(src, pick[:, None, :], axis=1)[:, 0, :].reshape(-1)
-            cost = best + node[:, i + 1].reshape(-1)
+            cand = cost[source[i - c0]] + edge_cost[i - c0]  # (S', D, C)
+            pick = np.argmin(cand, axis=1)[:, None, :]
+            cost = np.full(N_SLOTS * M, np.inf)
+            cost[targets] = np.take_along_axis(cand, pick, axis=1).reshape(-1) + node_flat[i + 1, targets]
+            back[i + 1, targets] = np.take_along_axis(source[i - c0], pick, axis=1).reshape(-1)
         if not np.isfinite(cost).any():
             return None
     end = int(np.argmin(cost))
@@ -442,15 +474,17 @@ def reachable_until(sol: IKSolutions, node: FloatArray, dt: FloatArray, v_max: F
     Forward propagation of the reachable node set along the banded edges.
     """
     inst = _instance(sol, node, dt, v_max, np.zeros(7), continuous)
-    N = node.shape[1]
+    N, M = node.shape[1], node.shape[2]
     deltas = _deltas(inst, dt, float(v_max[0]))
     reach = np.isfinite(node[:, 0]).reshape(-1)
     if not reach.any():
         return 0
-    for c0, c1, (edge_cost, source) in _edge_chunks(inst, deltas):
+    for c0, c1, targets, (edge_cost, source) in _edge_chunks(inst, deltas):
         for i in range(c0, c1):
             ok = np.isfinite(edge_cost[i - c0]) & reach[source[i - c0]]
-            reach = ok.any(axis=1).reshape(-1) & np.isfinite(node[:, i + 1]).reshape(-1)
+            reach = np.zeros(N_SLOTS * M, dtype=bool)
+            reach[targets] = ok.any(axis=1).reshape(-1)
+            reach &= np.isfinite(node[:, i + 1]).reshape(-1)
             if not reach.any():
                 return i + 1
     return N
