@@ -140,6 +140,9 @@ def _node_costs_into(sol: IKSolutions, feasible: BoolArray, weights: CostWeights
     )
     bw = sol.branch_wrist()
     for bi in range(2):
+        if not feasible[bi * _NW : (bi + 1) * _NW].any():
+            out[bi * _NW : (bi + 1) * _NW] = np.inf
+            continue
         branch = shared + weights.margin * (pen(bw[bi, 0], 4) + pen(bw[bi, 1], 5))
         for ki, k in enumerate(WRAPS):
             s = bi * _NW + ki
