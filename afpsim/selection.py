@@ -255,7 +255,8 @@ def _active(node: FloatArray) -> tuple[tuple[int, ...], NDArray[np.bool_]]:
     finite = np.isfinite(node)  # (S, N, M)
     branches = tuple(bi for bi in range(2) if finite[bi * _NW : (bi + 1) * _NW].any())
     rows = [s for bi in branches for s in range(bi * _NW, (bi + 1) * _NW)]
-    return branches, finite[rows].any(axis=0) if rows else np.zeros(node.shape[1:], dtype=bool)
+    mask = np.asarray(finite[rows].any(axis=0), dtype=bool) if rows else np.zeros(node.shape[1:], dtype=bool)
+    return branches, mask
 
 
 def _edge_chunks(

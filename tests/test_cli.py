@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from afpsim.config import Config, config_to_toml, load_config
-from afpsim.machine import default_machine_path
+from afpsim.machine import JOINT_NAMES, default_machine_path
 
 
 def afpsim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
@@ -30,7 +30,8 @@ def test_scene_writes_a_standalone_scene(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     assert res.stdout == ""
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["mandrel.stl", "scene.xml"]
-    assert mujoco.MjModel.from_xml_path(str(tmp_path / "o" / "scene.xml")).njnt == 7
+    model = mujoco.MjModel.from_xml_path(str(tmp_path / "o" / "scene.xml"))
+    assert tuple(model.joint(i).name for i in range(7)) == JOINT_NAMES
 
 
 def _reversed_range_machine(tmp_path: Path) -> Path:
