@@ -143,7 +143,11 @@ class BaselineConfig:
     Each pose is iterated to ``position_tolerance_m`` / ``orientation_tolerance_rad``
     or ``max_iterations``, seeded from the previous pose; the first pose starts
     from ``home`` (joint order mandrel, x, y, z, wrist1, wrist2, wrist3; rad / m),
-    which is also the posture task's target.
+    which is also the posture task's target. A pose whose error has not
+    fallen by 1 % in ``stall_iterations`` iterations has stalled.
+    ``free_mandrel`` leaves the mandrel out of the posture task, so it turns
+    wherever the arm stays nearest home. ``limit_margin`` [rad or m] keeps the
+    IK that far inside every joint range (mink's ``min_distance_from_limits``).
     """
 
     position_tolerance_m: float = field(default=1.0e-7, metadata=_bounds(0.0, 0.01, lo_open=True))
@@ -152,16 +156,43 @@ class BaselineConfig:
     posture_cost: float = field(default=1.0e-3, metadata=_bounds(0.0, None))
     damping: float = field(default=1.0e-9, metadata=_bounds(0.0, None))
     home: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, -1.0471975511965976, 0.0)
+    stall_iterations: int = field(default=10, metadata=_bounds(1, 100_000))
+    free_mandrel: bool = True
+    limit_margin: float = field(default=0.01, metadata=_bounds(0.0, 0.1))
 
 
 @dataclass(frozen=True)
 class SimConfig:
-    """The MuJoCo placement simulation (compaction unit, contact, servos, moves)."""
+    """The MuJoCo placement simulation (compaction unit, contact, servos, moves).
+
+    The compaction unit is a passive slide along the tool axis with
+    ``compaction_stroke_m`` of travel, the nip on the surface at mid-stroke; a
+    pneumatic cylinder pushes its ``compaction_mass_kg`` (roller and carrier)
+    towards the part with ``process.compaction_force_n``. The mandrel collides
+    as convex slabs whose surface stays within ``collision_tolerance_m`` of the
+    analytic one; ``contact_timeconst_s`` / ``contact_dmax`` are MuJoCo's
+    solref / solimp of the roller contact, which MuJoCo tracks from
+    ``contact_margin_m`` away (the slabs are shrunk by it, so the contact
+    still holds at the surface). ``approach_m`` is the stand-off
+    along -z_T before the course and after it, crossed in
+    ``approach_time_s``; ``settle_time_s`` holds at the first pose in contact.
+    ``record_rate_hz`` is the rate of the body poses and paths in the rerun
+    recording. ``plan_file``: a joint_trajectory.csv to simulate instead of
+    planning the course (empty: plan it).
+    """
 
     compaction_stroke_m: float = field(default=0.02, metadata=_bounds(0.0, 0.2, lo_open=True))
     approach_m: float = field(default=0.03, metadata=_bounds(0.0, 0.5))
     approach_time_s: float = field(default=0.5, metadata=_bounds(0.0, 60.0))
     settle_time_s: float = field(default=0.3, metadata=_bounds(0.0, 60.0))
+    compaction_mass_kg: float = field(default=0.5, metadata=_bounds(0.0, 20.0, lo_open=True))
+    compaction_damping_n_s_m: float = field(default=200.0, metadata=_bounds(0.0, 1.0e5))
+    collision_tolerance_m: float = field(default=2.0e-5, metadata=_bounds(1.0e-6, 1.0e-3))
+    contact_timeconst_s: float = field(default=0.002, metadata=_bounds(0.0, 0.1, lo_open=True))
+    contact_dmax: float = field(default=0.95, metadata=_bounds(0.5, 1.0, hi_open=True))
+    contact_margin_m: float = field(default=5.0e-4, metadata=_bounds(0.0, 0.01))
+    record_rate_hz: float = field(default=50.0, metadata=_bounds(1.0, 1000.0))
+    plan_file: str = ""
 
 
 @dataclass(frozen=True)

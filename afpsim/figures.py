@@ -272,3 +272,105 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     )
     fig.tight_layout()
     _save(fig, path)
+
+
+if TYPE_CHECKING:
+    from afpsim.simulate import SimResult
+
+
+def _mandrel_wireframe(ax: Any, duct: SDuct) -> None:
+    s_grid = np.linspace(0.0, duct.length_m, 41)
+    phi_grid = np.linspace(-np.pi, np.pi, 73)
+    surface = duct.point(s_grid[:, None], phi_grid[None, :])
+    ax.plot_surface(*(surface[..., i] for i in range(3)), color="0.78", alpha=0.2, linewidth=0.0, shade=True)
+    ax.set_box_aspect(tuple(np.ptp(surface.reshape(-1, 3), axis=0).tolist()))
+    ax.view_init(elev=24.0, azim=-62.0)
+    ax.set_xlabel("x_M [m]", fontsize=8)
+    ax.set_ylabel("y_M [m]", fontsize=8)
+    ax.set_zlabel("z_M [m]", fontsize=8)
+    ax.tick_params(labelsize=6)
+
+
+def plot_paths(duct: SDuct, result: SimResult, path: str | Path) -> None:
+    """``paths.png``: the desired and the simulated tool path on the mandrel (the paper's Fig. 5 / 6).
+
+    Top, on the mandrel in frame M: the desired path; the simulated path
+    coloured by its in-plane error; both overlaid with the simulated path's
+    deviation from the desired one magnified so it can be seen at the part's
+    scale. Bottom, against the course's arc length: in-plane error, normal
+    offset and tool-axis error, and the compaction force with its +-10 %
+    band. Only the course phase is drawn.
+    """
+    from matplotlib import colors
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    c = result.course
+    p_des, p_sim = result.p_desired[c], result.p_mandrel_tcp[c]
+    err = result.in_plane_error[c] * 1e3
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_des, axis=0), axis=1))])
+    worst = float(err.max())
+    magnify = 10.0 ** np.floor(np.log10(0.02 / max(worst * 1e-3, 1e-9)))
+    norm = colors.Normalize(vmin=0.0, vmax=max(worst, 1e-6))
+
+    fig = Figure(figsize=(16.0, 10.0), layout="constrained")
+    grid = fig.add_gridspec(2, 3, height_ratios=(1.35, 1.0))
+    fig.suptitle(
+        f"desired vs simulated tool path: max in-plane error {worst:.4f} mm, "
+        f"RMS {float(np.sqrt(np.mean(err**2))):.4f} mm, max |normal offset| "
+        f"{float(np.abs(result.normal_offset[c]).max() * 1e3):.4f} mm, max tool-axis error "
+        f"{float(np.degrees(result.tool_axis_error[c].max())):.4f} deg"
+    )
+
+    ax = fig.add_subplot(grid[0, 0], projection="3d")
+    _mandrel_wireframe(ax, duct)
+    ax.plot(*p_des.T, color="tab:blue", linewidth=1.6)
+    ax.scatter(*p_des[0], color="tab:green", s=20)
+    ax.set_title("desired (planned course)")
+
+    ax = fig.add_subplot(grid[0, 1], projection="3d")
+    _mandrel_wireframe(ax, duct)
+    segments = np.stack([p_sim[:-1], p_sim[1:]], axis=1)
+    lines = Line3DCollection(segments, cmap="viridis", norm=norm, linewidth=2.2)
+    lines.set_array(0.5 * (err[:-1] + err[1:]))
+    ax.add_collection3d(lines)
+    fig.colorbar(lines, ax=ax, shrink=0.6, pad=0.08, label="in-plane error [mm]")
+    ax.set_title("simulated (MuJoCo), coloured by in-plane error")
+
+    ax = fig.add_subplot(grid[0, 2], projection="3d")
+    _mandrel_wireframe(ax, duct)
+    shown = p_des + magnify * (p_sim - p_des)
+    ax.plot(*p_des.T, color="tab:blue", linewidth=1.4, label="desired")
+    ax.plot(*shown.T, color="tab:red", linewidth=1.0, label=f"simulated, deviation (in-plane and normal) x{magnify:g}")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("overlaid")
+
+    ax = fig.add_subplot(grid[1, 0:2])
+    ax.plot(arc, err, color="tab:red", linewidth=1.0, label="in-plane error [mm]")
+    ax.plot(arc, result.normal_offset[c] * 1e3, color="tab:purple", linewidth=1.0, label="normal offset [mm] (+ gap)")
+    ax.axhline(0.0, color="0.5", linewidth=0.6)
+    ax.set_xlabel("arc length along the course [m]")
+    ax.set_ylabel("[mm]")
+    ax.set_xlim(0.0, float(arc[-1]))
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(
+        arc, np.degrees(result.tool_axis_error[c]), color="tab:green", linewidth=0.8, label="tool-axis error [deg]"
+    )
+    ax2.set_ylabel("tool-axis error [deg]")
+    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    ax.set_title("errors against the desired pose at the same instant")
+
+    ax = fig.add_subplot(grid[1, 2])
+    f_set = result.force_set_n
+    ax.axhspan(0.9 * f_set, 1.1 * f_set, color="tab:green", alpha=0.15, label="set point +-10 %")
+    ax.axhline(f_set, color="tab:green", linewidth=0.8)
+    ax.plot(arc, result.force[c], color="k", linewidth=0.8, label="contact force")
+    ax.set_ylim(0.0, 1.5 * f_set)
+    ax.set_xlim(0.0, float(arc[-1]))
+    ax.set_xlabel("arc length along the course [m]")
+    ax.set_ylabel("roller-mandrel force [N]")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title("compaction force")
+    _save(fig, path)

@@ -1,29 +1,54 @@
 """``afpsim run``: the whole pipeline on one configuration.
 
-Stages so far: scene -> desired course. Each stage writes into one staged
-output folder, published only when every stage succeeded, and ``report.json``
-records the configuration, versions and the time of every stage.
+Stages: scene (MJCF, mandrel mesh, collision slabs and their measured
+deviation) -> desired course -> plan (manifold planner, mink baseline, or a
+``joint_trajectory.csv`` named by ``sim.plan_file``) -> MuJoCo simulation ->
+rerun recording -> figures -> ``report.json``. Every file of DESIGN.md
+section 5 is staged in one output folder and published only when every stage
+succeeded, so a failure or Ctrl-C adds nothing to the folder. A plan file is
+read and checked before anything is written.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import platform
+import sys
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import mujoco
 import numpy as np
 
 from afpsim import __version__
 from afpsim.config import Config
-from afpsim.io import OutputDir, write_json
-from afpsim.machine import load_machine
+from afpsim.errors import ConfigError
+from afpsim.io import OutputDir, write_csv, write_json
+from afpsim.machine import Machine
+from afpsim.paths import Course
+from afpsim.plan import TRAJECTORY_HEADER, Plan
+
+IK_METHODS = ("manifold", "mink")
+OUTPUT_FILES = (
+    "scene.xml",
+    "mandrel.stl",
+    "desired_path.csv",
+    "joint_trajectory.csv",
+    "simulated_path.csv",
+    "report.json",
+    "recording.rrd",
+    "paths.png",
+    "manifold.png",
+)
+"""What ``afpsim run`` writes (DESIGN.md section 5)."""
 
 
 def versions() -> dict[str, str]:
     """Versions of afpsim and the packages that decide its numbers."""
+    import rerun
     import trimesh
 
     return {
@@ -32,60 +57,268 @@ def versions() -> dict[str, str]:
         "numpy": np.__version__,
         "mujoco": mujoco.__version__,
         "trimesh": trimesh.__version__,
+        "rerun-sdk": rerun.__version__,
+    }
+
+
+class Progress:
+    """A one-line progress bar per stage on a terminal; silent otherwise."""
+
+    def __init__(self, enabled: bool, stream: TextIO | None = None, width: int = 30) -> None:
+        self.stream = stream or sys.stderr
+        self.enabled = enabled and self.stream.isatty()
+        self.width = width
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[Callable[[float], None]]:
+        """Context for one stage; yields ``update(share)`` with share in 0..1."""
+
+        def update(share: float) -> None:
+            if self.enabled:
+                done = round(self.width * min(max(share, 0.0), 1.0))
+                bar = "#" * done + "." * (self.width - done)
+                self.stream.write(f"\r{name:<10} [{bar}] {100.0 * share:5.1f} %")
+                self.stream.flush()
+
+        update(0.0)
+        yield update
+        update(1.0)
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _mink_plan(cfg: Config, machine: Machine, course: Course) -> Plan:
+    try:
+        from afpsim.baseline import plan_course_mink
+    except ImportError as exc:
+        raise ConfigError(f"--ik mink is not available: {exc}") from None
+    return plan_course_mink(cfg, machine, course)
+
+
+def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan | None, q_file: Any, path: Path) -> str:
+    """``manifold.png``: the manifold map of a manifold plan, else the Fig. 4 curves of the tightest pose.
+
+    A mink plan or a plan file has no route on the manifold grid, so the
+    figure shows the self-motion manifold of the course sample with the
+    narrowest feasible share of mandrel angles, with the plan's joints there.
+    """
+    from afpsim.figures import plot_manifold_map, plot_pose_manifold
+    from afpsim.kinematics import T_mandrel_tcp
+    from afpsim.manifold import ClosedFormIK
+    from afpsim.plan import course_poses, feasible_nodes, psi_grid
+
+    if plan is not None and plan.route is not None:
+        plot_manifold_map(cfg, machine, plan, path)
+        return "manifold map of the course with the DP route (Fig. 4 of the tightest pose below)"
+    grid = psi_grid(cfg.plan.psi_samples)
+    T = course_poses(course)
+    sol, feasible = ClosedFormIK(machine).manifold(T, grid)
+    feasible = feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
+    tight = int(np.argmin(feasible.any(axis=0).mean(axis=1)))
+    if plan is not None:
+        mark = plan.q[tight]
+    else:
+        p_plan = T_mandrel_tcp(machine, q_file)[:, :3, 3]
+        mark = q_file[int(np.argmin(np.linalg.norm(p_plan - T[tight, :3, 3], axis=1)))]
+    one = ClosedFormIK(machine).solve(T[tight : tight + 1], grid)
+    plot_pose_manifold(
+        grid,
+        one,
+        feasible_nodes(one, one.feasible(), cfg.plan.min_sin_theta6),
+        machine,
+        path,
+        title=f"self-motion manifold of the tightest pose, sample {tight} (s = {course.arc_length[tight]:.3f} m); "
+        "star: the plan",
+        mark=mark,
+    )
+    return f"self-motion manifold of the tightest pose (sample {tight}) with the plan's joints (no manifold route)"
+
+
+def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, Any]]:
+    """The issue's targets on the default course, each with its value and whether it is met."""
+    rows = {
+        "max_in_plane_err_mm": (sim["max_in_plane_err_mm"], "<=", 0.1),
+        "max_tool_axis_err_deg": (sim["max_tool_axis_err_deg"], "<=", 0.05),
+        "max_normal_offset_mm": (sim["max_normal_offset_mm"], "<=", 0.5),
+        "force_within_band_share": (sim["force_within_band_share"], ">=", 0.95),
+        "liftoff_intervals": (len(sim["liftoff_intervals_s"]), "<=", 0),
+        "mujoco_warnings": (sum(sim["mujoco_warnings"].values()), "<=", 0),
+        "collision_deviation_mm": (collision_mm, "<=", 0.02),
+        "real_time_factor": (sim["real_time_factor"], ">=", 20.0),
+    }
+    return {
+        key: {"value": value, "limit": f"{op} {limit:g}", "met": bool(value <= limit if op == "<=" else value >= limit)}
+        for key, (value, op, limit) in rows.items()
     }
 
 
 def run_pipeline(
     cfg: Config, out_dir: str | Path, *, ik: str = "manifold", quiet: bool = True, spawn: bool = False
 ) -> dict[str, Any]:
-    """Run every stage that exists and write its outputs and ``report.json``.
+    """Plan, simulate and record one course; write every output file and ``report.json``.
 
     Args:
-        cfg: The validated configuration.
+        cfg: The validated configuration; ``sim.plan_file`` set simulates that
+            ``joint_trajectory.csv`` instead of planning.
         out_dir: Output folder; created if missing.
-        quiet: No progress output.
+        ik: Planner, ``'manifold'`` or ``'mink'`` (ignored with a plan file).
+        quiet: No progress bars (they show only on a terminal anyway).
+        spawn: Open the rerun viewer on the recording afterwards, when one can be shown.
 
     Returns:
         The report written to ``report.json``.
-    """
-    from afpsim.paths import course_summary, generate_course, write_desired_path_csv
-    from afpsim.scene import MESH_FILE, SCENE_FILE, build_spec, compile_spec, make_assets, scene_xml
 
+    Raises:
+        ConfigError: a bad option or plan file (nothing is written).
+        InfeasiblePathError: no plan meets the limits (nothing is written).
+    """
+    from afpsim.figures import plot_paths
+    from afpsim.paths import course_summary, generate_course, write_desired_path_csv
+    from afpsim.plan import machine_for, plan_course, write_trajectory_csv
+    from afpsim.record import open_viewer, write_recording
+    from afpsim.scene import MESH_FILE, SCENE_FILE, build_spec, compile_spec, make_assets, scene_xml, slab_deviation
+    from afpsim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
+
+    if ik not in IK_METHODS:
+        raise ConfigError(f"--ik {ik!r} is not allowed; allowed: {', '.join(map(repr, IK_METHODS))}")
+    start = time.perf_counter()
     timings: dict[str, float] = {}
+    progress = Progress(not quiet)
+    machine = machine_for(cfg)
+    plan_file = read_plan_file(cfg.sim.plan_file, machine) if cfg.sim.plan_file else None
     report: dict[str, Any] = {"config": dataclasses.asdict(cfg), "versions": versions()}
-    machine = load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
     with OutputDir(out_dir) as out:
         t0 = time.perf_counter()
-        assets = make_assets(cfg)
-        spec = build_spec(cfg, machine, assets)
-        compile_spec(spec)
-        out.path(MESH_FILE).write_bytes(assets.mesh_stl)
-        out.path(SCENE_FILE).write_text(scene_xml(spec), encoding="utf-8")
-        timings["scene_s"] = time.perf_counter() - t0
+        with progress.stage("scene") as update:
+            assets = make_assets(cfg)
+            spec = build_spec(cfg, machine, assets)
+            model = compile_spec(spec)
+            out.path(MESH_FILE).write_bytes(assets.mesh_stl)
+            out.path(SCENE_FILE).write_text(scene_xml(spec), encoding="utf-8")
+            update(0.3)
+            deviation = slab_deviation(assets.duct, assets.slabs)
+        slabs = assets.slabs
         report["scene"] = {
             "mesh_faces": assets.n_faces,
             "mesh_bytes": len(assets.mesh_stl),
             "chordal_error_m": assets.chordal_error_m,
+            "scene_xml_bytes": out.path(SCENE_FILE).stat().st_size,
+            "collision": {
+                "kind": "convex slabs (hull of two neighbouring sections each)",
+                "slabs": slabs.n_slabs,
+                "vertices_per_section": slabs.n_around,
+                "vertices": int(slabs.vertices.shape[0] * slabs.vertices.shape[1]),
+                "tolerance_mm": slabs.tolerance_m * 1e3,
+                "contact_margin_mm": slabs.margin_m * 1e3,
+                "max_deviation_mm": deviation["max_abs_m"] * 1e3,
+                "max_outside_mm": deviation["max_outside_m"] * 1e3,
+                "max_inside_mm": deviation["max_inside_m"] * 1e3,
+                "faces_measured": deviation["faces"],
+            },
         }
+        timings["scene_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         course = generate_course(assets.duct, cfg.course, cfg.process)
         write_desired_path_csv(out.path("desired_path.csv"), course)
-        timings["path_s"] = time.perf_counter() - t0
         report["course"] = course_summary(course)
+        timings["path_s"] = time.perf_counter() - t0
 
+        t0 = time.perf_counter()
+        plan: Plan | None = None
+        if plan_file is not None:
+            trajectory: Any = plan_file
+            write_csv(out.path("joint_trajectory.csv"), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
+            report["plan"] = {"method": "plan file", "source": plan_file.source, "layup_time_s": plan_file.duration}
+        else:
+            plan = plan_course(cfg, machine, course) if ik == "manifold" else _mink_plan(cfg, machine, course)
+            trajectory = plan.trajectory
+            write_trajectory_csv(out.path("joint_trajectory.csv"), trajectory, cfg.plan.control_rate_hz)
+            report["plan"] = plan.report
+        timings["plan_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        with progress.stage("simulate") as update:
+            result = simulate(model, machine, trajectory, cfg, duct=assets.duct, progress=update)
+        write_simulated_path_csv(out.path("simulated_path.csv"), result)
+        metrics = sim_metrics(result)
+        metrics["timestep_s"] = float(model.opt.timestep)
+        metrics["control_rate_hz"] = 1.0 / float(model.opt.timestep)
+        report["simulation"] = metrics
+        report["targets"] = _targets(metrics, report["scene"]["collision"]["max_deviation_mm"])
+        timings["simulate_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        with progress.stage("record") as update:
+            report["recording"] = write_recording(
+                out.path("recording.rrd"),
+                model,
+                assets.mesh_stl,
+                course,
+                result,
+                trajectory.t_waypoints,
+                record_rate_hz=cfg.sim.record_rate_hz,
+                progress=update,
+            )
+        timings["record_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        with progress.stage("figures") as update:
+            plot_paths(assets.duct, result, out.path("paths.png"))
+            update(0.5)
+            q_file = plan_file.q if plan_file is not None else None
+            manifold_note = _manifold_figure(cfg, machine, course, plan, q_file, out.path("manifold.png"))
+        report["figures"] = {
+            "paths.png": "desired and simulated path on the mandrel, side by side and overlaid, error coloured; "
+            "errors and force against arc length",
+            "manifold.png": manifold_note,
+        }
+        timings["figures_s"] = time.perf_counter() - t0
+        timings["total_s"] = time.perf_counter() - start
         report["timings"] = timings
         write_json(out.path("report.json"), report)
+    if spawn:
+        note = open_viewer(Path(out_dir) / "recording.rrd")
+        if not quiet:
+            print(f"afpsim: {note}", file=sys.stderr)
     return report
 
 
 def summary_table(report: dict[str, Any]) -> str:
     """A short plain-text table of the headline figures of a report."""
+    sim = report["simulation"]
+    col = report["scene"]["collision"]
+    force = sim["force_n"]
+    off = sim["normal_offset_mm"]
+
+    def ok(key: str) -> str:
+        return "" if report["targets"][key]["met"] else "  (target " + report["targets"][key]["limit"] + " missed)"
+
     rows = [
-        ("course length", f"{report['course']['length_m']:.3f} m"),
-        ("samples", str(report["course"]["n_samples"])),
-        ("mesh faces", str(report["scene"]["mesh_faces"])),
+        ("course", f"{report['course']['length_m']:.3f} m, {report['course']['n_samples']} samples"),
+        ("plan", f"{report['plan'].get('method', '?')}, lay-up {report['plan']['layup_time_s']:.2f} s"),
+        (
+            "in-plane error",
+            f"max {sim['max_in_plane_err_mm']:.4f} mm, RMS {sim['rms_in_plane_err_mm']:.4f} mm"
+            + ok("max_in_plane_err_mm"),
+        ),
+        ("normal offset", f"{off['min']:+.4f} .. {off['max']:+.4f} mm" + ok("max_normal_offset_mm")),
+        ("tool-axis error", f"max {sim['max_tool_axis_err_deg']:.4f} deg" + ok("max_tool_axis_err_deg")),
+        (
+            "compaction force",
+            f"mean {force['mean']:.1f} N, {force['min']:.1f} .. {force['max']:.1f} N, "
+            f"{100 * sim['force_within_band_share']:.1f} % within +-10 %" + ok("force_within_band_share"),
+        ),
+        ("lift-offs", str(len(sim["liftoff_intervals_s"])) + ok("liftoff_intervals")),
+        ("MuJoCo warnings", str(sum(sim["mujoco_warnings"].values()))),
+        ("real-time factor", f"{sim['real_time_factor']:.1f} x" + ok("real_time_factor")),
+        (
+            "collision slabs",
+            f"{col['slabs']} x {col['vertices_per_section']}, deviation {col['max_deviation_mm']:.4f} mm",
+        ),
+        ("recording.rrd", f"{report['recording']['bytes'] / 1e6:.2f} MB"),
     ]
-    rows += [(f"time {k[:-2]}", f"{v:.3f} s") for k, v in report["timings"].items()]
+    rows += [(f"time {k[:-2]}", f"{v:.2f} s") for k, v in report["timings"].items()]
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)

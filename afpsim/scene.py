@@ -8,8 +8,18 @@ is the mandrel frame M on a hinge about world x at the machine's axis height.
 Bodies: ``mandrel`` (hinge ``mandrel``) in the world; ``gantry_base`` (frame 1,
 fixed) > ``carriage`` (slide ``x``) > ``cross_slide`` (slide ``y``) > ``ram``
 (slide ``z``) > ``wrist1_link`` > ``wrist2_link`` > ``wrist3_link`` (hinges
-``wrist1..3``) > ``head`` (frame T at the nip, site ``tcp``, roller geom
-``roller``). Each joint has a position servo named after it.
+``wrist1..3``) > ``head`` (frame T at the nip with the compaction slide at
+mid-stroke) > ``roller_carrier`` (slide ``compaction`` along z_T, site ``tcp``
+at the nip, roller geom ``roller``). Each of the seven joints has a position
+servo named after it; the passive slide has a force actuator ``compaction``
+(the pneumatic cylinder). The seven named joints come first, so ``qpos[:7]``
+is the joint vector of :data:`afpsim.machine.JOINT_NAMES` and ``qpos[7]`` the
+slide, 0 at mid-stroke, positive towards the part.
+
+MuJoCo collides a mesh as its convex hull, and the S-duct is not convex: the
+mandrel collides as :func:`collision_slabs`, short convex slabs of the solid
+mandrel (each the hull of two neighbouring sections), while the visual mesh
+stays whole and collides with nothing.
 """
 
 from __future__ import annotations
@@ -24,10 +34,11 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.config import Config
+from afpsim.config import Config, SimConfig
+from afpsim.errors import ConfigError
 from afpsim.io import OutputDir
 from afpsim.kinematics import T_base_frames, T_world_base, link_transforms, matrix_to_quat_wxyz
-from afpsim.machine import JOINT_NAMES, Machine, load_machine
+from afpsim.machine import JOINT_NAMES, Machine, Tool, load_machine
 from afpsim.mandrel import SDuct, stl_bytes
 
 FloatArray = NDArray[np.float64]
@@ -36,6 +47,13 @@ MESH_FILE = "mandrel.stl"
 SCENE_FILE = "scene.xml"
 BODY_NAMES: tuple[str, ...] = ("carriage", "cross_slide", "ram", "wrist1_link", "wrist2_link", "wrist3_link")
 """Arm bodies moved by joints x, y, z, wrist1, wrist2, wrist3."""
+COMPACTION = "compaction"
+"""Name of the compaction slide joint and of its cylinder actuator."""
+SLAB_PREFIX = "mandrel_slab_"
+PHI_SHARE = 0.25
+"""Share of the collision tolerance given to the chords round a section (see :func:`collision_slabs`)."""
+_CONTACT_FOUND, _CONTACT_FORCE, _CONTACT_NETFORCE = 1, 2, 3
+"""Contact sensor: data bits 'found' and 'force', reduction 'netforce' (MJCF ``data``/``reduce``)."""
 
 _STEEL = (0.62, 0.64, 0.68, 1.0)
 _ORANGE = (0.95, 0.55, 0.10, 1.0)
@@ -44,27 +62,184 @@ _MANDREL = (0.55, 0.70, 0.85, 1.0)
 
 
 @dataclass(frozen=True)
+class CollisionSlabs:
+    """The mandrel's collision representation: convex slabs along its length.
+
+    Slab k is the convex hull of the sections at ``stations[k]`` and
+    ``stations[k + 1]``, each a regular polygon of ``n_around`` vertices. The
+    vertices lie on circles of radius ``R * 2 / (1 + cos(pi / n_around))``,
+    a little outside the section, so that the polygon's edges cross it and the
+    chord error round the section is split evenly inside and outside. Then
+    every vertex moves ``margin_m`` in along the surface normal: MuJoCo
+    holds a contact at the distance of the contact margin, so the surface
+    the roller rides on is the slab grown by the margin (which also rounds
+    the slab's convex edges a little).
+
+    Attributes:
+        stations: Section stations [m], ``(n_slabs + 1,)``.
+        n_around: Vertices per section.
+        centres: Origin of each slab's mesh in M [m], ``(n_slabs, 3)``.
+        vertices: Slab vertices relative to their centre, in M axes [m],
+            ``(n_slabs, 2 * n_around, 3)``: section k then section k + 1.
+        tolerance_m: The deviation bound the slabs were sized for [m].
+        margin_m: Contact margin the vertices were moved in by [m].
+    """
+
+    stations: FloatArray
+    n_around: int
+    centres: FloatArray
+    vertices: FloatArray
+    tolerance_m: float
+    margin_m: float
+
+    @property
+    def n_slabs(self) -> int:
+        return int(self.centres.shape[0])
+
+    def section_angles(self) -> FloatArray:
+        """Angles of the section vertices [rad], ``(n_around,)``."""
+        return np.linspace(-math.pi, math.pi, self.n_around, endpoint=False)
+
+
+def collision_slabs(duct: SDuct, tolerance_m: float, margin_m: float = 0.0) -> CollisionSlabs:
+    """Convex slabs whose hull surface stays within ``tolerance_m`` of the mandrel.
+
+    A flat face between sections ``ds`` apart and vertices ``dphi`` apart
+    leaves the surface by about ``|e| ds^2 / 8`` along the duct (e = X_ss . N,
+    which changes sign between the outside and the inside of the bend, where
+    the hull bridges the concave surface) and, with the inflated sections, by
+    ``R dphi^2 / 16`` either way round it; the two add up. Of 90 % of the
+    bound, :data:`PHI_SHARE` goes round the section and the rest along it,
+    where the stations are marched with the largest ``|e|`` over each step,
+    so the slabs are shorter where the duct bends most. The facets also tilt
+    the contact normal (by up to half a facet angle), which pushes the roller
+    sideways: the small share round the section keeps that tilt, the larger
+    of the two, near the one along the duct.
+
+    Args:
+        duct: The mandrel.
+        tolerance_m: Largest allowed distance of the slab surface from the
+            analytic surface [m].
+        margin_m: Contact margin the slabs are shrunk by [m].
+    """
+    if not (math.isfinite(tolerance_m) and tolerance_m > 0.0):
+        raise ConfigError(f"sim.collision_tolerance_m = {tolerance_m!r} must be > 0")
+    budget = 0.9 * tolerance_m
+    r_max = max(duct.throat_radius_m, duct.face_radius_m)
+    n_around = max(16, math.ceil(2.0 * math.pi / math.sqrt(16.0 * PHI_SHARE * budget / r_max)))
+    dphi = 2.0 * math.pi / n_around
+    s_budget = budget - r_max * (1.0 - math.cos(0.5 * dphi)) / (1.0 + math.cos(0.5 * dphi))
+
+    # |e| peaks on the outside or the inside of the bend (phi = 0, pi), both on the grid
+    s_fine = np.linspace(0.0, duct.length_m, 2001)
+    d = duct.derivatives(s_fine[:, None], np.linspace(-math.pi, math.pi, 73)[None, :])
+    normal = np.cross(d.X_s, d.X_phi)
+    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    e_max = np.max(np.abs(np.einsum("...i,...i", d.X_ss, normal)), axis=1)
+    stations = [0.0]
+    while stations[-1] < duct.length_m:
+        s0 = stations[-1]
+        i0 = int(np.searchsorted(s_fine, s0, side="right")) - 1
+        step = math.sqrt(8.0 * s_budget / max(float(e_max[i0]), 1e-9))
+        while True:
+            i1 = int(np.searchsorted(s_fine, s0 + step, side="right")) + 1
+            allowed = math.sqrt(8.0 * s_budget / max(float(e_max[i0:i1].max()), 1e-9))
+            if allowed >= step:
+                break
+            step = 0.98 * allowed
+        stations.append(min(s0 + step, duct.length_m))
+    s_sec = np.array(stations)
+    phi = np.linspace(-math.pi, math.pi, n_around, endpoint=False)
+    inflate = 2.0 / (1.0 + math.cos(0.5 * dphi))
+    centre_line = duct.centreline(s_sec)
+    rings = centre_line[:, None, :] + inflate * (duct.point(s_sec[:, None], phi[None, :]) - centre_line[:, None, :])
+    rings -= margin_m * duct.normal(s_sec[:, None], phi[None, :])
+    pairs = np.concatenate([rings[:-1], rings[1:]], axis=1)
+    # rounded centres and float32-exact offsets keep the written MJCF exact
+    centres = np.round(pairs.mean(axis=1), 4)
+    vertices = (pairs - centres[:, None, :]).astype(np.float32).astype(np.float64)
+    return CollisionSlabs(s_sec, n_around, centres, vertices, tolerance_m, margin_m)
+
+
+_FACE_SAMPLES = (
+    np.array(
+        [[6, 0, 0], [0, 6, 0], [0, 0, 6], [3, 3, 0], [0, 3, 3], [3, 0, 3], [2, 2, 2], [4, 1, 1], [1, 4, 1], [1, 1, 4]],
+        dtype=float,
+    )
+    / 6.0
+)
+"""Barycentric samples of a face: vertices, edge midpoints, centroid, and halfway to each vertex."""
+
+
+def slab_deviation(duct: SDuct, slabs: CollisionSlabs) -> dict[str, float]:
+    """Distance of the slab hulls' wall faces from the analytic surface, measured.
+
+    Every hull face (qhull, as MuJoCo builds it) that joins the two sections
+    of a slab is sampled at :data:`_FACE_SAMPLES` and each sample projected
+    onto the analytic surface (Newton from the interpolated section
+    coordinates, which are within microns of the foot point). The cap faces
+    lie inside the solid, between slabs, and are not part of the surface.
+    Distances are those of the contact surface, the faces moved out by the
+    contact margin.
+
+    Returns:
+        ``max_outside_m`` (largest distance outside the surface), ``max_inside_m``
+        (largest distance inside, >= 0), ``max_abs_m``, and ``faces``, the
+        number of wall faces measured.
+    """
+    from scipy.spatial import ConvexHull
+
+    n = slabs.n_around
+    phi = slabs.section_angles()
+    bary = _FACE_SAMPLES
+    pts_all, s_all, phi_all = [], [], []
+    for k in range(slabs.n_slabs):
+        hull = ConvexHull(slabs.vertices[k])
+        tri = hull.simplices
+        ring = tri // n
+        wall = ring.min(axis=1) != ring.max(axis=1)
+        tri = tri[wall]
+        s_v = slabs.stations[k + (tri // n)]
+        phi_v = np.unwrap(phi[tri % n], axis=1)
+        pts_all.append(np.einsum("bj,fjk->fbk", bary, slabs.vertices[k][tri] + slabs.centres[k]).reshape(-1, 3))
+        s_all.append((s_v @ bary.T).reshape(-1))
+        phi_all.append((phi_v @ bary.T).reshape(-1))
+    points = np.concatenate(pts_all)
+    _, _, dist = duct.project(points, np.concatenate(s_all), np.concatenate(phi_all), iterations=2)
+    dist += slabs.margin_m
+    return {
+        "max_outside_m": float(max(dist.max(), 0.0)),
+        "max_inside_m": float(max(-dist.min(), 0.0)),
+        "max_abs_m": float(np.abs(dist).max()),
+        "faces": int(sum(len(p) for p in pts_all) // len(bary)),
+    }
+
+
+@dataclass(frozen=True)
 class SceneAssets:
-    """What a scene needs besides the machine: the mandrel and its mesh file.
+    """What a scene needs besides the machine: the mandrel, its mesh file and collision slabs.
 
     Attributes:
         duct: The analytic mandrel.
         mesh_stl: Binary STL of the mandrel mesh in frame M.
         n_faces: Triangle count of the mesh.
         chordal_error_m: The bound the mesh was built for [m].
+        slabs: The mandrel's collision slabs.
     """
 
     duct: SDuct
     mesh_stl: bytes
     n_faces: int
     chordal_error_m: float
+    slabs: CollisionSlabs
 
 
 def make_assets(cfg: Config) -> SceneAssets:
-    """Build the mandrel and its watertight mesh from the configuration."""
+    """Build the mandrel, its watertight mesh and its collision slabs from the configuration."""
     duct = SDuct.from_config(cfg.mandrel)
     mesh = duct.mesh(cfg.mandrel.chordal_error_m, cfg.mandrel.n_sections, cfg.mandrel.n_around)
-    return SceneAssets(duct, stl_bytes(mesh), len(mesh.faces), cfg.mandrel.chordal_error_m)
+    slabs = collision_slabs(duct, cfg.sim.collision_tolerance_m, cfg.sim.contact_margin_m)
+    return SceneAssets(duct, stl_bytes(mesh), len(mesh.faces), cfg.mandrel.chordal_error_m, slabs)
 
 
 def _quat(R: FloatArray) -> list[float]:
@@ -116,7 +291,6 @@ def _geom(
     fromto: list[float] | None = None,
     mass: float = 0.0,
     name: str = "",
-    collide: bool = False,
 ) -> mujoco.MjsGeom:
     g = body.add_geom(name=name) if name else body.add_geom()
     g.type = kind
@@ -128,8 +302,8 @@ def _geom(
     if quat is not None:
         g.quat = quat
     g.rgba = list(rgba)
-    g.contype = 1 if collide else 0
-    g.conaffinity = 1 if collide else 0
+    g.contype = 0
+    g.conaffinity = 0
     _set_mass(g, mass)
     return g
 
@@ -147,6 +321,8 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
     spec.compiler.autolimits = True
     spec.option.timestep = cfg.scene.timestep_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # one contact per slab: several points on one flat facet only add facet-edge normals to the roller
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MULTICCD)
     spec.visual.global_.offwidth = 1280
     spec.visual.global_.offheight = 960
     spec.stat.center = [0.0, 0.0, h]
@@ -274,40 +450,8 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
         mass=machine.joints[6].link_mass,
     )
 
-    tool = machine.tool
-    head = w3.add_body(name="head")
-    _place(head, tool.T_flange_tool)
-    _geom(
-        head,
-        mujoco.mjtGeom.mjGEOM_CYLINDER,
-        [0.045],
-        _ORANGE,
-        fromto=[0.0, 0.0, -tool.length, 0.0, 0.0, -0.16],
-        mass=0.5 * tool.mass,
-    )
-    _geom(
-        head,
-        mujoco.mjtGeom.mjGEOM_BOX,
-        [0.07, 0.5 * tool.roller_width + 0.02, 0.05],
-        _DARK,
-        pos=[0.0, 0.0, -0.11],
-        mass=0.5 * tool.mass,
-    )
-    r = tool.roller_radius
-    _geom(
-        head,
-        mujoco.mjtGeom.mjGEOM_CYLINDER,
-        [r, 0.5 * tool.roller_width],
-        (0.15, 0.15, 0.15, 1.0),
-        pos=[0.0, 0.0, -r],
-        quat=[math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],
-        name="roller",
-        collide=True,
-    )
-    tcp = head.add_site(name="tcp")
-    tcp.pos = [0.0, 0.0, 0.0]
-    tcp.size = [0.01, 0.0, 0.0]
-    tcp.rgba = [1.0, 0.1, 0.1, 1.0]
+    _add_head(spec, w3, machine.tool, cfg.sim)
+    _add_collision_slabs(spec, mandrel, assets.slabs, cfg.sim)
 
     continuous = cfg.machine.continuous_mandrel
     for joint in machine.joints:
@@ -327,10 +471,117 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
         else:
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
 
+    # the pneumatic cylinder of the compaction unit; after the servos, so ctrl[:7] are the servo targets
+    cylinder = spec.add_actuator(name=COMPACTION, target=COMPACTION)
+    cylinder.trntype = mujoco.mjtTrn.mjTRN_JOINT
+    cylinder.set_to_motor()
+    cylinder.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    cylinder.ctrlrange = [0.0, 2.0 * cfg.process.compaction_force_n]
+
     key = spec.add_key(name="home")
-    key.qpos = [0.0] * len(JOINT_NAMES)
-    key.ctrl = [0.0] * len(JOINT_NAMES)
+    key.qpos = [0.0] * (len(JOINT_NAMES) + 1)
+    key.ctrl = [0.0] * (len(JOINT_NAMES) + 1)
     return spec
+
+
+def _contact_params(g: mujoco.MjsGeom, sim: SimConfig, margin: float) -> None:
+    """Frictionless, stiff contact of the roller and the mandrel slabs.
+
+    The roller turns freely on its axle, so the only force it takes from the
+    part is the normal one (condim 1). solref's time constant and solimp's
+    impedance set how far the roller sinks in at the set force. MuJoCo adds
+    the two geoms' margins; the slabs carry all of it.
+    """
+    g.condim = 1
+    g.solref = [sim.contact_timeconst_s, 1.0]
+    g.solimp = [sim.contact_dmax, sim.contact_dmax, 0.001, 0.5, 2.0]
+    g.margin = margin
+    g.gap = 0.0
+
+
+def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, sim: SimConfig) -> None:
+    """The AFP head on the flange and its compaction unit: roller on a passive slide along z_T."""
+    m_c = sim.compaction_mass_kg
+    if m_c >= tool.mass:
+        raise ConfigError(
+            f"sim.compaction_mass_kg = {m_c:g} is out of range; "
+            f"allowed: less than the head's mass (machine file tool.mass_kg = {tool.mass:g})"
+        )
+    head = flange.add_body(name="head")
+    _place(head, tool.T_flange_tool)
+    _geom(
+        head,
+        mujoco.mjtGeom.mjGEOM_CYLINDER,
+        [0.045],
+        _ORANGE,
+        fromto=[0.0, 0.0, -tool.length, 0.0, 0.0, -0.16],
+        mass=0.5 * (tool.mass - m_c),
+    )
+    _geom(
+        head,
+        mujoco.mjtGeom.mjGEOM_BOX,
+        [0.07, 0.5 * tool.roller_width + 0.02, 0.05],
+        _DARK,
+        pos=[0.0, 0.0, -0.11],
+        mass=0.5 * (tool.mass - m_c),
+    )
+    carrier = head.add_body(name="roller_carrier")
+    slide = carrier.add_joint(name=COMPACTION)
+    slide.type = mujoco.mjtJoint.mjJNT_SLIDE
+    slide.axis = [0.0, 0.0, 1.0]
+    slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+    slide.range = [-0.5 * sim.compaction_stroke_m, 0.5 * sim.compaction_stroke_m]
+    slide.damping = [sim.compaction_damping_n_s_m, 0.0, 0.0]
+    # the end stops are as stiff as the contact, so the extended slide holds the cylinder force
+    slide.solref_limit = [sim.contact_timeconst_s, 1.0]
+    slide.solimp_limit = [sim.contact_dmax, sim.contact_dmax, 0.001, 0.5, 2.0]
+    r = tool.roller_radius
+    roller = _geom(
+        carrier,
+        mujoco.mjtGeom.mjGEOM_CYLINDER,
+        [r, 0.5 * tool.roller_width],
+        (0.15, 0.15, 0.15, 1.0),
+        pos=[0.0, 0.0, -r],
+        quat=[math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],
+        name="roller",
+        mass=m_c,
+    )
+    # the roller collides with the slabs (contype 1 meets their conaffinity 1), the slabs not with each other
+    roller.contype = 1
+    _contact_params(roller, sim, 0.0)
+    tcp = carrier.add_site(name="tcp")
+    tcp.pos = [0.0, 0.0, 0.0]
+    tcp.size = [0.01, 0.0, 0.0]
+    tcp.rgba = [1.0, 0.1, 0.1, 1.0]
+    # what the simulation records: the nip in the mandrel frame and the nip's contact force
+    for name, kind in (("tcp_pos", mujoco.mjtSensor.mjSENS_FRAMEPOS), ("tcp_quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT)):
+        sensor = spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="tcp")
+        sensor.reftype = mujoco.mjtObj.mjOBJ_XBODY
+        sensor.refname = "mandrel"
+    contact = spec.add_sensor(
+        name="nip_contact", type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_GEOM, objname="roller"
+    )
+    contact.reftype = mujoco.mjtObj.mjOBJ_BODY
+    contact.refname = "mandrel"
+    contact.intprm = [_CONTACT_FOUND | _CONTACT_FORCE, _CONTACT_NETFORCE, 1] + [0] * (len(contact.intprm) - 3)
+
+
+def _add_collision_slabs(spec: mujoco.MjSpec, mandrel: mujoco.MjsBody, slabs: CollisionSlabs, sim: SimConfig) -> None:
+    """One mesh geom per slab, hidden (group 3), massless, colliding with the roller only."""
+    for k in range(slabs.n_slabs):
+        name = f"{SLAB_PREFIX}{k:03d}"
+        mesh = spec.add_mesh(name=name)
+        mesh.uservert = slabs.vertices[k].reshape(-1).tolist()
+        g = mandrel.add_geom(name=name)
+        g.type = mujoco.mjtGeom.mjGEOM_MESH
+        g.meshname = name
+        g.pos = [float(v) for v in slabs.centres[k]]
+        g.group = 3
+        g.rgba = [0.9, 0.3, 0.3, 0.4]
+        g.contype = 0
+        g.conaffinity = 1
+        g.density = 0.0
+        _contact_params(g, sim, slabs.margin_m)
 
 
 def _fmt(values: object) -> str:
@@ -354,6 +605,9 @@ def scene_xml(spec: mujoco.MjSpec) -> str:
             body = spec.body(name)
             elem.set("pos", _fmt(body.pos))
             elem.set("quat", _fmt(body.quat))
+        elif elem.tag == "mesh" and name.startswith(SLAB_PREFIX):
+            # float32-exact offsets: 9 significant digits read back to the same float
+            elem.set("vertex", " ".join(f"{v:.9g}" for v in np.asarray(spec.mesh(name).uservert, dtype=np.float32)))
         elif elem.tag == "site":
             site = spec.site(name)
             elem.set("pos", _fmt(site.pos))

@@ -68,7 +68,7 @@ def _mujoco_T_mandrel_tcp(model: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
     body = model.body("mandrel").id
     out = np.empty((len(q), 4, 4))
     for i, qi in enumerate(q):
-        data.qpos[:] = qi
+        data.qpos[:7] = qi
         mujoco.mj_kinematics(model, data)
         T_wm = np.eye(4)
         T_wm[:3, :3] = data.xmat[body].reshape(3, 3)
@@ -82,7 +82,8 @@ def _mujoco_T_mandrel_tcp(model: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
 
 def test_analytic_fk_equals_mujoco_for_1000_random_q(machine: Machine, tmp_path: Path) -> None:
     model, _ = build_model(Config(), machine)
-    assert tuple(model.joint(i).name for i in range(model.njnt)) == JOINT_NAMES
+    # the seven named joints come first; the compaction slide (at 0, mid-stroke) after them
+    assert tuple(model.joint(i).name for i in range(model.njnt)) == (*JOINT_NAMES, "compaction")
     q = _random_q(machine, 1000, seed=2)
     T_ref = kin.T_mandrel_tcp(machine, q)
     dp, da = kin.pose_error(_mujoco_T_mandrel_tcp(model, q), T_ref)

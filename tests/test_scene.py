@@ -11,7 +11,16 @@ import pytest
 
 from afpsim.config import Config, MachineConfig
 from afpsim.machine import JOINT_NAMES, Machine, models_dir
-from afpsim.scene import build_model, build_spec, make_assets, scene_xml, write_scene
+from afpsim.scene import (
+    COMPACTION,
+    SLAB_PREFIX,
+    build_model,
+    build_spec,
+    make_assets,
+    scene_xml,
+    slab_deviation,
+    write_scene,
+)
 
 # DESIGN.md section 2: Table 1's ranges, prismatic ones read as centimetres.
 TABLE1_RANGES = {
@@ -93,10 +102,91 @@ def test_packaged_default_scene_is_current_and_loads() -> None:
     assert xml == scene_xml(build_spec(cfg, load_default_machine(), assets)), "run `afpsim scene --out models`"
     assert (models_dir() / "mandrel.stl").read_bytes() == assets.mesh_stl
     model = mujoco.MjModel.from_xml_path(str(models_dir() / "scene.xml"))
-    assert model.njnt == 7 and model.nu == 7
+    assert model.njnt == 8 and model.nu == 8
 
 
 def load_default_machine() -> Machine:
     from afpsim.machine import load_machine
 
     return load_machine()
+
+
+def test_collision_slabs_follow_the_analytic_surface(cfg: Config) -> None:
+    """Issue 5: the mandrel's collision surface stays within sim.collision_tolerance_m (0.02 mm) of the duct."""
+    assets = make_assets(cfg)
+    dev = slab_deviation(assets.duct, assets.slabs)
+    assert dev["max_abs_m"] <= cfg.sim.collision_tolerance_m == 2e-5
+    assert dev["faces"] > 10_000
+
+
+def test_compiled_slabs_by_ray_casting(cfg: Config, machine: Machine) -> None:
+    """Independent of qhull here: MuJoCo's own compiled hulls, probed along the analytic normal."""
+    model, assets = build_model(cfg, machine)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    duct = assets.duct
+    rng = np.random.default_rng(7)
+    s = rng.uniform(0.01, duct.length_m - 0.01, 2000)
+    phi = rng.uniform(-math.pi, math.pi, 2000)
+    stand_off = 0.005
+    start = duct.point(s, phi) + stand_off * duct.normal(s, phi) + np.array([0.0, 0.0, machine.axis_height])
+    groups = np.zeros(6, dtype=np.uint8)
+    groups[3] = 1
+    geom = np.zeros(1, dtype=np.int32)
+    dev = np.empty(s.size)
+    for i in range(s.size):
+        hit = mujoco.mj_ray(model, data, start[i], -duct.normal(s[i], phi[i]), groups, 1, -1, geom)
+        assert hit > 0.0 and model.geom(int(geom[0])).name.startswith(SLAB_PREFIX)
+        # the contact surface is the slab grown by the contact margin
+        dev[i] = stand_off - hit + cfg.sim.contact_margin_m
+    assert np.abs(dev).max() <= cfg.sim.collision_tolerance_m
+    assert model.geom("mandrel_visual").contype == 0 and model.geom("mandrel_visual").conaffinity == 0
+
+
+def test_compaction_slide_and_cylinder(cfg: Config, machine: Machine) -> None:
+    model, _ = build_model(cfg, machine)
+    slide = model.joint(COMPACTION)
+    assert (
+        slide.id == 7 and model.jnt_qposadr[slide.id] == 7 and model.jnt_type[slide.id] == mujoco.mjtJoint.mjJNT_SLIDE
+    )
+    half = 0.5 * cfg.sim.compaction_stroke_m
+    np.testing.assert_array_equal(model.jnt_range[slide.id], [-half, half])
+    assert model.body(int(model.jnt_bodyid[slide.id])).name == "roller_carrier"
+    assert model.body(int(model.site_bodyid[model.site("tcp").id])).name == "roller_carrier"
+    # the slide moves along z_T: the tcp site's frame is the carrier's, and the axis is its z
+    np.testing.assert_array_equal(model.jnt_axis[slide.id], [0.0, 0.0, 1.0])
+    cylinder = model.actuator(COMPACTION)
+    assert cylinder.id == 7 and cylinder.trnid[0] == slide.id
+    assert model.actuator_gainprm[7, 0] == 1.0 and model.actuator_biastype[7] == mujoco.mjtBias.mjBIAS_NONE
+    np.testing.assert_array_equal(model.actuator_ctrlrange[7], [0.0, 2.0 * cfg.process.compaction_force_n])
+    assert model.body_mass[model.body("roller_carrier").id] == pytest.approx(cfg.sim.compaction_mass_kg)
+    head = model.body("head").id
+    assert model.body_subtreemass[head] == pytest.approx(machine.tool.mass)
+    names = [model.sensor(i).name for i in range(model.nsensor)]
+    assert names == ["tcp_pos", "tcp_quat", "nip_contact"]
+    assert model.sensor_reftype[0] == mujoco.mjtObj.mjOBJ_XBODY and model.sensor_refid[0] == model.body("mandrel").id
+
+
+def test_roller_contact_holds_the_set_force_without_warnings(cfg: Config, machine: Machine) -> None:
+    """The roller pressed straight down on the top of the mandrel by the cylinder alone settles at the set force."""
+    from afpsim.plan import plan_course
+
+    plan = plan_course(cfg, machine)
+    model, _ = build_model(cfg, machine)
+    data = mujoco.MjData(model)
+    q = plan.q[0]
+    data.qpos[:7] = q
+    model.opt.gravity[:] = 0.0  # the joints hold without feedforward; the contact alone balances the cylinder
+    try:
+        for _ in range(500):
+            data.ctrl[:7] = q
+            data.ctrl[7] = cfg.process.compaction_force_n
+            mujoco.mj_step(model, data)
+    finally:
+        model.opt.gravity[:] = [0.0, 0.0, -9.81]
+    force = np.linalg.norm(data.sensordata[8:11])
+    assert data.sensordata[7] >= 1  # contacts found (one per slab touched); the force is their net
+    assert force == pytest.approx(cfg.process.compaction_force_n, rel=0.01)
+    assert _warnings(data) == [0] * len(data.warning)
+    # the part holds the roller, not the slide's end stop
+    assert abs(data.qpos[7]) < 0.5 * cfg.sim.compaction_stroke_m - 1e-3
