@@ -8,6 +8,7 @@ and renamed into place only when a command succeeds.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -87,6 +88,9 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
 def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.run import run_pipeline, summary_table
 
+    if args.plan:
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, plan_file=args.plan))
+
     report = run_pipeline(cfg, args.out, ik=args.ik, quiet=args.quiet or not sys.stderr.isatty(), spawn=args.spawn)
     _say(args, summary_table(report))
     return 0
@@ -127,6 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "run":
             p.add_argument("--ik", choices=("manifold", "mink"), default="manifold", help="planner (default manifold)")
             p.add_argument("--spawn", action="store_true", help="open the rerun viewer when one is available")
+            p.add_argument(
+                "--plan", metavar="FILE", help="simulate this joint_trajectory.csv instead of planning (sim.plan_file)"
+            )
         if name == "bench":
             p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser

@@ -11,7 +11,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -19,6 +21,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+REPORT_FILE = "report.json"
 
 
 @contextmanager
@@ -98,7 +102,25 @@ class OutputDir:
             return
         try:
             if exc_type is None:
-                for item in sorted(stage.iterdir()):
-                    os.replace(item, self.target / item.name)
+                with _sigint_deferred():
+                    # report.json goes last: where it is present, so is every file it describes
+                    for item in sorted(stage.iterdir(), key=lambda p: (p.name == REPORT_FILE, p.name)):
+                        os.replace(item, self.target / item.name)
         finally:
             shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C back while the renames run, so a set of outputs is published whole.
+
+    Only the main thread can block signals; elsewhere this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
