@@ -30,7 +30,7 @@ the current configuration; a pose takes several steps, so
 converged joint path keeps ``|q_i - q_{i-1}| <= v_max dt_i`` on every axis.
 
 :func:`plan_course_mink` returns the same :class:`afpsim.plan.Plan` as the
-manifold planner, time-parameterized by the same :func:`afpsim.timing.time_parameterize`.
+manifold planner, time-parameterized by the same :func:`afpsim.plan.parameterize`.
 """
 
 from __future__ import annotations
@@ -52,8 +52,8 @@ from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.kinematics import T_mandrel_tcp, pose_error
 from afpsim.machine import JOINT_NAMES, Machine
 from afpsim.paths import Course
-from afpsim.plan import Plan, course_poses, machine_for, step_times
-from afpsim.timing import Trajectory, time_parameterize
+from afpsim.plan import Plan, course_poses, machine_for, parameterize, step_times
+from afpsim.timing import Trajectory
 
 FloatArray = NDArray[np.float64]
 
@@ -385,14 +385,7 @@ def plan_course_mink(
         raise InfeasiblePathError(_failure_message(course, machine, tracking, bad, cfg.baseline.limit_margin, dt))
 
     t0 = time.perf_counter()
-    traj = time_parameterize(
-        course.arc_length,
-        q,
-        machine.velocity_limits,
-        machine.acceleration_limits,
-        cfg.process.layup_speed_m_s,
-        limit_fraction=cfg.plan.limit_fraction,
-    )
+    traj = parameterize(cfg, machine, course, q)
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 

@@ -168,7 +168,17 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, continuous))
 
     t0 = time.perf_counter()
-    traj = time_parameterize(
+    traj = parameterize(cfg, machine, course, q)
+    timings["timing_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+
+    report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
+    return Plan(course, q, sin6, route, stages, grid, traj, report)
+
+
+def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -> Trajectory:
+    """The one time parameterization both planners use: joint limits, lay-up speed cap."""
+    return time_parameterize(
         course.arc_length,
         q,
         machine.velocity_limits,
@@ -176,11 +186,6 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         cfg.process.layup_speed_m_s,
         limit_fraction=cfg.plan.limit_fraction,
     )
-    timings["timing_s"] = time.perf_counter() - t0
-    timings["total_s"] = time.perf_counter() - t_start
-
-    report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
-    return Plan(course, q, sin6, route, stages, grid, traj, report)
 
 
 def dp_stages(
