@@ -88,7 +88,7 @@ RATIONALE = """\
 - Start angles: 0 and +-30 deg courses wind at most ~210 deg round the part, so
   three start angles each (mirrored for -30: 175, 90, 0; -90 deg lets the -30
   course run the mandrel past its -180 deg stop, so it is not used).
-- A 45 deg course winds ~354 deg round the part between the trims: with the
+- A 45 deg course winds ~360 deg round the part between the trims: with the
   Table 1 mandrel range of +-180 deg it can only be laid when it starts about
   +-175 deg, so the +-45 deg courses use phi0 = -175 and +175 deg.
 - 60 deg courses wind ~600 deg and hoops 360 deg: they need the continuous
