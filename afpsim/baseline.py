@@ -49,10 +49,9 @@ from numpy.typing import NDArray
 
 from afpsim.config import BaselineConfig, Config
 from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.kinematics import T_mandrel_tcp, pose_error
 from afpsim.machine import JOINT_NAMES, Machine
 from afpsim.paths import Course
-from afpsim.plan import Plan, course_poses, machine_for, parameterize, step_times
+from afpsim.plan import Plan, course_poses, machine_for, parameterize, path_metrics, step_times
 from afpsim.timing import Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -417,16 +416,6 @@ def mink_report(
 ) -> dict[str, Any]:
     """Metrics of a mink plan, with the keys of :func:`afpsim.plan.plan_report` where they mean the same."""
     q = tracking.q
-    lo, hi = machine.lower, machine.upper
-    margins: dict[str, Any] = {}
-    for j, name in enumerate(JOINT_NAMES):
-        m = float(np.min(np.minimum(q[:, j] - lo[j], hi[j] - q[:, j])))
-        frac = m / (hi[j] - lo[j]) if math.isfinite(hi[j] - lo[j]) else None
-        margins[name] = {"min_margin": m if math.isfinite(m) else None, "min_margin_fraction": frac}
-    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
-    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
-    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
-    dp, da = pose_error(T_mandrel_tcp(machine, q), course_poses(course))
     step_frac = (
         np.max(np.abs(np.diff(q, axis=0)) / (dt[:, None] * machine.velocity_limits), axis=0)
         if len(dt)
@@ -442,18 +431,8 @@ def mink_report(
         "solver": SOLVER,
         "route_branch": f"b={int(branch[0]):+d}",
         "branch_switches": int(np.count_nonzero(np.diff(branch))),
-        "limit_margins": margins,
-        "min_sin_theta6": float(np.min(np.abs(np.sin(q[:, 5])))),
-        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
-        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
+        **path_metrics(cfg, machine, course, q, traj),
         "max_step_velocity_fraction": dict(zip(JOINT_NAMES, map(float, step_frac), strict=True)),
-        "layup_time_s": float(traj.duration),
-        "max_pos_err_mm": float(dp.max() * 1e3),
-        "max_ang_err_deg": float(np.degrees(da.max())),
-        "rms_pos_err_mm": float(np.sqrt(np.mean(dp**2)) * 1e3),
-        "rms_ang_err_deg": float(np.degrees(np.sqrt(np.mean(da**2)))),
-        "joint_travel": dict(zip(JOINT_NAMES, map(float, np.sum(np.abs(np.diff(q, axis=0)), axis=0)), strict=True)),
-        "trajectory_samples": int(t.size),
         "iterations": {
             "total": int(it.sum()),
             "mean": float(it.mean()),

@@ -337,6 +337,39 @@ def diagnose(
     return f"no feasible route beyond {_interval(course, last, dead)}: {what} blocks it{hint}"
 
 
+def path_metrics(cfg: Config, machine: Machine, course: Course, q: FloatArray, traj: Trajectory) -> dict[str, Any]:
+    """Report entries any planner's joint path has, measured the same way for both methods.
+
+    Limit margins, singularity distance, peak velocity and acceleration as a
+    fraction of the limits (sampled at the control rate), lay-up time, pose
+    errors of the path's FK against the desired poses, and joint travel.
+    """
+    lo, hi = machine.lower, machine.upper
+    margins: dict[str, Any] = {}
+    for j, name in enumerate(JOINT_NAMES):
+        m = float(np.min(np.minimum(q[:, j] - lo[j], hi[j] - q[:, j])))
+        frac = m / (hi[j] - lo[j]) if math.isfinite(hi[j] - lo[j]) else None
+        margins[name] = {"min_margin": m if math.isfinite(m) else None, "min_margin_fraction": frac}
+    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
+    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
+    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
+    dp, da = pose_error(T_mandrel_tcp(machine, q), course_poses(course))
+    travel = np.sum(np.abs(np.diff(q, axis=0)), axis=0)
+    return {
+        "limit_margins": margins,
+        "min_sin_theta6": float(np.min(np.abs(np.sin(q[:, 5])))),
+        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
+        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
+        "layup_time_s": float(traj.duration),
+        "max_pos_err_mm": float(dp.max() * 1e3),
+        "max_ang_err_deg": float(np.degrees(da.max())),
+        "rms_pos_err_mm": float(np.sqrt(np.mean(dp**2)) * 1e3),
+        "rms_ang_err_deg": float(np.degrees(np.sqrt(np.mean(da**2)))),
+        "joint_travel": dict(zip(JOINT_NAMES, map(float, travel), strict=True)),
+        "trajectory_samples": int(t.size),
+    }
+
+
 def plan_report(
     cfg: Config,
     machine: Machine,
@@ -353,20 +386,9 @@ def plan_report(
     timings: dict[str, float],
 ) -> dict[str, Any]:
     """Metrics of a plan for ``report.json``."""
-    lo, hi = machine.lower, machine.upper
-    margins: dict[str, Any] = {}
-    for j, name in enumerate(JOINT_NAMES):
-        m = float(np.min(np.minimum(q[:, j] - lo[j], hi[j] - q[:, j])))
-        frac = m / (hi[j] - lo[j]) if math.isfinite(hi[j] - lo[j]) else None
-        margins[name] = {"min_margin": m if math.isfinite(m) else None, "min_margin_fraction": frac}
-    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
-    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
-    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
     width = feasible.any(axis=0).mean(axis=1)  # feasible share of psi per pose
     tight = int(np.argmin(width))
     slot_share = feasible.mean(axis=(1, 2))
-    T_plan = T_mandrel_tcp(machine, q)
-    dp, da = pose_error(T_plan, course_poses(course))
     return {
         "method": "manifold",
         "n_poses": int(course.n_samples),
@@ -391,20 +413,12 @@ def plan_report(
             "singularity": weights.singularity,
             "singularity_threshold": weights.singularity_threshold,
         },
-        "limit_margins": margins,
-        "min_sin_theta6": float(np.min(sin6)),
-        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
-        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
-        "layup_time_s": float(traj.duration),
-        "max_pos_err_mm": float(dp.max() * 1e3),
-        "max_ang_err_deg": float(np.degrees(da.max())),
+        **path_metrics(cfg, machine, course, q, traj),
         "tightest_pose": {
             "index": tight,
             "s_m": float(course.arc_length[tight]),
             "feasible_psi_share": float(width[tight]),
         },
-        "joint_travel": dict(zip(JOINT_NAMES, map(float, np.sum(np.abs(np.diff(q, axis=0)), axis=0)), strict=True)),
-        "trajectory_samples": int(t.size),
         "timings": timings,
     }
 
