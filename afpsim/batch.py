@@ -1,0 +1,84 @@
+"""Planning many courses at once on a process pool.
+
+A part is many plies of many courses, each planned independently. The
+planners are pure functions of their configuration (no global state), so a
+batch is a map over configurations; here on a local process pool, and on Ray
+or any other executor by passing its ``map``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+from afpsim.config import Config
+from afpsim.errors import AfpsimError
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """The outcome of one course of a batch.
+
+    Attributes:
+        ok: Whether the course was planned.
+        report: The plan's report (``Plan.report``) when ok.
+        error: The one-line reason when not ok (bad input or infeasible plan).
+    """
+
+    ok: bool
+    report: dict[str, Any] | None
+    error: str | None
+
+
+def plan_one(cfg: Config, method: str = "manifold") -> BatchResult:
+    """Plan one course; errors a user can cause become a result, not an exception."""
+    try:
+        if method == "manifold":
+            from afpsim.plan import plan_course
+
+            plan = plan_course(cfg)
+        elif method == "mink":
+            from afpsim.baseline import plan_course_mink
+
+            plan = plan_course_mink(cfg)
+        else:
+            raise ValueError(f"method = {method!r}; allowed: 'manifold', 'mink'")
+    except AfpsimError as exc:
+        return BatchResult(False, None, str(exc).splitlines()[0])
+    return BatchResult(True, plan.report, None)
+
+
+def plan_batch(
+    configs: Sequence[Config],
+    *,
+    method: str = "manifold",
+    workers: int | None = None,
+    map_fn: Callable[[Callable[[Config], BatchResult], Iterable[Config]], Iterable[BatchResult]] | None = None,
+) -> list[BatchResult]:
+    """Plan every configuration, in order, on a process pool (or the given ``map``).
+
+    Args:
+        configs: One configuration per course.
+        method: ``"manifold"`` or ``"mink"``.
+        workers: Pool size (default: the CPU count).
+        map_fn: Another executor's map, e.g. a Ray pool's; the function it
+            receives is picklable.
+    """
+    job = _Job(method)
+    if map_fn is not None:
+        return list(map_fn(job, configs))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(job, configs))
+
+
+@dataclass(frozen=True)
+class _Job:
+    """A picklable ``plan_one`` bound to a method."""
+
+    method: str
+
+    def __call__(self, cfg: Config) -> BatchResult:
+        return plan_one(cfg, self.method)
