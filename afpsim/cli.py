@@ -161,7 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AfpsimError as exc:
         return _fail(exc, EXIT_BAD_INPUT)
     except KeyboardInterrupt:
-        print("afpsim: interrupted; no partial output was written", file=sys.stderr)
+        print("afpsim: interrupted; no half-written file was left", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
