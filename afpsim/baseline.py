@@ -49,9 +49,9 @@ from numpy.typing import NDArray
 
 from afpsim.config import BaselineConfig, Config
 from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.machine import JOINT_NAMES, Machine
+from afpsim.machine import JOINT_NAMES, Machine, machine_for
 from afpsim.paths import Course
-from afpsim.plan import Plan, course_poses, machine_for, parameterize, path_metrics, step_times
+from afpsim.plan import Plan, course_poses, parameterize, path_metrics, step_times
 from afpsim.timing import Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -355,8 +355,7 @@ def plan_course_mink(
         InfeasiblePathError: (``strict``) some pose did not converge or a joint
             left its range; the message names the first arc-length interval.
     """
-    from afpsim.mandrel import SDuct
-    from afpsim.paths import generate_course
+    from afpsim.paths import course_for
     from afpsim.scene import build_model
 
     t_start = time.perf_counter()
@@ -364,7 +363,7 @@ def plan_course_mink(
     machine = machine or machine_for(cfg)
     if course is None:
         t0 = time.perf_counter()
-        course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+        course = course_for(cfg)
         timings["course_s"] = time.perf_counter() - t0
     if model is None:
         t0 = time.perf_counter()

@@ -42,10 +42,9 @@ from afpsim.config import Config, CourseConfig
 from afpsim.errors import AfpsimError, InfeasiblePathError
 from afpsim.io import OutputDir, atomic_path, write_json, write_text
 from afpsim.kinematics import T_mandrel_tcp, pose_error
-from afpsim.machine import JOINT_NAMES, Machine
-from afpsim.mandrel import SDuct
-from afpsim.paths import Course, SteeringRadiusWarning, generate_course
-from afpsim.plan import Plan, course_poses, machine_for, plan_course
+from afpsim.machine import JOINT_NAMES, Machine, machine_for
+from afpsim.paths import Course, SteeringRadiusWarning, course_for
+from afpsim.plan import Plan, course_poses, plan_course
 
 FloatArray = NDArray[np.float64]
 
@@ -389,7 +388,7 @@ def _warm_up(base: Config) -> None:
     case = _case(base.course, 3.0, 0.0, 0.0, s0_m=0.5, trim_end_m=base.mandrel.base_length_m * 3.0 - 0.55)
     cfg = case.config(base)
     machine = machine_for(cfg)
-    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    course = course_for(cfg)
     plan_course(cfg, machine, course)
     plan_course_mink(cfg, machine, course, strict=False)
 
@@ -443,7 +442,7 @@ def run_bench(
         for n, case in enumerate(cases, start=1):
             ccfg = case.config(cfg)
             machine = machine_for(ccfg)
-            course = generate_course(SDuct.from_config(ccfg.mandrel), ccfg.course, ccfg.process)
+            course = course_for(ccfg)
             key = (case.scale, case.continuous_mandrel)
             if key not in models:
                 t0 = time.perf_counter()

@@ -11,13 +11,16 @@ import math
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import tomllib
 from numpy.typing import NDArray
 
 from afpsim.errors import MachineFileError
+
+if TYPE_CHECKING:
+    from afpsim.config import Config
 
 JOINT_NAMES: tuple[str, ...] = ("mandrel", "x", "y", "z", "wrist1", "wrist2", "wrist3")
 """Joint names in chain order: MJCF joint names, CSV columns and report keys."""
@@ -318,3 +321,8 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
         source=str(p),
     )
     return machine.with_continuous_mandrel() if continuous_mandrel else machine
+
+
+def machine_for(cfg: Config) -> Machine:
+    """The machine a configuration names (``machine.file``), with its options applied."""
+    return load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)

@@ -521,6 +521,11 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
     )
 
 
+def course_for(cfg: Config) -> Course:
+    """The desired course a configuration describes (mandrel, course and process sections)."""
+    return generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+
+
 def write_desired_path_csv(path: str | Path, course: Course) -> None:
     """Write ``desired_path.csv``: header ``s,x,y,z,qw,qx,qy,qz``, tool poses in M.
 

@@ -32,10 +32,9 @@ from afpsim.config import Config
 from afpsim.errors import InfeasiblePathError
 from afpsim.io import OutputDir, write_csv, write_json
 from afpsim.kinematics import T_mandrel_tcp, pose_error
-from afpsim.machine import JOINT_NAMES, Machine, load_machine
-from afpsim.mandrel import SDuct
+from afpsim.machine import JOINT_NAMES, Machine, machine_for
 from afpsim.manifold import N_SLOTS, ClosedFormIK, IKSolutions
-from afpsim.paths import Course, course_summary, generate_course, write_desired_path_csv
+from afpsim.paths import Course, course_for, course_summary, write_desired_path_csv
 from afpsim.selection import CostWeights, Route, band_width, banded_dp, node_costs, reachable_until, route_joints
 from afpsim.timing import Trajectory, time_parameterize
 
@@ -76,11 +75,6 @@ def course_poses(course: Course) -> FloatArray:
     T[:, :3, 3] = course.p_mandrel_tcp
     T[:, 3, 3] = 1.0
     return T
-
-
-def machine_for(cfg: Config) -> Machine:
-    """The machine a configuration names, with its options applied."""
-    return load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
 
 
 def psi_grid(samples: int) -> FloatArray:
@@ -125,7 +119,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     machine = machine or machine_for(cfg)
     if course is None:
         t0 = time.perf_counter()
-        course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+        course = course_for(cfg)
         timings["course_s"] = time.perf_counter() - t0
     T = course_poses(course)
     ik = ClosedFormIK(machine)
@@ -455,7 +449,7 @@ def write_pose_manifold(cfg: Config, out_dir: str | Path, pose: int) -> dict[str
     from afpsim.manifold import feasible_intervals
 
     machine = machine_for(cfg)
-    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    course = course_for(cfg)
     if not 0 <= pose < course.n_samples:
         raise ConfigError(f"--pose {pose} is out of range; allowed: 0 <= value <= {course.n_samples - 1}")
     grid = psi_grid(cfg.plan.psi_samples)

@@ -27,7 +27,7 @@ from afpsim import __version__
 from afpsim.config import Config
 from afpsim.errors import ConfigError
 from afpsim.io import OutputDir, write_csv, write_json
-from afpsim.machine import Machine
+from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course
 from afpsim.plan import TRAJECTORY_HEADER, Plan
 
@@ -175,7 +175,7 @@ def run_pipeline(
     """
     from afpsim.figures import plot_paths
     from afpsim.paths import course_summary, generate_course, write_desired_path_csv
-    from afpsim.plan import machine_for, plan_course, write_trajectory_csv
+    from afpsim.plan import plan_course, write_trajectory_csv
     from afpsim.record import open_viewer, write_recording
     from afpsim.scene import MESH_FILE, SCENE_FILE, build_spec, compile_spec, make_assets, scene_xml, slab_deviation
     from afpsim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv

@@ -38,7 +38,7 @@ from afpsim.config import Config, SimConfig
 from afpsim.errors import ConfigError
 from afpsim.io import OutputDir
 from afpsim.kinematics import T_base_frames, T_world_base, link_transforms, matrix_to_quat_wxyz
-from afpsim.machine import JOINT_NAMES, Machine, Tool, load_machine
+from afpsim.machine import JOINT_NAMES, Machine, Tool, machine_for
 from afpsim.mandrel import SDuct, stl_bytes
 
 FloatArray = NDArray[np.float64]
@@ -628,7 +628,7 @@ def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
 def build_model(cfg: Config | None = None, machine: Machine | None = None) -> tuple[mujoco.MjModel, SceneAssets]:
     """Compile the scene of a configuration (default: the embedded demo)."""
     cfg = cfg or Config()
-    machine = machine or load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
+    machine = machine or machine_for(cfg)
     assets = make_assets(cfg)
     return compile_spec(build_spec(cfg, machine, assets)), assets
 
@@ -639,7 +639,7 @@ def write_scene(cfg: Config, out_dir: str | Path, machine: Machine | None = None
     Returns:
         A summary: file names, mesh size and chordal error bound.
     """
-    machine = machine or load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
+    machine = machine or machine_for(cfg)
     assets = make_assets(cfg)
     spec = build_spec(cfg, machine, assets)
     model = compile_spec(spec)

@@ -25,15 +25,14 @@ from typing import Any
 import numpy as np
 
 from afpsim.config import Config
-from afpsim.mandrel import SDuct
+from afpsim.machine import machine_for
 from afpsim.manifold import N_SLOTS, ClosedFormIK
-from afpsim.paths import generate_course
+from afpsim.paths import course_for
 from afpsim.plan import (
     cost_weights,
     course_poses,
     dp_stages,
     feasible_nodes,
-    machine_for,
     plan_course,
     psi_grid,
 )
@@ -57,7 +56,7 @@ def main() -> None:
     args = parser.parse_args()
     cfg = Config()
     machine = machine_for(cfg)
-    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    course = course_for(cfg)
     T = course_poses(course)
     grid = psi_grid(cfg.plan.psi_samples)
     ik = ClosedFormIK(machine)

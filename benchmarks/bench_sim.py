@@ -19,7 +19,8 @@ import mujoco
 import numpy as np
 
 from afpsim.config import Config
-from afpsim.plan import machine_for, plan_course
+from afpsim.machine import machine_for
+from afpsim.plan import plan_course
 from afpsim.scene import build_spec, compile_spec, make_assets
 from afpsim.simulate import build_program, feedforward, sim_metrics, simulate
 

@@ -12,8 +12,8 @@ from afpsim.baseline import PoseVelocityLimit, plan_course_mink, track_poses
 from afpsim.config import BaselineConfig, Config, CourseConfig, MachineConfig
 from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.kinematics import T_mandrel_tcp, pose_error
-from afpsim.machine import JOINT_NAMES, Machine
-from afpsim.plan import course_poses, machine_for, step_times
+from afpsim.machine import JOINT_NAMES, Machine, machine_for
+from afpsim.plan import course_poses, step_times
 from afpsim.scene import build_model
 from afpsim.timing import time_parameterize
 

@@ -9,16 +9,15 @@ import pytest
 
 from afpsim import selection as sel
 from afpsim.config import Config, CourseConfig, MachineConfig
-from afpsim.machine import Machine
+from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 from afpsim.manifold import N_SLOTS, ClosedFormIK
-from afpsim.paths import generate_course
+from afpsim.paths import Course, course_for, generate_course
 from afpsim.plan import (
     cost_weights,
     course_poses,
     dp_stages,
     feasible_nodes,
-    machine_for,
     psi_grid,
     step_times,
     take_poses,
@@ -114,13 +113,17 @@ def test_band_is_what_the_mandrel_velocity_limit_allows() -> None:
     assert sel.band_width(step, np.array([0.02]), 3.0) == 6
 
 
-def test_hoop_with_continuous_mandrel_winds_a_whole_turn(cfg: Config) -> None:
+def _hoop(s0_m: float) -> tuple[Config, Machine, Course]:
+    """One turn round the section at station s0_m, with the continuous mandrel option."""
     cfg_h = Config(
         machine=MachineConfig(continuous_mandrel=True),
-        course=CourseConfig(alpha_deg=90.0, s0_m=0.15, turns=1.0, phi0_deg=0.0),
+        course=CourseConfig(alpha_deg=90.0, s0_m=s0_m, turns=1.0, phi0_deg=0.0),
     )
-    machine = machine_for(cfg_h)
-    course = generate_course(SDuct.from_config(cfg_h.mandrel), cfg_h.course, cfg_h.process)
+    return cfg_h, machine_for(cfg_h), course_for(cfg_h)
+
+
+def test_hoop_with_continuous_mandrel_winds_a_whole_turn() -> None:
+    cfg_h, machine, course = _hoop(0.15)
     psi = psi_grid(720)
     sol, node = _instance(machine, cfg_h, course_poses(course), psi)
     stages = dp_stages(course, psi, machine.velocity_limits[0], cfg_h.process.layup_speed_m_s, cfg_h.plan.min_band)
@@ -135,14 +138,9 @@ def test_hoop_with_continuous_mandrel_winds_a_whole_turn(cfg: Config) -> None:
     assert np.all(np.abs(np.diff(q[:, 0])) <= machine.velocity_limits[0] * dt + 1e-12)
 
 
-def test_mid_duct_hoop_needs_a_wrist_branch_flip(cfg: Config) -> None:
+def test_mid_duct_hoop_needs_a_wrist_branch_flip() -> None:
     """At mid-duct the section is tilted 25 deg: each wrist branch covers only part of the hoop."""
-    cfg_h = Config(
-        machine=MachineConfig(continuous_mandrel=True),
-        course=CourseConfig(alpha_deg=90.0, s0_m=0.7, turns=1.0, phi0_deg=0.0),
-    )
-    machine = machine_for(cfg_h)
-    course = generate_course(SDuct.from_config(cfg_h.mandrel), cfg_h.course, cfg_h.process)
+    _, machine, course = _hoop(0.7)
     sol, feasible = ClosedFormIK(machine).manifold(course_poses(course), psi_grid(720))
     per_branch = np.stack([feasible[:3].any(axis=(0, 2)), feasible[3:].any(axis=(0, 2))])
     assert per_branch.any(axis=0).all()  # every pose is reachable ...
