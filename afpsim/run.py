@@ -177,7 +177,7 @@ def run_pipeline(
     from afpsim.paths import course_summary, generate_course, write_desired_path_csv
     from afpsim.plan import plan_course, write_trajectory_csv
     from afpsim.record import open_viewer, write_recording
-    from afpsim.scene import MESH_FILE, SCENE_FILE, build_spec, compile_spec, make_assets, scene_xml, slab_deviation
+    from afpsim.scene import SCENE_FILE, slab_deviation, stage_scene
     from afpsim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
 
     if ik not in IK_METHODS:
@@ -191,11 +191,7 @@ def run_pipeline(
     with OutputDir(out_dir) as out:
         t0 = time.perf_counter()
         with progress.stage("scene") as update:
-            assets = make_assets(cfg)
-            spec = build_spec(cfg, machine, assets)
-            model = compile_spec(spec)
-            out.path(MESH_FILE).write_bytes(assets.mesh_stl)
-            out.path(SCENE_FILE).write_text(scene_xml(spec), encoding="utf-8")
+            assets, _, model = stage_scene(cfg, machine, out)
             update(0.3)
             deviation = slab_deviation(assets.duct, assets.slabs)
         slabs = assets.slabs

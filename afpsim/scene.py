@@ -309,7 +309,7 @@ def _geom(
 
 
 def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjSpec:
-    """The scene as an MjSpec; compile it with :func:`compile_spec`.
+    """The scene as an MjSpec; ``spec.compile()`` gives the model.
 
     Angles are given in radians (``compiler.degree`` off) throughout.
     """
@@ -620,17 +620,24 @@ def scene_xml(spec: mujoco.MjSpec) -> str:
     return ET.tostring(root, encoding="unicode") + "\n"
 
 
-def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
-    """Compile a scene spec into a model."""
-    return spec.compile()
-
-
-def build_model(cfg: Config | None = None, machine: Machine | None = None) -> tuple[mujoco.MjModel, SceneAssets]:
-    """Compile the scene of a configuration (default: the embedded demo)."""
+def build_model(
+    cfg: Config | None = None, machine: Machine | None = None, assets: SceneAssets | None = None
+) -> tuple[mujoco.MjModel, SceneAssets]:
+    """Compile the scene of a configuration (default: the embedded demo), building the assets unless given."""
     cfg = cfg or Config()
     machine = machine or machine_for(cfg)
+    assets = assets or make_assets(cfg)
+    return build_spec(cfg, machine, assets).compile(), assets
+
+
+def stage_scene(cfg: Config, machine: Machine, out: OutputDir) -> tuple[SceneAssets, mujoco.MjSpec, mujoco.MjModel]:
+    """Build and compile the scene and stage ``scene.xml`` and its mesh in ``out``."""
     assets = make_assets(cfg)
-    return compile_spec(build_spec(cfg, machine, assets)), assets
+    spec = build_spec(cfg, machine, assets)
+    model = spec.compile()
+    out.path(MESH_FILE).write_bytes(assets.mesh_stl)
+    out.path(SCENE_FILE).write_text(scene_xml(spec), encoding="utf-8")
+    return assets, spec, model
 
 
 def write_scene(cfg: Config, out_dir: str | Path, machine: Machine | None = None) -> dict[str, Any]:
@@ -639,15 +646,9 @@ def write_scene(cfg: Config, out_dir: str | Path, machine: Machine | None = None
     Returns:
         A summary: file names, mesh size and chordal error bound.
     """
-    machine = machine or machine_for(cfg)
-    assets = make_assets(cfg)
-    spec = build_spec(cfg, machine, assets)
-    model = compile_spec(spec)
-    xml = scene_xml(spec)
     with OutputDir(out_dir) as out:
-        out.path(MESH_FILE).write_bytes(assets.mesh_stl)
-        out.path(SCENE_FILE).write_text(xml, encoding="utf-8")
-        mujoco.MjModel.from_xml_path(str(out.path(SCENE_FILE)))
+        assets, _, model = stage_scene(cfg, machine or machine_for(cfg), out)
+        mujoco.MjModel.from_xml_path(str(out.path(SCENE_FILE)))  # it must load on its own
     return {
         "scene": SCENE_FILE,
         "mesh": MESH_FILE,

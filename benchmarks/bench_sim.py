@@ -21,7 +21,7 @@ import numpy as np
 from afpsim.config import Config
 from afpsim.machine import machine_for
 from afpsim.plan import plan_course
-from afpsim.scene import build_spec, compile_spec, make_assets
+from afpsim.scene import build_model, make_assets
 from afpsim.simulate import build_program, feedforward, sim_metrics, simulate
 
 TARGET_RTF = 20.0
@@ -36,7 +36,7 @@ def main() -> None:
     machine = machine_for(cfg)
     plan = plan_course(cfg, machine)
     assets = make_assets(cfg)
-    model = compile_spec(build_spec(cfg, machine, assets))
+    model, _ = build_model(cfg, machine, assets)
     simulate(model, machine, plan.trajectory, cfg, duct=assets.duct)
 
     best = None

@@ -18,7 +18,7 @@ from afpsim.config import Config, CourseConfig
 from afpsim.machine import JOINT_NAMES, Machine
 from afpsim.plan import Plan, plan_course
 from afpsim.record import SIM_TIME, WAYPOINT, open_viewer, waypoint_index, write_recording
-from afpsim.scene import SceneAssets, build_spec, compile_spec, make_assets
+from afpsim.scene import SceneAssets, build_model, make_assets
 from afpsim.simulate import SimResult, simulate
 
 COURSE = CourseConfig(alpha_deg=45.0, s0_m=0.5, phi0_deg=0.0, trim_end_m=1.3716 - 0.65)
@@ -29,7 +29,7 @@ def setup(machine: Machine) -> tuple[mujoco.MjModel, SceneAssets, Plan, SimResul
     cfg = Config(course=COURSE)
     plan = plan_course(cfg, machine)
     assets = make_assets(cfg)
-    model = compile_spec(build_spec(cfg, machine, assets))
+    model, _ = build_model(cfg, machine, assets)
     return model, assets, plan, simulate(model, machine, plan.trajectory, cfg, duct=assets.duct)
 
 

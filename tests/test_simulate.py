@@ -15,7 +15,7 @@ from afpsim.errors import ConfigError
 from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import JOINT_NAMES, Machine
 from afpsim.plan import Plan, plan_course, write_trajectory_csv
-from afpsim.scene import SceneAssets, build_spec, compile_spec, make_assets
+from afpsim.scene import SceneAssets, build_model, make_assets
 from afpsim.simulate import (
     COURSE,
     SIMULATED_PATH_HEADER,
@@ -46,7 +46,7 @@ def short_plan(short_cfg: Config, machine: Machine) -> Plan:
 @pytest.fixture(scope="module")
 def scene(short_cfg: Config, machine: Machine) -> tuple[mujoco.MjModel, SceneAssets]:
     assets = make_assets(short_cfg)
-    return compile_spec(build_spec(short_cfg, machine, assets)), assets
+    return build_model(short_cfg, machine, assets)
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +138,7 @@ def test_contact_force_follows_the_set_point(machine: Machine) -> None:
     cfg = Config(course=SHORT_COURSE, process=ProcessConfig(compaction_force_n=150.0))
     plan = plan_course(cfg, machine)
     assets = make_assets(cfg)
-    model = compile_spec(build_spec(cfg, machine, assets))
+    model, _ = build_model(cfg, machine, assets)
     res = simulate(model, machine, plan.trajectory, cfg, duct=assets.duct)
     settle = res.phase == 1
     late = settle & (res.t > res.t[settle][0] + 0.1)
