@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import tomllib
-
+from afpsim._toml import tomllib
 from afpsim.errors import ConfigError
 
 
@@ -343,14 +342,3 @@ def config_to_toml(cfg: Config) -> str:
             )
             lines.append(f"{f.name} = {_toml_value(getattr(sub, f.name))}{note}")
     return "\n".join(lines) + "\n"
-
-
-def replace(cfg: Any, **changes: Any) -> Any:
-    """Return a copy of a frozen config section with some fields changed, re-validated."""
-    out = dataclasses.replace(cfg, **changes)
-    fields = {f.name: f for f in dataclasses.fields(out)}
-    for name, value in changes.items():
-        meta = dict(fields[name].metadata)
-        if not dataclasses.is_dataclass(value):
-            _check_range(name, value, meta)
-    return out

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import tomllib
 from numpy.typing import NDArray
 
+from afpsim._toml import tomllib
 from afpsim.errors import MachineFileError
 
 if TYPE_CHECKING:
