@@ -13,6 +13,7 @@ use this one function, so their lay-up times compare like with like.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,7 +42,9 @@ class Trajectory:
     sd: FloatArray
     duration: float
 
+    @cached_property
     def _spline(self) -> CubicSpline:
+        """q(s) through the waypoints, built once (every sample, CSV and report reads it)."""
         return CubicSpline(self.s, self.q, axis=0, bc_type="not-a-knot")
 
     def path_state(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -56,7 +59,7 @@ class Trajectory:
     def sample(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Joint positions, velocities and accelerations at times t, each ``(K, 7)``."""
         s, sd, sdd = self.path_state(t)
-        spline = self._spline()
+        spline = self._spline
         dq = spline(s, 1)
         return spline(s), dq * sd[:, None], spline(s, 2) * (sd**2)[:, None] + dq * sdd[:, None]
 
