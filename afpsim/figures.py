@@ -221,17 +221,14 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     (grey where no slot is feasible) with the DP route and the smooth psi(s).
     Bottom: the Fig. 4 curves of the tightest pose with the planned joints.
     """
-    from afpsim.manifold import ClosedFormIK
-    from afpsim.plan import cost_weights, course_poses, feasible_nodes
+    from afpsim.plan import cost_weights, course_poses, pose_manifold
     from afpsim.selection import node_costs
 
     if plan.route is None or plan.psi_grid is None:
         raise ValueError("a manifold map needs a manifold plan")
     route, grid = plan.route, plan.psi_grid
-    ik = ClosedFormIK(machine)
     T = course_poses(plan.course)
-    sol, feasible = ik.manifold(T, grid)
-    feasible = feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
+    sol, feasible = pose_manifold(cfg, machine, T)
     node = node_costs(sol, feasible, cost_weights(cfg, machine)).min(axis=0)  # (N, M)
     s = plan.course.arc_length
     deg = np.degrees(grid)
@@ -262,8 +259,7 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     ax.legend(loc="upper left", fontsize=8)
     tight = int(plan.report["tightest_pose"]["index"])
     ax.axvline(s[tight], color="w", ls=":", lw=1)
-    one = ik.solve(T[tight : tight + 1], grid)
-    one_f = feasible_nodes(one, one.feasible(), cfg.plan.min_sin_theta6)
+    one, one_f = pose_manifold(cfg, machine, T[tight : tight + 1])
     axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
     _pose_panels(axes, grid, one, one_f, machine, plan.q[tight])
     axes[1].set_title(

@@ -102,6 +102,22 @@ def feasible_nodes(sol: IKSolutions, feasible: NDArray[np.bool_], min_sin_theta6
     return out
 
 
+def pose_manifold(cfg: Config, machine: Machine, T_mandrel_tcp: FloatArray) -> tuple[IKSolutions, NDArray[np.bool_]]:
+    """Self-motion manifold of poses ``(N, 4, 4)`` over the configured psi grid.
+
+    Returns:
+        The solutions and their feasibility ``(N_SLOTS, N, M)`` with the
+        singularity floor applied.
+    """
+    sol, feasible = ClosedFormIK(machine).manifold(T_mandrel_tcp, psi_grid(cfg.plan.psi_samples))
+    return sol, feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
+
+
+def tightest_pose(feasible: NDArray[np.bool_]) -> int:
+    """The pose with the smallest share of feasible mandrel angles."""
+    return int(np.argmin(feasible.any(axis=0).mean(axis=1)))
+
+
 def plan_course(cfg: Config, machine: Machine | None = None, course: Course | None = None) -> Plan:
     """Plan one course with the parameterized self-motion manifold.
 
@@ -129,37 +145,49 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     dt = step_times(course, cfg.process.layup_speed_m_s)
 
     t0 = time.perf_counter()
-    sol, feasible = ik.manifold(T, grid)
-    feasible = feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
+    sol, feasible = pose_manifold(cfg, machine, T)
     node = node_costs(sol, feasible, weights)
     timings["manifold_s"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    stages = dp_stages(course, grid, machine.velocity_limits[0], cfg.process.layup_speed_m_s, cfg.plan.min_band)
-    q = None
-    for attempt in (stages, np.arange(course.n_samples)):
+    speed = cfg.process.layup_speed_m_s
+
+    def route_on(stages: NDArray[np.int64]) -> tuple[Route | None, tuple[FloatArray, FloatArray] | None]:
+        t0 = time.perf_counter()
+        sub = take_poses(sol, stages)
+        dt_stages = np.diff(course.arc_length[stages]) / speed
         route = banded_dp(
-            take_poses(sol, attempt),
-            node[:, attempt],
-            np.diff(course.arc_length[attempt]) / cfg.process.layup_speed_m_s,
-            machine.velocity_limits,
-            machine.cost_weights,
-            continuous=continuous,
+            sub, node[:, stages], dt_stages, machine.velocity_limits, machine.cost_weights, continuous=continuous
         )
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
-            break
+            return None, None
         t0 = time.perf_counter()
-        q_route = route_joints(take_poses(sol, attempt), route)
-        refined = refine(ik, T, course, attempt, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6)
+        refined = refine(
+            ik,
+            T,
+            course,
+            stages,
+            route,
+            route_joints(sub, route),
+            cfg.plan.smoothing_m,
+            machine,
+            cfg.plan.min_sin_theta6,
+        )
         timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t0
-        if refined is not None:
-            q, sin6 = refined
-            stages = attempt
+        return route, refined
+
+    # Spaced stages keep the mandrel's speed quantum small; should the joints between
+    # them leave the limits, every sample becomes a stage (feasible wherever the DP is).
+    for stages in (
+        dp_stages(course, grid, machine.velocity_limits[0], speed, cfg.plan.min_band),
+        np.arange(course.n_samples),
+    ):
+        route, refined = route_on(stages)
+        if route is None or refined is not None:
             break
-        t0 = time.perf_counter()
-    if route is None or q is None:
+    if route is None or refined is None:
         raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, continuous))
+    q, sin6 = refined
 
     t0 = time.perf_counter()
     traj = parameterize(cfg, machine, course, q)
@@ -381,7 +409,7 @@ def plan_report(
 ) -> dict[str, Any]:
     """Metrics of a plan for ``report.json``."""
     width = feasible.any(axis=0).mean(axis=1)  # feasible share of psi per pose
-    tight = int(np.argmin(width))
+    tight = tightest_pose(feasible)
     slot_share = feasible.mean(axis=(1, 2))
     return {
         "method": "manifold",
@@ -453,8 +481,7 @@ def write_pose_manifold(cfg: Config, out_dir: str | Path, pose: int) -> dict[str
     if not 0 <= pose < course.n_samples:
         raise ConfigError(f"--pose {pose} is out of range; allowed: 0 <= value <= {course.n_samples - 1}")
     grid = psi_grid(cfg.plan.psi_samples)
-    sol = ClosedFormIK(machine).solve(course_poses(course)[pose : pose + 1], grid)
-    feasible = feasible_nodes(sol, sol.feasible(), cfg.plan.min_sin_theta6)
+    sol, feasible = pose_manifold(cfg, machine, course_poses(course)[pose : pose + 1])
     intervals = {
         f"slot{s}": [[math.degrees(a), math.degrees(b)] for a, b in feasible_intervals(grid, feasible[s, 0])]
         for s in range(N_SLOTS)

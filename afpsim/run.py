@@ -105,27 +105,24 @@ def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan |
     """
     from afpsim.figures import plot_manifold_map, plot_pose_manifold
     from afpsim.kinematics import T_mandrel_tcp
-    from afpsim.manifold import ClosedFormIK
-    from afpsim.plan import course_poses, feasible_nodes, psi_grid
+    from afpsim.plan import course_poses, pose_manifold, psi_grid, tightest_pose
 
     if plan is not None and plan.route is not None:
         plot_manifold_map(cfg, machine, plan, path)
         return "manifold map of the course with the DP route (Fig. 4 of the tightest pose below)"
-    grid = psi_grid(cfg.plan.psi_samples)
     T = course_poses(course)
-    sol, feasible = ClosedFormIK(machine).manifold(T, grid)
-    feasible = feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
-    tight = int(np.argmin(feasible.any(axis=0).mean(axis=1)))
+    _, feasible = pose_manifold(cfg, machine, T)
+    tight = tightest_pose(feasible)
     if plan is not None:
         mark = plan.q[tight]
     else:
         p_plan = T_mandrel_tcp(machine, q_file)[:, :3, 3]
         mark = q_file[int(np.argmin(np.linalg.norm(p_plan - T[tight, :3, 3], axis=1)))]
-    one = ClosedFormIK(machine).solve(T[tight : tight + 1], grid)
+    one, one_feasible = pose_manifold(cfg, machine, T[tight : tight + 1])
     plot_pose_manifold(
-        grid,
+        psi_grid(cfg.plan.psi_samples),
         one,
-        feasible_nodes(one, one.feasible(), cfg.plan.min_sin_theta6),
+        one_feasible,
         machine,
         path,
         title=f"self-motion manifold of the tightest pose, sample {tight} (s = {course.arc_length[tight]:.3f} m); "
