@@ -41,10 +41,9 @@ from afpsim.baseline import LIMIT_TOLERANCE, plan_course_mink
 from afpsim.config import Config, CourseConfig
 from afpsim.errors import AfpsimError, InfeasiblePathError
 from afpsim.io import OutputDir, atomic_path, write_json, write_text
-from afpsim.kinematics import T_mandrel_tcp, pose_error
 from afpsim.machine import JOINT_NAMES, Machine, machine_for
 from afpsim.paths import Course, SteeringRadiusWarning, course_for
-from afpsim.plan import Plan, course_poses, plan_course
+from afpsim.plan import Plan, joint_path_metrics, plan_course
 
 FloatArray = NDArray[np.float64]
 
@@ -244,22 +243,19 @@ def plan_metrics(machine: Machine, course: Course, q: FloatArray) -> dict[str, A
     :data:`LIMIT_TOLERANCE`), joint travel per axis, the distance to the wrist
     singularity and the wrist branch.
     """
-    dp, da = pose_error(T_mandrel_tcp(machine, q), course_poses(course))
+    shared = joint_path_metrics(machine, course, q)
     outside = (q < machine.lower - LIMIT_TOLERANCE) | (q > machine.upper + LIMIT_TOLERANCE)
     travel = np.sum(np.abs(np.diff(q, axis=0)), axis=0)
     branch = np.where(q[:, 5] < 0.0, -1, 1)
     return {
-        "max_pos_err_mm": float(dp.max() * 1e3),
-        "rms_pos_err_mm": float(np.sqrt(np.mean(dp**2)) * 1e3),
-        "max_ang_err_deg": float(np.degrees(da.max())),
-        "rms_ang_err_deg": float(np.degrees(np.sqrt(np.mean(da**2)))),
+        **{k: shared[k] for k in ("max_pos_err_mm", "rms_pos_err_mm", "max_ang_err_deg", "rms_ang_err_deg")},
         "limit_violations": int(np.any(outside, axis=1).sum()),
         "limit_violations_by_joint": {
             n: int(outside[:, j].sum()) for j, n in enumerate(JOINT_NAMES) if outside[:, j].any()
         },
-        "joint_travel": dict(zip(JOINT_NAMES, map(float, travel), strict=True)),
+        "joint_travel": shared["joint_travel"],
         "weighted_travel": float(travel @ machine.cost_weights),
-        "min_sin_theta6": float(np.min(np.abs(np.sin(q[:, 5])))),
+        "min_sin_theta6": shared["min_sin_theta6"],
         "branch_start": f"b={int(branch[0]):+d}",
         "branch_switches": int(np.count_nonzero(np.diff(branch))),
         "mandrel_range_deg": [float(np.degrees(q[:, 0].min())), float(np.degrees(q[:, 0].max()))],

@@ -359,12 +359,11 @@ def diagnose(
     return f"no feasible route beyond {_interval(course, last, dead)}: {what} blocks it{hint}"
 
 
-def path_metrics(cfg: Config, machine: Machine, course: Course, q: FloatArray, traj: Trajectory) -> dict[str, Any]:
-    """Report entries any planner's joint path has, measured the same way for both methods.
+def joint_path_metrics(machine: Machine, course: Course, q: FloatArray) -> dict[str, Any]:
+    """What a joint path ``(N, 7)`` is judged by, the same way for every planner.
 
-    Limit margins, singularity distance, peak velocity and acceleration as a
-    fraction of the limits (sampled at the control rate), lay-up time, pose
-    errors of the path's FK against the desired poses, and joint travel.
+    Limit margins, singularity distance, pose errors of the path's FK against
+    the desired poses, and joint travel.
     """
     lo, hi = machine.lower, machine.upper
     margins: dict[str, Any] = {}
@@ -372,22 +371,32 @@ def path_metrics(cfg: Config, machine: Machine, course: Course, q: FloatArray, t
         m = float(np.min(np.minimum(q[:, j] - lo[j], hi[j] - q[:, j])))
         frac = m / (hi[j] - lo[j]) if math.isfinite(hi[j] - lo[j]) else None
         margins[name] = {"min_margin": m if math.isfinite(m) else None, "min_margin_fraction": frac}
-    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
-    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
-    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
     dp, da = pose_error(T_mandrel_tcp(machine, q), course_poses(course))
     travel = np.sum(np.abs(np.diff(q, axis=0)), axis=0)
     return {
         "limit_margins": margins,
         "min_sin_theta6": float(np.min(np.abs(np.sin(q[:, 5])))),
-        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
-        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
-        "layup_time_s": float(traj.duration),
         "max_pos_err_mm": float(dp.max() * 1e3),
         "max_ang_err_deg": float(np.degrees(da.max())),
         "rms_pos_err_mm": float(np.sqrt(np.mean(dp**2)) * 1e3),
         "rms_ang_err_deg": float(np.degrees(np.sqrt(np.mean(da**2)))),
         "joint_travel": dict(zip(JOINT_NAMES, map(float, travel), strict=True)),
+    }
+
+
+def path_metrics(cfg: Config, machine: Machine, course: Course, q: FloatArray, traj: Trajectory) -> dict[str, Any]:
+    """:func:`joint_path_metrics` plus the time parameterization's peak rates and lay-up time.
+
+    Peak velocity and acceleration are fractions of the limits, sampled at the control rate.
+    """
+    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
+    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
+    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
+    return {
+        **joint_path_metrics(machine, course, q),
+        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
+        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
+        "layup_time_s": float(traj.duration),
         "trajectory_samples": int(t.size),
     }
 
