@@ -199,6 +199,24 @@ class SDuct:
         X_phiphi = -Rc * e_r
         return SurfaceDerivatives(X, X_s, X_phi, X_ss, X_sphi, X_phiphi)
 
+    def metric(self, s: float, phi: float) -> tuple[float, float, float, float]:
+        """First fundamental form at one point: ``E, G, E_phi, G_s`` [m^2, m^2, m^2/rad, m].
+
+        Closed form for scalar calls (an ODE right-hand side evaluates it
+        thousands of times per course; :meth:`derivatives` costs ~100 us a
+        call). With sections normal to the centreline,
+        ``dn/ds = -(z_c''/w^2) t_c`` (``w = |c'|``), so
+        ``X_s = (w - R z_c'' cos(phi) / w^2) t_c + R' e_r`` and ``X_phi = R e_phi``.
+        """
+        s_arr = np.asarray(s, dtype=np.float64)
+        _, z1a, z2a, _ = self._z(s_arr)
+        Ra, R1a, _ = self._radius(s_arr)
+        z1, z2, R, R1 = float(z1a), float(z2a), float(Ra), float(R1a)
+        w2 = 1.0 + z1 * z1
+        bend = R * z2 / w2
+        axial = math.sqrt(w2) - bend * math.cos(phi)
+        return axial * axial + R1 * R1, R * R, 2.0 * axial * bend * math.sin(phi), 2.0 * R * R1
+
     def point(self, s: ArrayLike, phi: ArrayLike) -> FloatArray:
         """Surface point X(s, phi) in M [m], shape ``(..., 3)``."""
         s, phi = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(phi, dtype=float))

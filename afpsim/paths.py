@@ -188,25 +188,6 @@ def _check_inputs(duct: SDuct, course: CourseConfig, process: ProcessConfig) -> 
 
 
 # ------------------------------------------------------------------- metric
-def _metric(duct: SDuct, s: float, phi: float) -> tuple[float, float, float, float]:
-    """``E, G, E_phi, G_s`` at one point, in closed form [m^2, m^2, m^2/rad, m].
-
-    The ODE right-hand side is evaluated thousands of times per course, so it
-    avoids the ~100 us of :meth:`SDuct.derivatives` per call. With sections
-    normal to the centreline, ``dn/ds = -(z_c''/w^2) t_c`` (``w = |c'|``), so
-    ``X_s = (w - R z_c'' cos(phi) / w^2) t_c + R' e_r`` and ``X_phi = R e_phi``.
-    ``tests/test_paths.py`` checks this against the exact derivatives.
-    """
-    s_arr = np.asarray(s, dtype=np.float64)
-    _, z1a, z2a, _ = duct._z(s_arr)
-    Ra, R1a, _ = duct._radius(s_arr)
-    z1, z2, R, R1 = float(z1a), float(z2a), float(Ra), float(R1a)
-    w2 = 1.0 + z1 * z1
-    bend = R * z2 / w2
-    axial = math.sqrt(w2) - bend * math.cos(phi)
-    return axial * axial + R1 * R1, R * R, 2.0 * axial * bend * math.sin(phi), 2.0 * R * R1
-
-
 def _length_bound(duct: SDuct, course: CourseConfig, s_lo: float, s_hi: float) -> float:
     """Upper bound of the course length [m], used as the integration horizon."""
     # |X_s| peaks on the inside or the outside of the bend, phi = pi or 0.
@@ -253,13 +234,13 @@ def _integrate(
     if course.kind == "constant_angle":
 
         def rhs(_l: float, y: FloatArray) -> list[float]:
-            E, G, _, _ = _metric(duct, y[0], y[1])
+            E, G, _, _ = duct.metric(y[0], y[1])
             return [cos_a / math.sqrt(E), sin_a / math.sqrt(G), 0.0]
 
     else:
 
         def rhs(_l: float, y: FloatArray) -> list[float]:
-            E, G, E_phi, G_s = _metric(duct, y[0], y[1])
+            E, G, E_phi, G_s = duct.metric(y[0], y[1])
             sqrt_e, sqrt_g = math.sqrt(E), math.sqrt(G)
             c, s = math.cos(y[2]), math.sin(y[2])
             return [c / sqrt_e, s / sqrt_g, E_phi * c / (2.0 * E * sqrt_g) - G_s * s / (2.0 * G * sqrt_e)]

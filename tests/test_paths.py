@@ -24,7 +24,6 @@ from afpsim.paths import (
     DESIRED_PATH_HEADER,
     Course,
     SteeringRadiusWarning,
-    _metric,
     course_summary,
     generate_course,
     write_desired_path_csv,
@@ -93,7 +92,7 @@ def test_closed_form_metric_matches_exact_derivatives() -> None:
         G = np.einsum("ij,ij->i", d.X_phi, d.X_phi)
         E_phi = 2.0 * np.einsum("ij,ij->i", d.X_s, d.X_sphi)
         G_s = 2.0 * np.einsum("ij,ij->i", d.X_phi, d.X_sphi)
-        got = np.array([_metric(DUCT, float(si), float(p)) for p in phi])
+        got = np.array([DUCT.metric(float(si), float(p)) for p in phi])
         np.testing.assert_allclose(got[:, 0], E, rtol=1e-13)
         np.testing.assert_allclose(got[:, 1], G, rtol=1e-13)
         np.testing.assert_allclose(got[:, 2], E_phi, rtol=1e-11, atol=1e-13)
