@@ -133,6 +133,33 @@ _BRANCH_COLOURS = ("tab:blue", "tab:orange")
 _WRAP_STYLES = ("--", "-", ":")
 
 
+def _pose_curves(j: int, sol: IKSolutions, feasible: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, str, str, str]]:
+    """``(values, feasible mask, line style, label, colour)`` of joint j's curves for one pose.
+
+    The gantry joints are the same on both wrist branches (one curve, feasible
+    where any slot is); wrist1/wrist2 have one curve per branch; wrist3 one per
+    branch and 2 pi wrap, each feasible on its own slot.
+    """
+    from afpsim.manifold import WRAPS
+
+    nw = len(WRAPS)
+    if j <= 3:
+        union = np.asarray(feasible[:, 0].any(axis=0))
+        return [(sol.gantry[j - 1, 0], union, "-", "gantry (both branches)", "tab:green")]
+    bw = sol.branch_wrist()[:, :, 0, :]  # (2, 3, M)
+    curves = []
+    for bi in range(2):
+        name, colour = f"b={'+1' if bi == 0 else '-1'}", _BRANCH_COLOURS[bi]
+        if j < 6:
+            branch_ok = np.asarray(feasible[bi * nw : (bi + 1) * nw, 0].any(axis=0))
+            curves.append((bw[bi, j - 4], branch_ok, "-", name, colour))
+            continue
+        for ki, k in enumerate(WRAPS):
+            ok = feasible[bi * nw + ki, 0]
+            curves.append((bw[bi, 2] + 2 * np.pi * k, ok, _WRAP_STYLES[ki], f"{name}, k={k:+d}", colour))
+    return curves
+
+
 def _pose_panels(
     axes: list[Any], psi: np.ndarray, sol: IKSolutions, feasible: np.ndarray, machine: Machine, mark: np.ndarray | None
 ) -> None:
@@ -142,43 +169,18 @@ def _pose_panels(
     Infeasible stretches are faded, limits dashed, ``mark`` (7,) the chosen joints.
     """
     from afpsim.machine import JOINT_NAMES
-    from afpsim.manifold import WRAPS
 
     deg = np.degrees(psi)
-    bw = sol.branch_wrist()[:, :, 0, :]  # (2, 3, M)
     scale = [1.0, 1.0, 1.0, 1.0, 180 / np.pi, 180 / np.pi, 180 / np.pi]
     units = ["rad", "m", "m", "m", "deg", "deg", "deg"]
     for ax, j in zip(axes, range(1, 7), strict=False):
-        for bi in range(2):
-            for ki, k in enumerate(WRAPS):
-                if j <= 3:
-                    if ki != 1:
-                        continue
-                    y = sol.gantry[j - 1, 0]
-                    ok = feasible[bi * len(WRAPS) : (bi + 1) * len(WRAPS), 0].any(axis=0)
-                else:
-                    y = bw[bi, j - 4] + (2 * np.pi * k if j == 6 else 0.0)
-                    if j != 6 and ki != 1:
-                        continue
-                    ok = (
-                        feasible[bi * len(WRAPS) + ki, 0]
-                        if j == 6
-                        else feasible[bi * len(WRAPS) : (bi + 1) * len(WRAPS), 0].any(axis=0)
-                    )
-                y = y * scale[j]
-                colour = _BRANCH_COLOURS[bi]
-                style = _WRAP_STYLES[ki] if j == 6 else "-"
-                jumps = np.abs(np.diff(y)) > 0.5 * (360 if j >= 4 else 1e9)
-                y_line = y.copy()
-                y_line[1:][jumps] = np.nan
-                ax.plot(deg, y_line, style, color=colour, alpha=0.18, lw=1.0)
-                y_ok = np.where(ok, y_line, np.nan)
-                label = f"b={'+1' if bi == 0 else '-1'}" + (f", k={k:+d}" if j == 6 else "")
-                if j <= 3 and bi == 1:
-                    label = "gantry (both branches)"
-                ax.plot(deg, y_ok, style, color=colour if j > 3 else "tab:green", lw=1.6, label=label)
-        lo, hi = machine.lower[j] * scale[j], machine.upper[j] * scale[j]
-        for v in (lo, hi):
+        for values, ok, style, label, colour in _pose_curves(j, sol, feasible):
+            y = values * scale[j]
+            if j >= 4:  # break the line where an angle wraps round
+                y[1:][np.abs(np.diff(y)) > 180] = np.nan
+            ax.plot(deg, y, style, color=colour, alpha=0.18, lw=1.0)
+            ax.plot(deg, np.where(ok, y, np.nan), style, color=colour, lw=1.6, label=label)
+        for v in (machine.lower[j] * scale[j], machine.upper[j] * scale[j]):
             ax.axhline(v, color="k", ls="--", lw=0.8)
         if mark is not None:
             ax.plot(np.degrees(_wrap_pi(mark[0])), mark[j] * scale[j], "k*", ms=10, label="chosen")
