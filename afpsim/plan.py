@@ -113,9 +113,15 @@ def pose_manifold(cfg: Config, machine: Machine, T_mandrel_tcp: FloatArray) -> t
     return sol, feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
 
 
+def feasible_share(feasible: NDArray[np.bool_]) -> FloatArray:
+    """Share of the mandrel angles at which some slot is feasible, per pose ``(N,)``."""
+    out: FloatArray = feasible.any(axis=0).mean(axis=1)
+    return out
+
+
 def tightest_pose(feasible: NDArray[np.bool_]) -> int:
     """The pose with the smallest share of feasible mandrel angles."""
-    return int(np.argmin(feasible.any(axis=0).mean(axis=1)))
+    return int(np.argmin(feasible_share(feasible)))
 
 
 def plan_course(cfg: Config, machine: Machine | None = None, course: Course | None = None) -> Plan:
@@ -417,8 +423,8 @@ def plan_report(
     timings: dict[str, float],
 ) -> dict[str, Any]:
     """Metrics of a plan for ``report.json``."""
-    width = feasible.any(axis=0).mean(axis=1)  # feasible share of psi per pose
-    tight = tightest_pose(feasible)
+    width = feasible_share(feasible)
+    tight = int(np.argmin(width))
     slot_share = feasible.mean(axis=(1, 2))
     return {
         "method": "manifold",
