@@ -202,6 +202,25 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
+class PartConfig:
+    """A whole part: its plies (the ply issue) and how they are sequenced and planned (``afpsim part``)."""
+
+    # sequencing and execution (part issue)
+    workers: int = field(default=0, metadata=_bounds(0, 1024, doc="planning processes; 0 = one per CPU"))
+    executor: str = field(default="pool", metadata=_bounds(choices=("serial", "pool", "ray")))
+    ray_address: str = ""
+    bidirectional: bool = True
+    continuous_mandrel: bool = True
+    self_motion_offsets_deg: tuple[float, ...] = field(
+        default=(-20.0, -10.0, 0.0, 10.0, 20.0), metadata=_bounds(-180.0, 180.0)
+    )
+    clearance_m: float = field(default=0.01, metadata=_bounds(0.0, 1.0))
+    tow_areal_weight_kg_m2: float = field(default=0.29, metadata=_bounds(0.0, 10.0, lo_open=True))
+    laminate_record_rate_hz: float = field(default=5.0, metadata=_bounds(0.1, 100.0))
+    plot_rate_hz: float = field(default=100.0, metadata=_bounds(1.0, 1000.0))
+
+
+@dataclass(frozen=True)
 class Config:
     """Everything one run needs; the defaults are the embedded demo."""
 
@@ -213,6 +232,7 @@ class Config:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    part: PartConfig = field(default_factory=PartConfig)
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:

@@ -373,6 +373,27 @@ def _frozen(a: FloatArray) -> FloatArray:
     return a
 
 
+def _tool_frames(d: SurfaceDerivatives, theta: FloatArray) -> FloatArray:
+    """Tool frames ``(n, 3, 3)`` (columns x_T, y_T, z_T) of feed directions theta [rad] from e_s towards e_phi."""
+    e_s = d.X_s / np.linalg.norm(d.X_s, axis=-1)[:, None]
+    e_phi = d.X_phi / np.linalg.norm(d.X_phi, axis=-1)[:, None]
+    normal = np.cross(e_s, e_phi)
+    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    x_t = np.cos(theta)[:, None] * e_s + np.sin(theta)[:, None] * e_phi
+    z_t = -normal
+    return np.stack([x_t, np.cross(z_t, x_t), z_t], axis=-1)
+
+
+def tool_poses(duct: SDuct, s: FloatArray, phi: FloatArray, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Exact tool poses on the surface at parameters ``(s, phi)`` [m, rad] with feed angles theta [rad], ``(n,)`` each.
+
+    Returns:
+        ``(p_mandrel_tcp (n, 3) [m], R_mandrel_tcp (n, 3, 3))``, the frames of :func:`generate_course`.
+    """
+    d = duct.derivatives(np.asarray(s, dtype=float), np.asarray(phi, dtype=float))
+    return d.X, _tool_frames(d, np.asarray(theta, dtype=float))
+
+
 # ------------------------------------------------------------------- public
 def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -> Course:
     """Generate and sample one course on the analytic surface.
@@ -427,15 +448,9 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
     d = duct.derivatives(s, phi)
     sqrt_e = np.linalg.norm(d.X_s, axis=-1)
     sqrt_g = np.linalg.norm(d.X_phi, axis=-1)
-    e_s = d.X_s / sqrt_e[:, None]
-    e_phi = d.X_phi / sqrt_g[:, None]
-    normal = np.cross(e_s, e_phi)
-    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
+    R_mandrel_tcp = _tool_frames(d, theta)
     c, sn = np.cos(theta), np.sin(theta)
-    x_t = c[:, None] * e_s + sn[:, None] * e_phi
-    z_t = -normal
-    y_t = np.cross(z_t, x_t)
-    R_mandrel_tcp = np.stack([x_t, y_t, z_t], axis=-1)
+    y_t = R_mandrel_tcp[:, :, 1]
 
     # kappa_g = X'' . (N x t) by the chain rule on exact second derivatives, not
     # by Liouville's formula: for a geodesic the angle rate is the ODE's, so this

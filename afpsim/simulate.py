@@ -49,6 +49,7 @@ from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
 from afpsim.machine import JOINT_NAMES, Machine
 from afpsim.mandrel import SDuct
 from afpsim.plan import TRAJECTORY_HEADER
+from afpsim.planning.transit import reachable_standoff, standoff_direction
 from afpsim.scene import COMPACTION
 
 FloatArray = NDArray[np.float64]
@@ -197,27 +198,6 @@ def _min_jerk(u: FloatArray) -> FloatArray:
     u = np.clip(u, 0.0, 1.0)
     out: FloatArray = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
     return out
-
-
-def standoff_direction(machine: Machine, q: FloatArray) -> FloatArray:
-    """Change of the linear axes (x, y, z) per metre of stand-off along -z_T at joint vector q, ``(7,)``.
-
-    The three linear axes translate the wrist without turning it, so backing
-    the head off along its tool axis is a fixed linear map of x, y, z.
-    """
-    T = T_mandrel_tcp(machine, np.vstack([q, q + np.eye(7)[1:4]]))
-    A = (T[1:, :3, 3] - T[0, :3, 3]).T  # columns: TCP motion per unit of x, y, z (exact: prismatic)
-    out = np.zeros(7)
-    out[1:4] = np.linalg.solve(A, -T[0, :3, 2])
-    return out
-
-
-def reachable_standoff(machine: Machine, q: FloatArray, wanted: float) -> float:
-    """The largest stand-off up to ``wanted`` [m] that backs off from joint vector q inside every range."""
-    u = standoff_direction(machine, q)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        room = np.where(u > 0.0, (machine.upper - q) / u, np.where(u < 0.0, (machine.lower - q) / u, np.inf))
-    return float(min(wanted, np.min(room)))
 
 
 def build_program(trajectory: JointTrajectory, machine: Machine, cfg: Config, timestep: float) -> Program:
@@ -420,6 +400,14 @@ def _warning_counts(data: mujoco.MjData) -> dict[str, int]:
     return out
 
 
+def _check_model(model: mujoco.MjModel) -> None:
+    expected = (*JOINT_NAMES, COMPACTION)
+    if tuple(model.joint(i).name for i in range(min(model.njnt, 8))) != expected:
+        raise ConfigError(
+            f"the model's joints must begin {', '.join(expected)}; allowed: an afpsim scene (afpsim.scene.build_model)"
+        )
+
+
 def simulate(
     model: mujoco.MjModel,
     machine: Machine,
@@ -444,17 +432,33 @@ def simulate(
         InfeasiblePathError: if the roller cannot be lifted clear of the part
             at the start or the end of the plan (a linear axis at its limit).
     """
-    expected = (*JOINT_NAMES, COMPACTION)
-    if tuple(model.joint(i).name for i in range(min(model.njnt, 8))) != expected:
-        raise ConfigError(
-            f"the model's joints must begin {', '.join(expected)}; allowed: an afpsim scene (afpsim.scene.build_model)"
-        )
+    _check_model(model)
+    wall0 = time.perf_counter()
+    program = build_program(trajectory, machine, cfg, float(model.opt.timestep))
+    return simulate_program(model, machine, program, cfg, duct=duct, progress=progress, wall0=wall0)
+
+
+def simulate_program(
+    model: mujoco.MjModel,
+    machine: Machine,
+    program: Program,
+    cfg: Config,
+    *,
+    duct: SDuct | None = None,
+    progress: Callable[[float], None] | None = None,
+    wall0: float | None = None,
+) -> SimResult:
+    """Run a reference :class:`Program` (one course, or a whole part) in MuJoCo, headless.
+
+    The roller is taken to be in contact wherever the program's stand-off is
+    under half the compaction stroke. Arguments as :func:`simulate`;
+    ``wall0`` is when the wall clock of the real-time factor started.
+    """
+    _check_model(model)
     duct = duct or SDuct.from_config(cfg.mandrel)
-    h = float(model.opt.timestep)
     force_set = cfg.process.compaction_force_n
     stroke = float(model.jnt_range[7, 1] - model.jnt_range[7, 0])
-    wall0 = time.perf_counter()
-    program = build_program(trajectory, machine, cfg, h)
+    wall0 = time.perf_counter() if wall0 is None else wall0
     qfrc, cylinder = feedforward(model, program, force_set, stroke)
 
     data = mujoco.MjData(model)

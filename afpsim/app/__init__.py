@@ -1,0 +1,1 @@
+"""afpsim.app layer."""

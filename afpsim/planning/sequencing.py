@@ -1,0 +1,217 @@
+"""Sequencing the courses of a ply: order, direction and self-motion start, by dynamic programming.
+
+The ply's time is its lay-up plus its transits (retract, joint move, approach,
+settle: :mod:`afpsim.planning.transit`). The tows laid do not depend on the
+order, so the sequencer is free to choose:
+
+- the order: a chain round the ply (the courses of a rotational ply are
+  neighbours by index), started at any course and run either way round;
+- for each course, an :class:`~afpsim.planning.segments.Option`: its
+  direction (``part.bidirectional``) and the self-motion offset of its route,
+  which sets the joint vector (the manifold node) where it starts and ends.
+
+For every chain a DP over the courses, with the option (so the end node) as
+the state, gives the cheapest options; the best chain wins. The DP prices a
+transit by its direct move; the transits it picks are then planned with the
+clearance check, and where one must go by the safe retract its true time
+replaces the direct one and the DP runs again, until every transit it picks
+is a checked one (lazy evaluation: exact while a checked transit is never
+faster than the direct move, which holds because it adds legs).
+
+The naive order for comparison: course index order, every course laid
+forwards on the DP route chosen for it alone (offset 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from afpsim.machine import Machine
+from afpsim.planning.segments import Option
+from afpsim.planning.transit import (
+    PartEnvelope,
+    Transit,
+    TransitLimits,
+    direct_transit_time,
+    plan_transit,
+    standoff_pose,
+)
+
+FloatArray = NDArray[np.float64]
+_MAX_ROUNDS = 50
+
+
+@dataclass(frozen=True)
+class PlySequence:
+    """How one ply is laid.
+
+    Attributes:
+        ply: Ply index.
+        picks: The options in lay order.
+        entry: The transit from the previous ply's last course (None for the first ply).
+        transits: Transits between consecutive picks, ``len(picks) - 1``.
+        seams: Per pick, the transits between its segments (wrist-branch seams).
+        method: ``"dp"`` or ``"naive"``.
+    """
+
+    ply: int
+    picks: tuple[Option, ...]
+    entry: Transit | None
+    transits: tuple[Transit, ...]
+    seams: tuple[tuple[Transit, ...], ...]
+    method: str
+
+    @property
+    def layup_time_s(self) -> float:
+        return float(sum(p.layup_time_s for p in self.picks))
+
+    @property
+    def transit_time_s(self) -> float:
+        """Every transit of the ply: entry, between courses and at seams [s]."""
+        between = sum(t.duration for t in self.transits) + sum(t.duration for s in self.seams for t in s)
+        return float(between + (self.entry.duration if self.entry is not None else 0.0))
+
+    @property
+    def total_time_s(self) -> float:
+        return self.layup_time_s + self.transit_time_s
+
+
+def chains(n: int) -> list[list[int]]:
+    """Orders round a ply of n courses: every start, both ways round (one order for n = 1)."""
+    if n == 1:
+        return [[0]]
+    return [[(r + step * k) % n for k in range(n)] for r in range(n) for step in (1, -1)]
+
+
+class _Pricer:
+    """Transit times between options: direct moves, replaced by checked transits once planned."""
+
+    def __init__(self, machine: Machine, envelope: PartEnvelope, limits: TransitLimits) -> None:
+        self.machine, self.envelope, self.limits = machine, envelope, limits
+        self._ret: dict[int, FloatArray] = {}
+        self._app: dict[int, FloatArray] = {}
+        self.checked: dict[tuple[int, int], Transit] = {}
+        self._seams: dict[int, tuple[Transit, ...]] = {}
+
+    def _pose(self, cache: dict[int, FloatArray], q: FloatArray, key: int) -> FloatArray:
+        if key not in cache:
+            cache[key] = standoff_pose(self.machine, q, self.limits.standoff_m)
+        return cache[key]
+
+    def ends(self, options: Sequence[Option]) -> tuple[FloatArray, FloatArray]:
+        """Retract poses at the ends and approach poses at the starts, ``(n, 7)`` each."""
+        ret = np.array([self._pose(self._ret, o.q_end, id(o)) for o in options])
+        app = np.array([self._pose(self._app, o.q_start, id(o)) for o in options])
+        return ret, app
+
+    def matrix(self, a: Sequence[Option], b: Sequence[Option]) -> FloatArray:
+        """Transit times ``(len(a), len(b))`` [s]: checked where planned, direct otherwise."""
+        ret, _ = self.ends(a)
+        _, app = self.ends(b)
+        out = direct_transit_time(ret[:, None, :], app[None, :, :], self.limits)
+        for i, oa in enumerate(a):
+            for j, ob in enumerate(b):
+                t = self.checked.get((id(oa), id(ob)))
+                if t is not None:
+                    out[i, j] = t.duration
+        return out
+
+    def transit(self, a: Option, b: Option) -> Transit:
+        key = (id(a), id(b))
+        if key not in self.checked:
+            self.checked[key] = plan_transit(self.machine, self.envelope, a.q_end, b.q_start, self.limits)
+        return self.checked[key]
+
+    def seams(self, o: Option) -> tuple[Transit, ...]:
+        if id(o) not in self._seams:
+            segs = o.segments
+            self._seams[id(o)] = tuple(
+                plan_transit(self.machine, self.envelope, s.plan.trajectory.q[-1], n.plan.trajectory.q[0], self.limits)
+                for s, n in zip(segs[:-1], segs[1:], strict=True)
+            )
+        return self._seams[id(o)]
+
+    def own_cost(self, o: Option) -> float:
+        return o.layup_time_s + sum(t.duration for t in self.seams(o))
+
+
+def _chain_dp(
+    pricer: _Pricer, order: list[int], options: Sequence[Sequence[Option]], before: Option | None
+) -> tuple[float, list[Option]]:
+    """Cheapest options along one order: DP with the option (its end node) as the state."""
+    first = options[order[0]]
+    cost = np.array([pricer.own_cost(o) for o in first])
+    if before is not None:
+        cost = cost + pricer.matrix([before], first)[0]
+    back: list[NDArray[np.int64]] = []
+    for prev_c, c in zip(order[:-1], order[1:], strict=True):
+        step = cost[:, None] + pricer.matrix(options[prev_c], options[c])
+        arg = np.argmin(step, axis=0)
+        back.append(arg)
+        cost = step[arg, np.arange(step.shape[1])] + np.array([pricer.own_cost(o) for o in options[c]])
+    k = int(np.argmin(cost))
+    total = float(cost[k])
+    picks_idx = [k]
+    for arg in reversed(back):
+        picks_idx.append(int(arg[picks_idx[-1]]))
+    picks_idx.reverse()
+    return total, [options[c][i] for c, i in zip(order, picks_idx, strict=True)]
+
+
+def _assemble(pricer: _Pricer, ply: int, picks: list[Option], before: Option | None, method: str) -> PlySequence:
+    entry = pricer.transit(before, picks[0]) if before is not None else None
+    transits = tuple(pricer.transit(a, b) for a, b in zip(picks[:-1], picks[1:], strict=True))
+    return PlySequence(ply, tuple(picks), entry, transits, tuple(pricer.seams(o) for o in picks), method)
+
+
+def sequence_ply(
+    machine: Machine,
+    envelope: PartEnvelope,
+    limits: TransitLimits,
+    ply: int,
+    options: Sequence[Sequence[Option]],
+    before: Option | None = None,
+) -> PlySequence:
+    """The fastest way to lay a ply found by the chain DP with checked transits.
+
+    Args:
+        machine: The cell.
+        envelope: The part, for the transits' clearance.
+        limits: Transit limits.
+        ply: Ply index.
+        options: Per course (by index), its options (directions x offsets); none empty.
+        before: The previous ply's last option, whose end the first transit starts from.
+    """
+    pricer = _Pricer(machine, envelope, limits)
+    orders = chains(len(options))
+    for _ in range(_MAX_ROUNDS):
+        best = min((_chain_dp(pricer, order, options, before) for order in orders), key=lambda r: r[0])
+        picks = best[1]
+        pairs = ([(before, picks[0])] if before is not None else []) + list(zip(picks[:-1], picks[1:], strict=True))
+        fresh = [(a, b) for a, b in pairs if (id(a), id(b)) not in pricer.checked]
+        for a, b in fresh:
+            pricer.transit(a, b)
+        if not fresh:
+            break
+    return _assemble(pricer, ply, picks, before, "dp")
+
+
+def naive_ply(
+    machine: Machine,
+    envelope: PartEnvelope,
+    limits: TransitLimits,
+    ply: int,
+    options: Sequence[Sequence[Option]],
+    before: Option | None = None,
+) -> PlySequence:
+    """Course index order, each course forwards on its own DP route (offset 0) where it has one."""
+    pricer = _Pricer(machine, envelope, limits)
+    picks = []
+    for opts in options:
+        plain = [o for o in opts if not o.reverse and o.offset_rad == 0.0]
+        picks.append(plain[0] if plain else opts[0])
+    return _assemble(pricer, ply, picks, before, "naive")
