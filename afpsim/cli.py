@@ -104,6 +104,17 @@ def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_part(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.part import part_summary, run_part
+
+    changes = {k: v for k, v in (("workers", args.workers), ("executor", args.executor)) if v is not None}
+    if changes:
+        cfg = dataclasses.replace(cfg, part=dataclasses.replace(cfg.part, **changes))
+    report = run_part(cfg, args.out, quiet=args.quiet or not sys.stderr.isatty(), simulate=not args.no_sim)
+    _say(args, part_summary(report))
+    return 0
+
+
 _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, bool]] = {
     "config": (_cmd_config, "print the configuration (default: the embedded demo) as TOML", False),
     "scene": (_cmd_scene, "write the MuJoCo scene (scene.xml + mandrel mesh)", True),
@@ -111,6 +122,7 @@ _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, boo
     "manifold": (_cmd_manifold, "draw the self-motion manifold of one course sample (Fig. 4)", True),
     "plan": (_cmd_plan, "plan the course through the self-motion manifold (joint_trajectory.csv, report.json)", True),
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
+    "part": (_cmd_part, "lay up the whole part: plan, sequence, program, simulate and record every ply", True),
     "bench": (_cmd_bench, "compare the manifold planner with mink differential IK (bench.json/.md/.png)", True),
 }
 
@@ -134,6 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(
                 "--plan", metavar="FILE", help="simulate this joint_trajectory.csv instead of planning (sim.plan_file)"
             )
+        if name == "part":
+            p.add_argument("--workers", type=int, metavar="N", help="planning processes (part.workers; 0: per CPU)")
+            p.add_argument("--executor", choices=("serial", "pool", "ray"), help="where courses are planned")
+            p.add_argument("--no-sim", action="store_true", help="plan and program only (no simulation or recording)")
         if name == "bench":
             p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser

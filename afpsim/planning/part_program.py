@@ -136,8 +136,14 @@ class _Builder:
             q = sample_move(a, b, m.velocity_limits, m.acceleration_limits, np.arange(1, k + 1) * dur / k)
             self.add(q, ply, course, TRANSIT, np.full(k, np.nan), np.full(k, tr.standoffs[0]))
         self.turns += tr.turns
-        self.approach(tr.q_to - np.eye(7)[0] * 2.0 * math.pi * tr.turns, tr.standoffs[1], tr.approach_time_s,
-                      tr.settle_time_s, ply, course)  # fmt: skip
+        self.approach(
+            tr.q_to - np.eye(7)[0] * 2.0 * math.pi * tr.turns,
+            tr.standoffs[1],
+            tr.approach_time_s,
+            tr.settle_time_s,
+            ply,
+            course,
+        )
 
 
 def exact_joints(ik: ClosedFormIK, duct: SDuct, course: Course, s_plan: FloatArray, q_ref: FloatArray) -> FloatArray:

@@ -244,9 +244,13 @@ def plan_options(
         if any(m is None for m in moved):
             continue
         segments = tuple(
-            Segment(m, last - float(m.course.arc_length[0]) if reverse else float(m.course.arc_length[0]),
-                    -1.0 if reverse else 1.0)
-            for m in moved if m is not None
-        )  # fmt: skip
+            Segment(
+                m,
+                last - float(m.course.arc_length[0]) if reverse else float(m.course.arc_length[0]),
+                -1.0 if reverse else 1.0,
+            )
+            for m in moved
+            if m is not None
+        )
         options.append(Option(ply, index, reverse, offset, segments))
     return CourseOptions(ply, index, reverse, tuple(options), None, seams)

@@ -37,7 +37,7 @@ FloatArray = NDArray[np.float64]
 
 PHASES = ("layup", "retract", "transit", "approach", "settle")
 """Phase names of the part program, in DESIGN.md section 7's spelling."""
-CHECK_SAMPLES = 32
+CHECK_SAMPLES = 48
 """Samples of a joint move checked for clearance."""
 
 
@@ -248,6 +248,29 @@ def _safe_standoff(machine: Machine, q: FloatArray, envelope: PartEnvelope, clea
     return float(d[ok[0]]) if ok.size else float(room)
 
 
+def _raised(
+    machine: Machine, envelope: PartEnvelope, corners: list[FloatArray], v: FloatArray, a: FloatArray, clearance: float
+) -> tuple[float, list[FloatArray]]:
+    """Raise the ram at the two middle corners (world up) until every leg keeps the clearance, or the ram's range ends.
+
+    A straight joint move between two poses outside the swept radius is a
+    chord and may dip inside it; going over the top clears it.
+    """
+    best: tuple[float, list[FloatArray]] = (-math.inf, corners)
+    lo = machine.lower[3]
+    for k in range(41):
+        mid = [c.copy() for c in corners[1:3]]
+        for c in mid:
+            c[3] = max(c[3] - 0.05 * k, lo)
+        trial = [corners[0], *mid, corners[3]]
+        gap = min(move_clearance(machine, envelope, p, n, v, a) for p, n in zip(trial[:-1], trial[1:], strict=True))
+        if gap > best[0]:
+            best = (gap, trial)
+        if gap >= clearance or all(c[3] <= lo for c in mid):
+            break
+    return best
+
+
 def plan_transit(
     machine: Machine, envelope: PartEnvelope, q_from: FloatArray, q_to: FloatArray, limits: TransitLimits
 ) -> Transit:
@@ -266,13 +289,21 @@ def plan_transit(
     if safe:
         lift_from = _safe_standoff(machine, q_from, envelope, limits.clearance_m)
         lift_to = _safe_standoff(machine, q_to, envelope, limits.clearance_m)
-        corners = [q_ret, q_from + max(lift_from, d_from) * u_from, q_to + max(lift_to, d_to) * u_to, q_app]
-        gap = min(move_clearance(machine, envelope, p, n, v, a) for p, n in zip(corners[:-1], corners[1:], strict=True))
+        up_from, up_to = q_from + max(lift_from, d_from) * u_from, q_to + max(lift_to, d_to) * u_to
+        gap, corners = _raised(machine, envelope, [q_ret, up_from, up_to, q_app], v, a, limits.clearance_m)
     times = tuple(float(move_time(p, n, v, a)) for p, n in zip(corners[:-1], corners[1:], strict=True))
     return Transit(
-        q_from, q_to, turns, (d_from, d_to), np.array(corners), safe, gap, times,
-        limits.approach_time_s, limits.settle_time_s,
-    )  # fmt: skip
+        q_from,
+        q_to,
+        turns,
+        (d_from, d_to),
+        np.array(corners),
+        safe,
+        gap,
+        times,
+        limits.approach_time_s,
+        limits.settle_time_s,
+    )
 
 
 def standoff_pose(machine: Machine, q: FloatArray, standoff_m: float) -> FloatArray:
