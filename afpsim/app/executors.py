@@ -14,6 +14,7 @@ local Ray for the run and shuts it down afterwards.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -107,9 +108,9 @@ def executor(kind: str, workers: int = 0, address: str = "") -> Iterator[Runner[
     started = not ray.is_initialized()
     if started:
         if target:
-            ray.init(address=target, logging_level="ERROR", log_to_driver=False)
+            ray.init(address=target, logging_level=logging.ERROR, log_to_driver=False)
         else:
-            ray.init(num_cpus=n, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+            ray.init(num_cpus=n, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
     try:
         yield _ray_runner(ray)
     finally:

@@ -61,7 +61,8 @@ def _ribbons(
 ) -> rr.Mesh3D | None:
     """Tow ribbons of one course laid so far (arc lengths in [lo, hi] up to the nip at ``upto``)."""
     c = ply.courses[course]
-    verts, tris = [], []
+    verts: list[FloatArray] = []
+    tris: list[NDArray[np.int64]] = []
     for tow, a, b in segs:
         a, b = max(a, lo), min(b, hi, upto)
         if b - a < 1e-6:
@@ -71,7 +72,7 @@ def _ribbons(
         y, p = T[:, :3, 1], T[:, :3, 3] - _LIFT_M * T[:, :3, 2]
         k = int(tow)
         left, right = p + ((k - n_tows / 2) * width) * y, p + ((k + 1 - n_tows / 2) * width) * y
-        base = sum(len(v) for v in verts)
+        base = int(sum(len(v) for v in verts))
         v = np.empty((2 * len(s), 3))
         v[0::2], v[1::2] = left, right
         i = np.arange(len(s) - 1)
@@ -144,10 +145,11 @@ def write_part_recording(
         every = max(1, round(1.0 / (cfg.part.laminate_record_rate_hz * h)))
         for n, sp in enumerate(program.layups):
             ply = plies[sp.ply]
-            mask = (events.laid[:, 0] == sp.ply) & (events.laid[:, 1] == sp.course)
-            segs = events.laid[mask][:, 2:5]
             s = program.s[sp.row0 : sp.row1]
             lo, hi = float(s.min()), float(s.max())
+            laid = events.laid
+            mask = (laid[:, 0] == sp.ply) & (laid[:, 1] == sp.course) & (laid[:, 3] < hi) & (laid[:, 4] > lo)
+            segs = laid[mask][:, 2:5]
             rows = np.unique(np.append(np.arange(sp.row0, sp.row1, every), sp.row1 - 1))
             for k in rows:
                 rec.set_time(SIM_TIME, duration=float(t[k]))

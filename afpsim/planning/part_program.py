@@ -263,7 +263,7 @@ def _concatenate(b: _Builder, h: float) -> PartProgram:
     q = np.vstack([p[0] for p in b.parts])
     n = [len(p[0]) for p in b.parts]
     return PartProgram(
-        t=np.arange(len(q)) * h,
+        t=np.arange(len(q), dtype=np.float64) * h,
         q=q,
         ply=np.repeat([p[1] for p in b.parts], n).astype(np.int64),
         course=np.repeat([p[2] for p in b.parts], n).astype(np.int64),

@@ -140,8 +140,20 @@ def reversed_course(course: Course) -> Course:
 def sub_course(course: Course, i0: int, i1: int) -> Course:
     """Samples ``i0..i1`` (inclusive) of a course, arc lengths kept."""
     k = slice(i0, i1 + 1)
-    names = ("arc_length", "s", "phi", "alpha", "p_mandrel_tcp", "R_mandrel_tcp", "quat_wxyz", "kappa_g")
-    names += ("p_mandrel_left", "p_mandrel_right", "sphi_left", "sphi_right")
+    names = (
+        "arc_length",
+        "s",
+        "phi",
+        "alpha",
+        "p_mandrel_tcp",
+        "R_mandrel_tcp",
+        "quat_wxyz",
+        "kappa_g",
+        "p_mandrel_left",
+        "p_mandrel_right",
+        "sphi_left",
+        "sphi_right",
+    )
     fields = {n: getattr(course, n)[k] for n in names}
     return _frozen_replace(course, length_m=float(course.arc_length[i1] - course.arc_length[i0]), **fields)
 

@@ -1,0 +1,58 @@
+"""Serial, process-pool and Ray (a local Ray started here) planning of a part give the same plans."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from afpsim.app.executors import executor
+from afpsim.app.part_plan import CourseJob, plan_jobs
+from afpsim.config import Config, CourseConfig, PartConfig
+from afpsim.errors import ConfigError
+from afpsim.planning.plies_standin import build_plies
+from afpsim.planning.segments import CourseOptions
+
+CFG = Config(
+    course=CourseConfig(s0_m=0.5, trim_start_m=0.5, trim_end_m=0.6),
+    part=PartConfig(self_motion_offsets_deg=(0.0, 10.0)),
+)
+
+
+def _jobs() -> list:
+    plies = build_plies(CFG, plies_deg=(-45.0, 90.0), max_courses=2)
+    return plan_jobs(CFG, plies)
+
+
+def _same(a: list[CourseOptions], b: list[CourseOptions]) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert (x.ply, x.course, x.reverse, x.error, x.seams) == (y.ply, y.course, y.reverse, y.error, y.seams)
+        assert len(x.options) == len(y.options) > 0
+        for ox, oy in zip(x.options, y.options, strict=True):
+            assert ox.offset_rad == oy.offset_rad and len(ox.segments) == len(oy.segments)
+            for sx, sy in zip(ox.segments, oy.segments, strict=True):
+                tx, ty = sx.plan.trajectory, sy.plan.trajectory
+                assert np.max(np.abs(tx.q - ty.q)) <= 1e-12
+                assert np.max(np.abs(tx.t_waypoints - ty.t_waypoints)) <= 1e-12
+
+
+@pytest.mark.slow
+def test_serial_pool_and_ray_give_the_same_plans() -> None:
+    jobs = _jobs()
+    done: list[int] = []
+    with executor("serial") as run:
+        serial = run(CourseJob(CFG), jobs, lambda k, n: done.append(k))
+    assert done == list(range(1, len(jobs) + 1))
+    with executor("pool", workers=2) as run:
+        pooled = run(CourseJob(CFG), jobs, None)
+    _same(serial, pooled)
+    pytest.importorskip("ray")
+    with executor("ray", workers=2) as run:
+        on_ray = run(CourseJob(CFG), jobs, None)
+    _same(serial, on_ray)
+
+
+def test_an_unknown_executor_is_refused() -> None:
+    with pytest.raises(ConfigError, match="part.executor = 'dask'"):
+        with executor("dask"):
+            pass
