@@ -96,6 +96,9 @@ class _Pricer:
         self._app: dict[int, FloatArray] = {}
         self.checked: dict[tuple[int, int], Transit] = {}
         self._seams: dict[int, tuple[Transit, ...]] = {}
+        self._mats: dict[tuple[int, int], tuple[FloatArray, dict[int, int], dict[int, int], object]] = {}
+        self._own: dict[int, FloatArray] = {}
+        self._alone: dict[int, list[Option]] = {}
 
     def _pose(self, cache: dict[int, FloatArray], q: FloatArray, key: int) -> FloatArray:
         if key not in cache:
@@ -109,21 +112,32 @@ class _Pricer:
         return ret, app
 
     def matrix(self, a: Sequence[Option], b: Sequence[Option]) -> FloatArray:
-        """Transit times ``(len(a), len(b))`` [s]: checked where planned, direct otherwise."""
+        """Transit times ``(len(a), len(b))`` [s]: checked where planned, direct otherwise.
+
+        Kept per pair of option lists and updated in place as transits are checked.
+        """
+        key = (id(a), id(b))
+        if key in self._mats:
+            return self._mats[key][0]
         ret, _ = self.ends(a)
         _, app = self.ends(b)
         out = direct_transit_time(ret[:, None, :], app[None, :, :], self.limits)
-        for i, oa in enumerate(a):
-            for j, ob in enumerate(b):
-                t = self.checked.get((id(oa), id(ob)))
-                if t is not None:
-                    out[i, j] = t.duration
+        pos_a = {id(o): i for i, o in enumerate(a)}
+        pos_b = {id(o): j for j, o in enumerate(b)}
+        for (ka, kb), tr in self.checked.items():
+            if ka in pos_a and kb in pos_b:
+                out[pos_a[ka], pos_b[kb]] = tr.duration
+        self._mats[key] = (out, pos_a, pos_b, (a, b))
         return out
 
     def transit(self, a: Option, b: Option) -> Transit:
         key = (id(a), id(b))
         if key not in self.checked:
-            self.checked[key] = plan_transit(self.machine, self.envelope, a.q_end, b.q_start, self.limits)
+            tr = plan_transit(self.machine, self.envelope, a.q_end, b.q_start, self.limits)
+            self.checked[key] = tr
+            for out, pos_a, pos_b, _ in self._mats.values():
+                if key[0] in pos_a and key[1] in pos_b:
+                    out[pos_a[key[0]], pos_b[key[1]]] = tr.duration
         return self.checked[key]
 
     def seams(self, o: Option) -> tuple[Transit, ...]:
@@ -138,21 +152,31 @@ class _Pricer:
     def own_cost(self, o: Option) -> float:
         return o.layup_time_s + sum(t.duration for t in self.seams(o))
 
+    def alone(self, o: Option) -> list[Option]:
+        """A one-option list that stays the same object (the matrix cache is keyed by list)."""
+        return self._alone.setdefault(id(o), [o])
+
+    def own_costs(self, options: Sequence[Option]) -> FloatArray:
+        """Lay-up plus seam transits of every option of a list [s] (kept per list)."""
+        if id(options) not in self._own:
+            self._own[id(options)] = np.array([self.own_cost(o) for o in options])
+        return self._own[id(options)]
+
 
 def _chain_dp(
     pricer: _Pricer, order: list[int], options: Sequence[Sequence[Option]], before: Option | None
 ) -> tuple[float, list[Option]]:
     """Cheapest options along one order: DP with the option (its end node) as the state."""
     first = options[order[0]]
-    cost = np.array([pricer.own_cost(o) for o in first])
+    cost = pricer.own_costs(first).copy()
     if before is not None:
-        cost = cost + pricer.matrix([before], first)[0]
+        cost = cost + pricer.matrix(pricer.alone(before), first)[0]
     back: list[NDArray[np.int64]] = []
     for prev_c, c in zip(order[:-1], order[1:], strict=True):
         step = cost[:, None] + pricer.matrix(options[prev_c], options[c])
         arg = np.argmin(step, axis=0)
         back.append(arg)
-        cost = step[arg, np.arange(step.shape[1])] + np.array([pricer.own_cost(o) for o in options[c]])
+        cost = step[arg, np.arange(step.shape[1])] + pricer.own_costs(options[c])
     k = int(np.argmin(cost))
     total = float(cost[k])
     picks_idx = [k]
