@@ -5,4 +5,6 @@ redundant degree of freedom through its parameterized self-motion manifold,
 simulates the placement in MuJoCo and compares it with numerical IK (mink).
 """
 
-__version__ = "0.1.0"
+from afpsim._version import __version__
+
+__all__ = ["__version__"]

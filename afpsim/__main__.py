@@ -1,5 +1,5 @@
 """``python -m afpsim`` runs the command line."""
 
-from afpsim.cli import main
+from afpsim.app.cli import main
 
 raise SystemExit(main())

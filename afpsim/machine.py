@@ -17,12 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim._toml import tomllib
+from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import MachineFileError
 
 if TYPE_CHECKING:
     from afpsim.config import Config
 
-JOINT_NAMES: tuple[str, ...] = ("mandrel", "x", "y", "z", "wrist1", "wrist2", "wrist3")
 """Joint names in chain order: MJCF joint names, CSV columns and report keys."""
 
 _JOINT_KEYS = {

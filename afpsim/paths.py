@@ -31,7 +31,6 @@ the part from outside), the *right* edge on the ``y_T`` side.
 from __future__ import annotations
 
 import math
-import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,14 +43,14 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from afpsim.config import Config, CourseConfig, ProcessConfig
+from afpsim.contracts import DESIRED_PATH_HEADER
 from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.io import OutputDir, write_csv
+from afpsim.files import write_csv
 from afpsim.mandrel import SDuct, SurfaceDerivatives
 
 FloatArray = NDArray[np.float64]
 
 KINDS = ("constant_angle", "geodesic")
-DESIRED_PATH_HEADER = ("s", "x", "y", "z", "qw", "qx", "qy", "qz")
 MAX_SAMPLES = 1_000_000
 """Most samples one course may have (a guard against near-hoops without ``turns``)."""
 
@@ -554,28 +553,3 @@ def course_summary(course: Course, generation_time_s: float | None = None) -> di
     if generation_time_s is not None:
         out["generation_time_s"] = float(generation_time_s)
     return out
-
-
-def write_path_outputs(cfg: Config, out_dir: str | Path) -> dict[str, Any]:
-    """Generate the configured course and write ``desired_path.csv`` and ``course.png``.
-
-    The files are published together (:class:`afpsim.io.OutputDir`): on any
-    error nothing is added to ``out_dir``.
-
-    Args:
-        cfg: The run configuration (mandrel, course, process).
-        out_dir: Target folder.
-
-    Returns:
-        :func:`course_summary` of the course, with its generation time.
-    """
-    from afpsim.figures import plot_course  # matplotlib is slow to import and only needed here
-
-    duct = SDuct.from_config(cfg.mandrel)
-    t0 = time.perf_counter()
-    course = generate_course(duct, cfg.course, cfg.process)
-    elapsed = time.perf_counter() - t0
-    with OutputDir(out_dir) as out:
-        write_desired_path_csv(out.path("desired_path.csv"), course)
-        plot_course(duct, course, out.path("course.png"))
-    return course_summary(course, elapsed)

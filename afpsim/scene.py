@@ -35,21 +35,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim.config import Config, SimConfig
+from afpsim.contracts import (
+    COMPACTION_JOINT,
+    JOINT_NAMES,
+    MANDREL_BODY,
+    MANDREL_MESH,
+    MESH_FILE,
+    NIP_CONTACT_SENSOR,
+    ROLLER_CARRIER_BODY,
+    ROLLER_GEOM,
+    SCENE_FILE,
+    SLAB_PREFIX,
+    TCP_POS_SENSOR,
+    TCP_QUAT_SENSOR,
+    TCP_SITE,
+)
 from afpsim.errors import ConfigError
-from afpsim.io import OutputDir
+from afpsim.files import OutputDir
 from afpsim.kinematics import T_base_frames, T_world_base, link_transforms, matrix_to_quat_wxyz
-from afpsim.machine import JOINT_NAMES, Machine, Tool, machine_for
+from afpsim.machine import Machine, Tool, machine_for
 from afpsim.mandrel import SDuct, stl_bytes
 
 FloatArray = NDArray[np.float64]
 
-MESH_FILE = "mandrel.stl"
-SCENE_FILE = "scene.xml"
 BODY_NAMES: tuple[str, ...] = ("carriage", "cross_slide", "ram", "wrist1_link", "wrist2_link", "wrist3_link")
 """Arm bodies moved by joints x, y, z, wrist1, wrist2, wrist3."""
-COMPACTION = "compaction"
 """Name of the compaction slide joint and of its cylinder actuator."""
-SLAB_PREFIX = "mandrel_slab_"
 PHI_SHARE = 0.25
 """Share of the collision tolerance given to the chords round a section (see :func:`collision_slabs`)."""
 _CONTACT_FOUND, _CONTACT_FORCE, _CONTACT_NETFORCE = 1, 2, 3
@@ -338,7 +349,7 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
         height=300,
     )
     spec.add_material(name="floor", textures=["", "grid"], texrepeat=[8.0, 8.0], reflectance=0.05)
-    spec.add_mesh(name="mandrel", file=MESH_FILE)
+    spec.add_mesh(name=MANDREL_MESH, file=MESH_FILE)
     spec.assets = {MESH_FILE: assets.mesh_stl}
 
     world = spec.worldbody
@@ -363,14 +374,14 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
             _world_box(world, T_world, (sx * rail_x, sy * rail_y, 0.5 * rail_z), (0.1, 0.1, 0.5 * rail_z), _STEEL)
 
     # Mandrel: frame M on the rotation axis at mid-length, hinge about x.
-    mandrel = world.add_body(name="mandrel")
+    mandrel = world.add_body(name=MANDREL_BODY)
     mandrel.pos = [0.0, 0.0, h]
-    hinge = mandrel.add_joint(name="mandrel")
+    hinge = mandrel.add_joint(name=JOINT_NAMES[0])
     hinge.type = mujoco.mjtJoint.mjJNT_HINGE
     hinge.axis = [1.0, 0.0, 0.0]
     g = mandrel.add_geom(name="mandrel_visual")
     g.type = mujoco.mjtGeom.mjGEOM_MESH
-    g.meshname = "mandrel"
+    g.meshname = MANDREL_MESH
     g.rgba = list(_MANDREL)
     g.contype = 0
     g.conaffinity = 0
@@ -472,7 +483,7 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
 
     # the pneumatic cylinder of the compaction unit; after the servos, so ctrl[:7] are the servo targets
-    cylinder = spec.add_actuator(name=COMPACTION, target=COMPACTION)
+    cylinder = spec.add_actuator(name=COMPACTION_JOINT, target=COMPACTION_JOINT)
     cylinder.trntype = mujoco.mjtTrn.mjTRN_JOINT
     cylinder.set_to_motor()
     cylinder.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -525,8 +536,8 @@ def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, sim: SimC
         pos=[0.0, 0.0, -0.11],
         mass=0.5 * (tool.mass - m_c),
     )
-    carrier = head.add_body(name="roller_carrier")
-    slide = carrier.add_joint(name=COMPACTION)
+    carrier = head.add_body(name=ROLLER_CARRIER_BODY)
+    slide = carrier.add_joint(name=COMPACTION_JOINT)
     slide.type = mujoco.mjtJoint.mjJNT_SLIDE
     slide.axis = [0.0, 0.0, 1.0]
     slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -543,26 +554,32 @@ def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, sim: SimC
         (0.15, 0.15, 0.15, 1.0),
         pos=[0.0, 0.0, -r],
         quat=[math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],
-        name="roller",
+        name=ROLLER_GEOM,
         mass=m_c,
     )
     # the roller collides with the slabs (contype 1 meets their conaffinity 1), the slabs not with each other
     roller.contype = 1
     _contact_params(roller, sim, 0.0)
-    tcp = carrier.add_site(name="tcp")
+    tcp = carrier.add_site(name=TCP_SITE)
     tcp.pos = [0.0, 0.0, 0.0]
     tcp.size = [0.01, 0.0, 0.0]
     tcp.rgba = [1.0, 0.1, 0.1, 1.0]
     # what the simulation records: the nip in the mandrel frame and the nip's contact force
-    for name, kind in (("tcp_pos", mujoco.mjtSensor.mjSENS_FRAMEPOS), ("tcp_quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT)):
-        sensor = spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="tcp")
+    for name, kind in (
+        (TCP_POS_SENSOR, mujoco.mjtSensor.mjSENS_FRAMEPOS),
+        (TCP_QUAT_SENSOR, mujoco.mjtSensor.mjSENS_FRAMEQUAT),
+    ):
+        sensor = spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=TCP_SITE)
         sensor.reftype = mujoco.mjtObj.mjOBJ_XBODY
-        sensor.refname = "mandrel"
+        sensor.refname = MANDREL_BODY
     contact = spec.add_sensor(
-        name="nip_contact", type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_GEOM, objname="roller"
+        name=NIP_CONTACT_SENSOR,
+        type=mujoco.mjtSensor.mjSENS_CONTACT,
+        objtype=mujoco.mjtObj.mjOBJ_GEOM,
+        objname=ROLLER_GEOM,
     )
     contact.reftype = mujoco.mjtObj.mjOBJ_BODY
-    contact.refname = "mandrel"
+    contact.refname = MANDREL_BODY
     contact.intprm = [_CONTACT_FOUND | _CONTACT_FORCE, _CONTACT_NETFORCE, 1] + [0] * (len(contact.intprm) - 3)
 
 

@@ -26,9 +26,9 @@ import numpy as np
 
 from afpsim.config import Config
 from afpsim.machine import machine_for
-from afpsim.manifold import N_SLOTS, ClosedFormIK
 from afpsim.paths import course_for
-from afpsim.plan import (
+from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
+from afpsim.planning.planner import (
     cost_weights,
     course_poses,
     dp_stages,
@@ -36,7 +36,7 @@ from afpsim.plan import (
     plan_course,
     psi_grid,
 )
-from afpsim.selection import banded_dp, dense_ladder_dp, node_costs
+from afpsim.planning.selection import banded_dp, dense_ladder_dp, node_costs
 
 
 def best_of(fn: Callable[[], Any], repeat: int) -> tuple[float, float, Any]:

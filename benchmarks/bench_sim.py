@@ -1,4 +1,4 @@
-"""Time the MuJoCo placement simulation (afpsim.simulate.simulate) on the default course.
+"""Time the MuJoCo placement simulation (afpsim.sim.simulate.simulate) on the default course.
 
 Run: ``python benchmarks/bench_sim.py [--repeat N]``. Plans the default course
 once, then simulates it N times (after one warm-up) and prints the best
@@ -20,9 +20,9 @@ import numpy as np
 
 from afpsim.config import Config
 from afpsim.machine import machine_for
-from afpsim.plan import plan_course
+from afpsim.planning.planner import plan_course
 from afpsim.scene import build_model, make_assets
-from afpsim.simulate import build_program, feedforward, sim_metrics, simulate
+from afpsim.sim.simulate import build_program, feedforward, sim_metrics, simulate
 
 TARGET_RTF = 20.0
 

@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/ik_compare.py --out DIR [--quick] [--simulate] [--repeats N] [--config FILE]``
 (the same as ``afpsim bench --out DIR``). Writes bench.json, bench.md and
-bench.png into DIR and prints the table; see :mod:`afpsim.bench` for the suite,
+bench.png into DIR and prints the table; see :mod:`afpsim.app.bench` for the suite,
 the metrics and the targets.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from afpsim.bench import bench_table, run_bench, summary
+from afpsim.app.bench import bench_table, run_bench, summary
 from afpsim.config import load_config
 from afpsim.errors import ConfigError
 
@@ -20,7 +20,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="bench", metavar="DIR", help="output folder (default: bench)")
     parser.add_argument("--quick", action="store_true", help="the tiny suite the tests run")
-    parser.add_argument("--simulate", action="store_true", help="also simulate each plan (needs afpsim.simulate)")
+    parser.add_argument("--simulate", action="store_true", help="also simulate each plan (needs afpsim.sim.simulate)")
     parser.add_argument("--config", metavar="FILE", help="TOML base configuration")
     parser.add_argument("--repeats", type=int, default=None, help="timed runs per planner and course (default 3)")
     args = parser.parse_args()

@@ -8,14 +8,15 @@ import mink
 import numpy as np
 import pytest
 
-from afpsim.baseline import PoseVelocityLimit, plan_course_mink, track_poses
 from afpsim.config import BaselineConfig, Config, CourseConfig, MachineConfig
+from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.kinematics import T_mandrel_tcp, pose_error
-from afpsim.machine import JOINT_NAMES, Machine, machine_for
-from afpsim.plan import course_poses, step_times
+from afpsim.machine import Machine, machine_for
+from afpsim.planning.baseline import PoseVelocityLimit, plan_course_mink, track_poses
+from afpsim.planning.planner import course_poses, step_times
+from afpsim.planning.timing import time_parameterize
 from afpsim.scene import build_model
-from afpsim.timing import time_parameterize
 
 
 def _easy(cfg: Config) -> Config:

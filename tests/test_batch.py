@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from afpsim.batch import plan_batch, plan_one
+from afpsim.app.batch import plan_batch, plan_one
 from afpsim.config import Config, CourseConfig, ProcessConfig
 
 

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-import afpsim.bench as bench
+import afpsim.app.bench as bench
 from afpsim.config import Config
 
 

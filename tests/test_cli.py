@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from afpsim.config import Config, config_to_toml, load_config
-from afpsim.machine import JOINT_NAMES, default_machine_path
+from afpsim.contracts import JOINT_NAMES
+from afpsim.machine import default_machine_path
 
 
 def afpsim(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:

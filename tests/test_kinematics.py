@@ -11,7 +11,8 @@ import pytest
 
 from afpsim import kinematics as kin
 from afpsim.config import Config
-from afpsim.machine import JOINT_NAMES, Machine
+from afpsim.contracts import JOINT_NAMES
+from afpsim.machine import Machine
 from afpsim.scene import build_model, write_scene
 
 

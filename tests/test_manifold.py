@@ -11,7 +11,7 @@ import pytest
 from afpsim import kinematics as kin
 from afpsim.errors import MachineFileError
 from afpsim.machine import Machine
-from afpsim.manifold import N_SLOTS, WRAPS, ClosedFormIK, feasible_intervals
+from afpsim.planning.manifold import N_SLOTS, WRAPS, ClosedFormIK, feasible_intervals
 
 
 @pytest.fixture(scope="module")

@@ -17,17 +17,17 @@ import pytest
 import trimesh
 from scipy.integrate import solve_ivp
 
+from afpsim.app.commands import write_path_outputs
 from afpsim.config import Config, CourseConfig, ProcessConfig
+from afpsim.contracts import DESIRED_PATH_HEADER
 from afpsim.errors import ConfigError
 from afpsim.mandrel import SDuct
 from afpsim.paths import (
-    DESIRED_PATH_HEADER,
     Course,
     SteeringRadiusWarning,
     course_summary,
     generate_course,
     write_desired_path_csv,
-    write_path_outputs,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -447,7 +447,7 @@ def _cli_has_path_command() -> bool:
 )
 def test_cli_path_bad_input_exits_2(tmp_path: Path, toml: str, key: str) -> None:
     if not _cli_has_path_command():
-        pytest.skip("afpsim.cli has no 'path' command yet")
+        pytest.skip("afpsim.app.cli has no 'path' command yet")
     config = tmp_path / "bad.toml"
     config.write_text(toml)
     out = tmp_path / "out"

@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from afpsim import kinematics as kin
+from afpsim.app.commands import write_plan_outputs
 from afpsim.config import Config
-from afpsim.machine import JOINT_NAMES, Machine, default_machine_path
-from afpsim.plan import Plan, course_poses, plan_course, write_plan_outputs
+from afpsim.contracts import JOINT_NAMES
+from afpsim.machine import Machine, default_machine_path
+from afpsim.planning.planner import Plan, course_poses, plan_course
 
 
 @pytest.fixture(scope="module")

@@ -13,13 +13,14 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from afpsim import record
 from afpsim.config import Config, CourseConfig
-from afpsim.machine import JOINT_NAMES, Machine
-from afpsim.plan import Plan, plan_course
-from afpsim.record import SIM_TIME, WAYPOINT, open_viewer, waypoint_index, write_recording
+from afpsim.contracts import JOINT_NAMES
+from afpsim.machine import Machine
+from afpsim.output import record
+from afpsim.output.record import SIM_TIME, WAYPOINT, open_viewer, waypoint_index, write_recording
+from afpsim.planning.planner import Plan, plan_course
 from afpsim.scene import SceneAssets, build_model, make_assets
-from afpsim.simulate import SimResult, simulate
+from afpsim.sim.simulate import SimResult, simulate
 
 COURSE = CourseConfig(alpha_deg=45.0, s0_m=0.5, phi0_deg=0.0, trim_end_m=1.3716 - 0.65)
 

@@ -16,14 +16,11 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from afpsim import run as run_module
+from afpsim.app import run as run_module
+from afpsim.app.run import Progress, run_pipeline, summary_table
 from afpsim.config import Config, CourseConfig, SimConfig
+from afpsim.contracts import DESIRED_PATH_HEADER, JOINT_NAMES, RUN_FILES, SIMULATED_PATH_HEADER, TRAJECTORY_HEADER
 from afpsim.errors import ConfigError
-from afpsim.machine import JOINT_NAMES
-from afpsim.paths import DESIRED_PATH_HEADER
-from afpsim.plan import TRAJECTORY_HEADER
-from afpsim.run import OUTPUT_FILES, Progress, run_pipeline, summary_table
-from afpsim.simulate import SIMULATED_PATH_HEADER
 
 # about 0.2 m at 45 deg across the middle of the duct
 SHORT = CourseConfig(alpha_deg=45.0, s0_m=0.6, phi0_deg=-30.0, trim_end_m=1.3716 - 0.75)
@@ -68,7 +65,7 @@ def test_short_course_through_afpsim_run_meets_the_bounds(short_run: tuple[Path,
 
 def test_every_output_file_exists_parses_and_has_its_header(short_run: tuple[Path, Any]) -> None:
     out, _ = short_run
-    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUT_FILES)
+    assert sorted(p.name for p in out.iterdir()) == sorted(RUN_FILES)
     for name, header in HEADERS.items():
         lines = (out / name).read_text().splitlines()
         assert lines[0] == ",".join(header), name
@@ -162,7 +159,7 @@ def test_unknown_ik_is_refused() -> None:
 
 def test_interrupt_during_recording_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A Ctrl-C while the recording is half written publishes no file, not even the finished ones."""
-    from afpsim import record
+    from afpsim.output import record
 
     def half_then_interrupt(path: Path, *args: Any, **kwargs: Any) -> None:
         Path(path).write_bytes(b"RRF2 half a recording")

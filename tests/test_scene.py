@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from afpsim.config import Config, MachineConfig
-from afpsim.machine import JOINT_NAMES, Machine, models_dir
+from afpsim.contracts import COMPACTION_JOINT as COMPACTION
+from afpsim.contracts import JOINT_NAMES, SLAB_PREFIX
+from afpsim.machine import Machine, models_dir
 from afpsim.scene import (
-    COMPACTION,
-    SLAB_PREFIX,
     build_model,
     build_spec,
     make_assets,
@@ -169,7 +169,7 @@ def test_compaction_slide_and_cylinder(cfg: Config, machine: Machine) -> None:
 
 def test_roller_contact_holds_the_set_force_without_warnings(cfg: Config, machine: Machine) -> None:
     """The roller pressed straight down on the top of the mandrel by the cylinder alone settles at the set force."""
-    from afpsim.plan import plan_course
+    from afpsim.planning.planner import plan_course
 
     plan = plan_course(cfg, machine)
     model, _ = build_model(cfg, machine)

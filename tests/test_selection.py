@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from afpsim import selection as sel
 from afpsim.config import Config, CourseConfig, MachineConfig
 from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
-from afpsim.manifold import N_SLOTS, ClosedFormIK
 from afpsim.paths import Course, course_for, generate_course
-from afpsim.plan import (
+from afpsim.planning import selection as sel
+from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
+from afpsim.planning.planner import (
     cost_weights,
     course_poses,
     dp_stages,

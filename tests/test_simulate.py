@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from afpsim.config import Config, CourseConfig, ProcessConfig, SimConfig
+from afpsim.contracts import JOINT_NAMES, SIMULATED_PATH_HEADER
 from afpsim.errors import ConfigError
 from afpsim.kinematics import T_mandrel_tcp
-from afpsim.machine import JOINT_NAMES, Machine
-from afpsim.plan import Plan, plan_course, write_trajectory_csv
+from afpsim.machine import Machine
+from afpsim.planning.planner import Plan, plan_course, write_trajectory_csv
 from afpsim.scene import SceneAssets, build_model, make_assets
-from afpsim.simulate import (
+from afpsim.sim.simulate import (
     COURSE,
-    SIMULATED_PATH_HEADER,
     SimResult,
     build_program,
     feedforward,

@@ -2,12 +2,12 @@
 
 Every course of a suite is planned by both methods in one process, one after
 the other, on the same course object and the same machine, and both plans go
-through the same time parameterization (:func:`afpsim.timing.time_parameterize`,
+through the same time parameterization (:func:`afpsim.planning.timing.time_parameterize`,
 called inside each planner). Both are judged by one yardstick: the analytic
 forward kinematics (:func:`afpsim.kinematics.T_mandrel_tcp`) of the planned
 joints against the desired poses, and the machine file's joint ranges.
 
-Outputs (all or nothing, through :class:`afpsim.io.OutputDir`):
+Outputs (all or nothing, through :class:`afpsim.files.OutputDir`):
 
 - ``bench.json``: one record per (course, method), ``method`` ``manifold`` or
   ``mink``, with ``course, method, success, plan_time_s, max_pos_err_mm,
@@ -37,13 +37,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.baseline import LIMIT_TOLERANCE, plan_course_mink
 from afpsim.config import Config, CourseConfig
+from afpsim.contracts import BENCH_FIGURE, BENCH_JSON, BENCH_MARKDOWN, JOINT_NAMES
 from afpsim.errors import AfpsimError, InfeasiblePathError
-from afpsim.io import OutputDir, atomic_path, write_json, write_text
-from afpsim.machine import JOINT_NAMES, Machine, machine_for
+from afpsim.files import OutputDir, atomic_path, write_json, write_text
+from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, SteeringRadiusWarning, course_for
-from afpsim.plan import Plan, joint_path_metrics, plan_course
+from afpsim.planning.baseline import LIMIT_TOLERANCE, plan_course_mink
+from afpsim.planning.planner import Plan, joint_path_metrics, plan_course
 
 FloatArray = NDArray[np.float64]
 
@@ -206,17 +207,17 @@ def _load() -> list[float] | None:
 
 
 def find_simulator() -> tuple[Simulator | None, str]:
-    """The simulation step of :mod:`afpsim.simulate`, or None and why not.
+    """The simulation step of :mod:`afpsim.sim.simulate`, or None and why not.
 
     Uses ``simulate(model, machine, trajectory, cfg)`` and ``sim_metrics(result)``.
     """
     try:
-        module = import_module("afpsim.simulate")
+        module = import_module("afpsim.sim.simulate")
     except ImportError as exc:
-        return None, f"skipped: afpsim.simulate is not importable ({exc})"
+        return None, f"skipped: afpsim.sim.simulate is not importable ({exc})"
     sim, metrics = getattr(module, "simulate", None), getattr(module, "sim_metrics", None)
     if not (callable(sim) and callable(metrics)):
-        return None, "skipped: afpsim.simulate has no simulate() and sim_metrics()"
+        return None, "skipped: afpsim.sim.simulate has no simulate() and sim_metrics()"
 
     def run(cfg: Config, machine: Machine, model: Any, plan: Plan) -> dict[str, Any]:
         m = metrics(sim(model, machine, plan.trajectory, cfg))
@@ -228,7 +229,7 @@ def find_simulator() -> tuple[Simulator | None, str]:
             "sim_mean_force_n": (m.get("force_n") or {}).get("mean"),
         }
 
-    return run, "afpsim.simulate (MuJoCo, course phase)"
+    return run, "afpsim.sim.simulate (MuJoCo, course phase)"
 
 
 def _finite(value: float | None) -> float | None:
@@ -491,9 +492,9 @@ def run_bench(
     info["simulation"] = sim_note
     records = [_clean(r) for r in records]
     with OutputDir(out_dir) as out:
-        write_json(out.path("bench.json"), records)
-        write_text(out.path("bench.md"), bench_markdown(records, info, quick))
-        plot_bench(records, out.path("bench.png"))
+        write_json(out.path(BENCH_JSON), records)
+        write_text(out.path(BENCH_MARKDOWN), bench_markdown(records, info, quick))
+        plot_bench(records, out.path(BENCH_FIGURE))
     return records
 
 

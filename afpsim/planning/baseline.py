@@ -29,8 +29,8 @@ the current configuration; a pose takes several steps, so
 :class:`PoseVelocityLimit` anchors the same box at the previous pose and the
 converged joint path keeps ``|q_i - q_{i-1}| <= v_max dt_i`` on every axis.
 
-:func:`plan_course_mink` returns the same :class:`afpsim.plan.Plan` as the
-manifold planner, time-parameterized by the same :func:`afpsim.plan.parameterize`.
+:func:`plan_course_mink` returns the same :class:`afpsim.planning.planner.Plan` as the
+manifold planner, time-parameterized by the same :func:`afpsim.planning.planner.parameterize`.
 """
 
 from __future__ import annotations
@@ -48,11 +48,12 @@ from mink.exceptions import NoSolutionFound
 from numpy.typing import NDArray
 
 from afpsim.config import BaselineConfig, Config
+from afpsim.contracts import JOINT_NAMES, MANDREL_BODY, TCP_SITE
 from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.machine import JOINT_NAMES, Machine, machine_for
+from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course
-from afpsim.plan import Plan, course_poses, parameterize, path_metrics, step_times
-from afpsim.timing import Trajectory
+from afpsim.planning.planner import Plan, course_poses, parameterize, path_metrics, step_times
+from afpsim.planning.timing import Trajectory
 
 FloatArray = NDArray[np.float64]
 
@@ -184,7 +185,7 @@ def track_poses(
     home = np.concatenate([_check_home(bc, machine), model.qpos0[n_arm:]])
 
     configuration = mink.Configuration(model, home.copy())
-    pose_task = mink.RelativeFrameTask("tcp", "site", "mandrel", "body", position_cost=1.0, orientation_cost=1.0)
+    pose_task = mink.RelativeFrameTask(TCP_SITE, "site", MANDREL_BODY, "body", position_cost=1.0, orientation_cost=1.0)
     posture_cost = np.zeros(model.nv)
     posture_cost[:n_arm] = bc.posture_cost
     if bc.free_mandrel:
@@ -349,7 +350,7 @@ def plan_course_mink(
             is returned with the failures recorded in its report.
 
     Returns:
-        A :class:`afpsim.plan.Plan` with ``route`` and ``psi_grid`` None.
+        A :class:`afpsim.planning.planner.Plan` with ``route`` and ``psi_grid`` None.
 
     Raises:
         InfeasiblePathError: (``strict``) some pose did not converge or a joint
@@ -413,7 +414,7 @@ def mink_report(
     traj: Trajectory,
     timings: dict[str, float],
 ) -> dict[str, Any]:
-    """Metrics of a mink plan, with the keys of :func:`afpsim.plan.plan_report` where they mean the same."""
+    """Metrics of a mink plan, with the keys of :func:`afpsim.planning.planner.plan_report` where they mean the same."""
     q = tracking.q
     step_frac = (
         np.max(np.abs(np.diff(q, axis=0)) / (dt[:, None] * machine.velocity_limits), axis=0)

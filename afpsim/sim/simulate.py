@@ -43,17 +43,25 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 from afpsim.config import Config
+from afpsim.contracts import (
+    COMPACTION_JOINT,
+    JOINT_NAMES,
+    MANDREL_BODY,
+    NIP_CONTACT_SENSOR,
+    ROLLER_CARRIER_BODY,
+    SIMULATED_PATH_HEADER,
+    TCP_POS_SENSOR,
+    TCP_SITE,
+    TRAJECTORY_HEADER,
+)
 from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.io import write_csv
+from afpsim.files import write_csv
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
-from afpsim.machine import JOINT_NAMES, Machine
+from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
-from afpsim.plan import TRAJECTORY_HEADER
-from afpsim.scene import COMPACTION
 
 FloatArray = NDArray[np.float64]
 
-SIMULATED_PATH_HEADER = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "force")
 PHASES = ("approach", "settle", "course", "retract")
 """Phase names; ``SimResult.phase`` holds their index."""
 COURSE = PHASES.index("course")
@@ -64,7 +72,7 @@ LIFTOFF_FRACTION = 0.01
 
 
 class JointTrajectory(Protocol):
-    """A time-parameterised joint plan (:class:`afpsim.timing.Trajectory` or :class:`PlanFile`)."""
+    """A time-parameterised joint plan (:class:`afpsim.planning.timing.Trajectory` or :class:`PlanFile`)."""
 
     @property
     def duration(self) -> float: ...
@@ -310,9 +318,9 @@ def _feedforward(m: mujoco.MjModel, program: Program, force_n: float, stroke_m: 
     qpos = np.column_stack([program.q, np.minimum(program.standoff, 0.5 * stroke_m)])
     qvel, qacc = _differences(qpos, program.timestep)
     kv = -m.actuator_biasprm[:7, 2]
-    carrier = m.body("roller_carrier").id
-    mandrel = m.body("mandrel").id
-    site = m.site("tcp").id
+    carrier = m.body(ROLLER_CARRIER_BODY).id
+    mandrel = m.body(MANDREL_BODY).id
+    site = m.site(TCP_SITE).id
     tau = np.zeros((n, m.nv))
     no_torque = np.zeros(3)
     for k in range(n):
@@ -444,7 +452,7 @@ def simulate(
         InfeasiblePathError: if the roller cannot be lifted clear of the part
             at the start or the end of the plan (a linear axis at its limit).
     """
-    expected = (*JOINT_NAMES, COMPACTION)
+    expected = (*JOINT_NAMES, COMPACTION_JOINT)
     if tuple(model.joint(i).name for i in range(min(model.njnt, 8))) != expected:
         raise ConfigError(
             f"the model's joints must begin {', '.join(expected)}; allowed: an afpsim scene (afpsim.scene.build_model)"
@@ -482,10 +490,10 @@ def simulate(
         progress(1.0)
 
     adr = {model.sensor(i).name: int(model.sensor_adr[i]) for i in range(model.nsensor)}
-    p_sim = sensors[:, adr["tcp_pos"] : adr["tcp_pos"] + 3]
+    p_sim = sensors[:, adr[TCP_POS_SENSOR] : adr[TCP_POS_SENSOR] + 3]
     quat_sim = sensors[:, adr["tcp_quat"] : adr["tcp_quat"] + 4]
-    found = sensors[:, adr["nip_contact"]] > 0.0
-    force = np.linalg.norm(sensors[:, adr["nip_contact"] + 1 : adr["nip_contact"] + 4], axis=1)
+    found = sensors[:, adr[NIP_CONTACT_SENSOR]] > 0.0
+    force = np.linalg.norm(sensors[:, adr[NIP_CONTACT_SENSOR] + 1 : adr[NIP_CONTACT_SENSOR] + 4], axis=1)
     T_des = T_mandrel_tcp(machine, program.q)
     p_des, R_des = T_des[:, :3, 3], T_des[:, :3, :3]
     R_sim = quat_wxyz_to_matrix(quat_sim)

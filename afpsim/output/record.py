@@ -36,11 +36,11 @@ import rerun as rr
 import trimesh
 from numpy.typing import NDArray
 
-from afpsim.io import atomic_path
+from afpsim.contracts import JOINT_NAMES, MANDREL_BODY
+from afpsim.files import atomic_path
 from afpsim.kinematics import quat_wxyz_to_matrix
-from afpsim.machine import JOINT_NAMES
 from afpsim.paths import Course
-from afpsim.simulate import COURSE, SimResult
+from afpsim.sim.simulate import COURSE, SimResult
 
 FloatArray = NDArray[np.float64]
 
@@ -197,7 +197,7 @@ def write_recording(
             rec.log("world/cell", cell, static=True)
             entities.append("world/cell")
         rec.log("world/mandrel/mesh", _mandrel_mesh(mesh_stl), static=True)
-        stubs = _body_geometry(model, model.body("mandrel").id)
+        stubs = _body_geometry(model, model.body(MANDREL_BODY).id)
         if stubs is not None:
             rec.log("world/mandrel/stubs", stubs, static=True)
         rec.log(
@@ -210,7 +210,7 @@ def write_recording(
 
         pos, quat = _body_poses(model, result, steps)
         index = [rr.TimeColumn(SIM_TIME, duration=t[steps]), rr.TimeColumn(WAYPOINT, sequence=wp_all[steps])]
-        mandrel = model.body("mandrel").id
+        mandrel = model.body(MANDREL_BODY).id
         for body in range(1, model.nbody):
             name = model.body(body).name
             entity = "world/mandrel" if body == mandrel else f"world/robot/{name}"

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-REPORT_FILE = "report.json"
+from afpsim.contracts import REPORT_FILE
 
 
 @contextmanager

@@ -37,11 +37,11 @@ def plan_one(cfg: Config, method: str = "manifold") -> BatchResult:
     """Plan one course; errors a user can cause become a result, not an exception."""
     try:
         if method == "manifold":
-            from afpsim.plan import plan_course
+            from afpsim.planning.planner import plan_course
 
             plan = plan_course(cfg)
         elif method == "mink":
-            from afpsim.baseline import plan_course_mink
+            from afpsim.planning.baseline import plan_course_mink
 
             plan = plan_course_mink(cfg)
         else:

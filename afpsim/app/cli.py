@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from afpsim import __version__
+from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError, UnreachableError
 
@@ -54,7 +54,7 @@ def _cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_path(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.paths import write_path_outputs
+    from afpsim.app.commands import write_path_outputs
 
     summary = write_path_outputs(cfg, args.out)
     _say(
@@ -66,7 +66,7 @@ def _cmd_path(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.plan import write_plan_outputs
+    from afpsim.app.commands import write_plan_outputs
 
     report = write_plan_outputs(cfg, args.out)["plan"]
     _say(
@@ -78,7 +78,7 @@ def _cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.plan import write_pose_manifold
+    from afpsim.app.commands import write_pose_manifold
 
     summary = write_pose_manifold(cfg, args.out, args.pose)
     _say(args, f"wrote {Path(args.out) / 'manifold.png'} for sample {summary['pose']} (s = {summary['s_m']:.3f} m)")
@@ -86,7 +86,7 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.run import run_pipeline, summary_table
+    from afpsim.app.run import run_pipeline, summary_table
 
     if args.plan:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, plan_file=args.plan))
@@ -97,7 +97,7 @@ def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.bench import bench_table, run_bench
+    from afpsim.app.bench import bench_table, run_bench
 
     records = run_bench(cfg, args.out, quick=args.quick, quiet=args.quiet or not sys.stderr.isatty())
     _say(args, bench_table(records))

@@ -5,14 +5,14 @@ batch of courses can run on a process pool:
 
 1. the desired course (tool poses in M) from :mod:`afpsim.paths`;
 2. the closed-form self-motion manifold of every pose over M mandrel angles
-   (:mod:`afpsim.manifold`) and its node penalties;
+   (:mod:`afpsim.planning.manifold`) and its node penalties;
 3. the banded dynamic program for the globally cheapest feasible route
-   (:mod:`afpsim.selection`);
+   (:mod:`afpsim.planning.selection`);
 4. refinement: a smooth psi(s) inside the corridor the route found, joints
    recomputed exactly from the closed form (so the planned tool pose is exact
    whatever psi(s) is);
 5. time parameterization under the joint limits with the lay-up speed as the
-   cap on ds/dt (:mod:`afpsim.timing`).
+   cap on ds/dt (:mod:`afpsim.planning.timing`).
 """
 
 from __future__ import annotations
@@ -29,18 +29,26 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
+from afpsim.contracts import JOINT_NAMES, TRAJECTORY_HEADER
 from afpsim.errors import InfeasiblePathError
-from afpsim.io import OutputDir, write_csv, write_json
+from afpsim.files import write_csv
 from afpsim.kinematics import T_mandrel_tcp, pose_error
-from afpsim.machine import JOINT_NAMES, Machine, machine_for
-from afpsim.manifold import N_SLOTS, ClosedFormIK, IKSolutions
-from afpsim.paths import Course, course_for, course_summary, write_desired_path_csv
-from afpsim.selection import CostWeights, Route, band_width, banded_dp, node_costs, reachable_until, route_joints
-from afpsim.timing import Trajectory, time_parameterize
+from afpsim.machine import Machine, machine_for
+from afpsim.paths import Course, course_for
+from afpsim.planning.manifold import N_SLOTS, ClosedFormIK, IKSolutions
+from afpsim.planning.selection import (
+    CostWeights,
+    Route,
+    band_width,
+    banded_dp,
+    node_costs,
+    reachable_until,
+    route_joints,
+)
+from afpsim.planning.timing import Trajectory, time_parameterize
 
 FloatArray = NDArray[np.float64]
 
-TRAJECTORY_HEADER = ("t", *JOINT_NAMES)
 
 
 @dataclass(frozen=True)
@@ -464,52 +472,3 @@ def write_trajectory_csv(path: str | Path, traj: Trajectory, rate_hz: float) -> 
     """``joint_trajectory.csv``: header ``t,mandrel,x,y,z,wrist1,wrist2,wrist3`` at the control rate."""
     t, q, _, _ = traj.sample_uniform(rate_hz)
     write_csv(path, TRAJECTORY_HEADER, np.column_stack([t, q]))
-
-
-def write_plan_outputs(cfg: Config, out_dir: str | Path) -> dict[str, Any]:
-    """``afpsim plan``: desired_path.csv, joint_trajectory.csv, manifold.png, report.json."""
-    from afpsim.figures import plot_manifold_map
-
-    machine = machine_for(cfg)
-    plan = plan_course(cfg, machine)
-    report = {"plan": plan.report, "course": course_summary(plan.course), "config": dataclasses.asdict(cfg)}
-    with OutputDir(out_dir) as out:
-        write_desired_path_csv(out.path("desired_path.csv"), plan.course)
-        write_trajectory_csv(out.path("joint_trajectory.csv"), plan.trajectory, cfg.plan.control_rate_hz)
-        plot_manifold_map(cfg, machine, plan, out.path("manifold.png"))
-        write_json(out.path("report.json"), report)
-    return report
-
-
-def write_pose_manifold(cfg: Config, out_dir: str | Path, pose: int) -> dict[str, Any]:
-    """``afpsim manifold --pose K``: the Fig. 4 analogue of one course sample.
-
-    Raises:
-        ConfigError: if ``pose`` is not a sample index of the course.
-    """
-    from afpsim.errors import ConfigError
-    from afpsim.figures import plot_pose_manifold
-    from afpsim.manifold import feasible_intervals
-
-    machine = machine_for(cfg)
-    course = course_for(cfg)
-    if not 0 <= pose < course.n_samples:
-        raise ConfigError(f"--pose {pose} is out of range; allowed: 0 <= value <= {course.n_samples - 1}")
-    grid = psi_grid(cfg.plan.psi_samples)
-    sol, feasible = pose_manifold(cfg, machine, course_poses(course)[pose : pose + 1])
-    intervals = {
-        f"slot{s}": [[math.degrees(a), math.degrees(b)] for a, b in feasible_intervals(grid, feasible[s, 0])]
-        for s in range(N_SLOTS)
-    }
-    summary = {"pose": pose, "s_m": float(course.arc_length[pose]), "feasible_intervals_deg": intervals}
-    with OutputDir(out_dir) as out:
-        plot_pose_manifold(
-            grid,
-            sol,
-            feasible,
-            machine,
-            out.path("manifold.png"),
-            title=f"self-motion manifold of sample {pose} (s = {course.arc_length[pose]:.3f} m); faded: infeasible",
-        )
-        write_json(out.path("manifold.json"), summary)
-    return summary

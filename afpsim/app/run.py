@@ -23,27 +23,26 @@ from typing import Any, TextIO
 import mujoco
 import numpy as np
 
-from afpsim import __version__
+from afpsim._version import __version__
 from afpsim.config import Config
+from afpsim.contracts import (
+    DESIRED_PATH_FILE,
+    MANIFOLD_FIGURE,
+    PATHS_FIGURE,
+    RECORDING_FILE,
+    REPORT_FILE,
+    SCENE_FILE,
+    SIMULATED_PATH_FILE,
+    TRAJECTORY_FILE,
+    TRAJECTORY_HEADER,
+)
 from afpsim.errors import ConfigError
-from afpsim.io import OutputDir, write_csv, write_json
+from afpsim.files import OutputDir, write_csv, write_json
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course
-from afpsim.plan import TRAJECTORY_HEADER, Plan
+from afpsim.planning.planner import Plan
 
 IK_METHODS = ("manifold", "mink")
-OUTPUT_FILES = (
-    "scene.xml",
-    "mandrel.stl",
-    "desired_path.csv",
-    "joint_trajectory.csv",
-    "simulated_path.csv",
-    "report.json",
-    "recording.rrd",
-    "paths.png",
-    "manifold.png",
-)
-"""What ``afpsim run`` writes (DESIGN.md section 5)."""
 
 
 def versions() -> dict[str, str]:
@@ -90,7 +89,7 @@ class Progress:
 
 def _mink_plan(cfg: Config, machine: Machine, course: Course) -> Plan:
     try:
-        from afpsim.baseline import plan_course_mink
+        from afpsim.planning.baseline import plan_course_mink
     except ImportError as exc:
         raise ConfigError(f"--ik mink is not available: {exc}") from None
     return plan_course_mink(cfg, machine, course)
@@ -103,9 +102,9 @@ def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan |
     figure shows the self-motion manifold of the course sample with the
     narrowest feasible share of mandrel angles, with the plan's joints there.
     """
-    from afpsim.figures import plot_manifold_map, plot_pose_manifold
     from afpsim.kinematics import T_mandrel_tcp
-    from afpsim.plan import course_poses, pose_manifold, psi_grid, tightest_pose
+    from afpsim.output.figures import plot_manifold_map, plot_pose_manifold
+    from afpsim.planning.planner import course_poses, pose_manifold, psi_grid, tightest_pose
 
     if plan is not None and plan.route is not None:
         plot_manifold_map(cfg, machine, plan, path)
@@ -170,12 +169,12 @@ def run_pipeline(
         ConfigError: a bad option or plan file (nothing is written).
         InfeasiblePathError: no plan meets the limits (nothing is written).
     """
-    from afpsim.figures import plot_paths
+    from afpsim.output.figures import plot_paths
+    from afpsim.output.record import open_viewer, write_recording
     from afpsim.paths import course_summary, generate_course, write_desired_path_csv
-    from afpsim.plan import plan_course, write_trajectory_csv
-    from afpsim.record import open_viewer, write_recording
-    from afpsim.scene import SCENE_FILE, slab_deviation, stage_scene
-    from afpsim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
+    from afpsim.planning.planner import plan_course, write_trajectory_csv
+    from afpsim.scene import slab_deviation, stage_scene
+    from afpsim.sim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
 
     if ik not in IK_METHODS:
         raise ConfigError(f"--ik {ik!r} is not allowed; allowed: {', '.join(map(repr, IK_METHODS))}")
@@ -214,7 +213,7 @@ def run_pipeline(
 
         t0 = time.perf_counter()
         course = generate_course(assets.duct, cfg.course, cfg.process)
-        write_desired_path_csv(out.path("desired_path.csv"), course)
+        write_desired_path_csv(out.path(DESIRED_PATH_FILE), course)
         report["course"] = course_summary(course)
         timings["path_s"] = time.perf_counter() - t0
 
@@ -222,19 +221,19 @@ def run_pipeline(
         plan: Plan | None = None
         if plan_file is not None:
             trajectory: Any = plan_file
-            write_csv(out.path("joint_trajectory.csv"), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
+            write_csv(out.path(TRAJECTORY_FILE), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
             report["plan"] = {"method": "plan file", "source": plan_file.source, "layup_time_s": plan_file.duration}
         else:
             plan = plan_course(cfg, machine, course) if ik == "manifold" else _mink_plan(cfg, machine, course)
             trajectory = plan.trajectory
-            write_trajectory_csv(out.path("joint_trajectory.csv"), trajectory, cfg.plan.control_rate_hz)
+            write_trajectory_csv(out.path(TRAJECTORY_FILE), trajectory, cfg.plan.control_rate_hz)
             report["plan"] = plan.report
         timings["plan_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         with progress.stage("simulate") as update:
             result = simulate(model, machine, trajectory, cfg, duct=assets.duct, progress=update)
-        write_simulated_path_csv(out.path("simulated_path.csv"), result)
+        write_simulated_path_csv(out.path(SIMULATED_PATH_FILE), result)
         metrics = sim_metrics(result)
         metrics["timestep_s"] = float(model.opt.timestep)
         metrics["control_rate_hz"] = 1.0 / float(model.opt.timestep)
@@ -245,7 +244,7 @@ def run_pipeline(
         t0 = time.perf_counter()
         with progress.stage("record") as update:
             report["recording"] = write_recording(
-                out.path("recording.rrd"),
+                out.path(RECORDING_FILE),
                 model,
                 assets.mesh_stl,
                 course,
@@ -258,21 +257,21 @@ def run_pipeline(
 
         t0 = time.perf_counter()
         with progress.stage("figures") as update:
-            plot_paths(assets.duct, result, out.path("paths.png"))
+            plot_paths(assets.duct, result, out.path(PATHS_FIGURE))
             update(0.5)
             q_file = plan_file.q if plan_file is not None else None
-            manifold_note = _manifold_figure(cfg, machine, course, plan, q_file, out.path("manifold.png"))
+            manifold_note = _manifold_figure(cfg, machine, course, plan, q_file, out.path(MANIFOLD_FIGURE))
         report["figures"] = {
-            "paths.png": "desired and simulated path on the mandrel, side by side and overlaid, error coloured; "
+            PATHS_FIGURE: "desired and simulated path on the mandrel, side by side and overlaid, error coloured; "
             "errors and force against arc length",
-            "manifold.png": manifold_note,
+            MANIFOLD_FIGURE: manifold_note,
         }
         timings["figures_s"] = time.perf_counter() - t0
         timings["total_s"] = time.perf_counter() - start
         report["timings"] = timings
-        write_json(out.path("report.json"), report)
+        write_json(out.path(REPORT_FILE), report)
     if spawn:
-        note = open_viewer(Path(out_dir) / "recording.rrd")
+        note = open_viewer(Path(out_dir) / RECORDING_FILE)
         if not quiet:
             print(f"afpsim: {note}", file=sys.stderr)
     return report
@@ -310,7 +309,7 @@ def summary_table(report: dict[str, Any]) -> str:
             "collision slabs",
             f"{col['slabs']} x {col['vertices_per_section']}, deviation {col['max_deviation_mm']:.4f} mm",
         ),
-        ("recording.rrd", f"{report['recording']['bytes'] / 1e6:.2f} MB"),
+        (RECORDING_FILE, f"{report['recording']['bytes'] / 1e6:.2f} MB"),
     ]
     rows += [(f"time {k[:-2]}", f"{v:.2f} s") for k, v in report["timings"].items()]
     width = max(len(k) for k, _ in rows)

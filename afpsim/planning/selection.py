@@ -1,7 +1,7 @@
 """Global selection of a joint route through the self-motion manifold of a course.
 
 Nodes are (pose i, mandrel-angle sample j, slot s) with the slots of
-:mod:`afpsim.manifold` (wrist branch x wrist3 wrap). An edge joins consecutive
+:mod:`afpsim.planning.manifold` (wrist branch x wrist3 wrap). An edge joins consecutive
 poses when every joint's change fits its velocity limit in the time the tow
 takes to cover the sample spacing at lay-up speed. The mandrel's own limit
 turns that into a band of ``k`` samples, so dynamic programming costs
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.manifold import N_SLOTS, TWO_PI, WRAPS, IKSolutions
+from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, IKSolutions
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -16,15 +16,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from afpsim.io import atomic_path
+from afpsim.files import atomic_path
 from afpsim.mandrel import SDuct
 
 if TYPE_CHECKING:
     from afpsim.config import Config
     from afpsim.machine import Machine
-    from afpsim.manifold import IKSolutions
     from afpsim.paths import Course
-    from afpsim.plan import Plan
+    from afpsim.planning.manifold import IKSolutions
+    from afpsim.planning.planner import Plan
 
 _BAND_QUADS = 400
 """Most quads used to fill the tow band in 3-D (more only slows the render)."""
@@ -140,7 +140,7 @@ def _pose_curves(j: int, sol: IKSolutions, feasible: np.ndarray) -> list[tuple[n
     where any slot is); wrist1/wrist2 have one curve per branch; wrist3 one per
     branch and 2 pi wrap, each feasible on its own slot.
     """
-    from afpsim.manifold import WRAPS
+    from afpsim.planning.manifold import WRAPS
 
     nw = len(WRAPS)
     if j <= 3:
@@ -168,7 +168,7 @@ def _pose_panels(
     ``sol`` holds one pose (N = 1); ``feasible`` is ``(N_SLOTS, 1, M)``.
     Infeasible stretches are faded, limits dashed, ``mark`` (7,) the chosen joints.
     """
-    from afpsim.machine import JOINT_NAMES
+    from afpsim.contracts import JOINT_NAMES
 
     deg = np.degrees(psi)
     scale = [1.0, 1.0, 1.0, 1.0, 180 / np.pi, 180 / np.pi, 180 / np.pi]
@@ -223,8 +223,8 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     (grey where no slot is feasible) with the DP route and the smooth psi(s).
     Bottom: the Fig. 4 curves of the tightest pose with the planned joints.
     """
-    from afpsim.plan import cost_weights, course_poses, pose_manifold
-    from afpsim.selection import node_costs
+    from afpsim.planning.planner import cost_weights, course_poses, pose_manifold
+    from afpsim.planning.selection import node_costs
 
     if plan.route is None or plan.psi_grid is None:
         raise ValueError("a manifold map needs a manifold plan")
@@ -273,7 +273,7 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
 
 
 if TYPE_CHECKING:
-    from afpsim.simulate import SimResult
+    from afpsim.sim.simulate import SimResult
 
 
 def _mandrel_wireframe(ax: Any, duct: SDuct) -> None:

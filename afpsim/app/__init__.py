@@ -1,0 +1,4 @@
+"""Applications: the command line, the run pipeline, the benchmark and batch executors.
+
+The only layer that decides which files a command writes.
+"""

@@ -1,0 +1,61 @@
+"""The names two or more modules share: files, CSV headers, MJCF names, joint order.
+
+Every file name, CSV header and MuJoCo body/site/sensor name that more than
+one module (or a user script) relies on is defined here once
+(DESIGN.md sections 2, 5 and 7). Change one only together with its tests,
+the README and docs/DESIGN.md.
+"""
+
+from __future__ import annotations
+
+# ------------------------------------------------------------ joints (DESIGN.md 2)
+JOINT_NAMES: tuple[str, ...] = ("mandrel", "x", "y", "z", "wrist1", "wrist2", "wrist3")
+"""MJCF joint names, CSV columns and report keys, in chain order."""
+
+# ------------------------------------------------------------ files (DESIGN.md 5)
+SCENE_FILE = "scene.xml"
+MESH_FILE = "mandrel.stl"
+DESIRED_PATH_FILE = "desired_path.csv"
+TRAJECTORY_FILE = "joint_trajectory.csv"
+SIMULATED_PATH_FILE = "simulated_path.csv"
+REPORT_FILE = "report.json"
+RECORDING_FILE = "recording.rrd"
+PATHS_FIGURE = "paths.png"
+MANIFOLD_FIGURE = "manifold.png"
+MANIFOLD_JSON = "manifold.json"
+COURSE_FIGURE = "course.png"
+BENCH_JSON = "bench.json"
+BENCH_MARKDOWN = "bench.md"
+BENCH_FIGURE = "bench.png"
+
+RUN_FILES: tuple[str, ...] = (
+    SCENE_FILE,
+    MESH_FILE,
+    DESIRED_PATH_FILE,
+    TRAJECTORY_FILE,
+    SIMULATED_PATH_FILE,
+    REPORT_FILE,
+    RECORDING_FILE,
+    PATHS_FIGURE,
+    MANIFOLD_FIGURE,
+)
+"""What ``afpsim run`` writes (DESIGN.md section 5)."""
+
+# ------------------------------------------------------------ CSV headers
+DESIRED_PATH_HEADER: tuple[str, ...] = ("s", "x", "y", "z", "qw", "qx", "qy", "qz")
+TRAJECTORY_HEADER: tuple[str, ...] = ("t", *JOINT_NAMES)
+SIMULATED_PATH_HEADER: tuple[str, ...] = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "force")
+
+# ------------------------------------------------------------ MJCF names
+MANDREL_BODY = "mandrel"
+"""The body the ``mandrel`` hinge turns; its frame is M (DESIGN.md section 1)."""
+MANDREL_MESH = "mandrel"
+FLANGE_BODY = "flange"
+ROLLER_CARRIER_BODY = "roller_carrier"
+ROLLER_GEOM = "roller"
+COMPACTION_JOINT = "compaction"
+TCP_SITE = "tcp"
+TCP_POS_SENSOR = "tcp_pos"
+TCP_QUAT_SENSOR = "tcp_quat"
+NIP_CONTACT_SENSOR = "nip_contact"
+SLAB_PREFIX = "mandrel_slab_"

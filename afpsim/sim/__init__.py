@@ -1,0 +1,1 @@
+"""Simulation: the head program, feedforward and the MuJoCo placement simulation with its metrics."""
