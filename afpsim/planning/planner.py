@@ -50,7 +50,6 @@ from afpsim.planning.timing import Trajectory, time_parameterize
 FloatArray = NDArray[np.float64]
 
 
-
 @dataclass(frozen=True)
 class Plan:
     """A planned course.
