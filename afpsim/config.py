@@ -218,30 +218,30 @@ class Config:
 def _coerce(key: str, value: Any, tp: Any) -> Any:
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key} = {value!r} must be true or false")
+            raise ConfigError(key=key, value=value, problem="must be true or false")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} = {value!r} must be an integer")
+            raise ConfigError(key=key, value=value, problem="must be an integer")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} = {value!r} must be a number")
+            raise ConfigError(key=key, value=value, problem="must be a number")
         if not math.isfinite(value):
-            raise ConfigError(f"{key} = {value!r} must be finite")
+            raise ConfigError(key=key, value=value, problem="must be finite")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key} = {value!r} must be a string")
+            raise ConfigError(key=key, value=value, problem="must be a string")
         return value
     if typing.get_origin(tp) is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key} = {value!r} must be a list")
+            raise ConfigError(key=key, value=value, problem="must be a list")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(f"{key}[{i}]", v, args[0]) for i, v in enumerate(value))
         if len(value) != len(args):
-            raise ConfigError(f"{key} = {value!r} must have {len(args)} entries")
+            raise ConfigError(key=key, value=value, problem=f"must have {len(args)} entries")
         return tuple(_coerce(f"{key}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args, strict=True)))
     raise TypeError(f"unsupported config field type {tp!r} for {key}")
 
@@ -251,7 +251,7 @@ def _check_range(key: str, value: Any, meta: dict[str, Any]) -> None:
         return
     if meta.get("choices"):
         if value not in meta["choices"]:
-            raise ConfigError(f"{key} = {value!r} is not allowed; allowed: {_describe(meta)}")
+            raise ConfigError(key=key, value=value, problem="is not allowed", allowed=_describe(meta))
         return
     if isinstance(value, tuple):
         for i, v in enumerate(value):
@@ -261,7 +261,7 @@ def _check_range(key: str, value: Any, meta: dict[str, Any]) -> None:
     bad_lo = lo is not None and (value <= lo if meta["lo_open"] else value < lo)
     bad_hi = hi is not None and (value >= hi if meta["hi_open"] else value > hi)
     if bad_lo or bad_hi:
-        raise ConfigError(f"{key} = {value!r} is out of range; allowed: {_describe(meta)}")
+        raise ConfigError(key=key, value=value, allowed=_describe(meta))
 
 
 def _build(cls: type[Any], data: dict[str, Any], prefix: str) -> Any:
@@ -272,11 +272,13 @@ def _build(cls: type[Any], data: dict[str, Any], prefix: str) -> Any:
         key = f"{prefix}{name}"
         if name not in fields:
             where = f"section [{prefix[:-1]}]" if prefix else "the top level"
-            raise ConfigError(f"unknown key '{key}' in {where}; valid keys: {', '.join(fields)}")
+            raise ConfigError(
+                f"unknown key '{key}' in {where}; valid keys: {', '.join(fields)}", key=key, allowed=", ".join(fields)
+            )
         tp = hints[name]
         if dataclasses.is_dataclass(tp):
             if not isinstance(value, dict):
-                raise ConfigError(f"'{key}' must be a table [{key}]")
+                raise ConfigError(f"'{key}' must be a table [{key}]", key=key, value=value)
             kwargs[name] = _build(tp, value, f"{key}.")  # type: ignore[arg-type]
             continue
         coerced = _coerce(key, value, tp)

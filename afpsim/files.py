@@ -8,7 +8,9 @@ whole command succeeded, so a failed run adds nothing to the output folder.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import os
 import shutil
 import signal
@@ -51,9 +53,30 @@ def write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def jsonable(value: Any) -> Any:
+    """``value`` as JSON data: dataclasses as objects (field order), numpy scalars and arrays
+    as numbers and lists, tuples as lists, non-finite floats as null.
+
+    The one place afpsim turns its typed results into JSON.
+    """
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def write_json(path: str | Path, data: Any) -> None:
-    """Write JSON atomically (indented, keys in insertion order)."""
-    write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+    """Write JSON atomically (indented, keys in insertion order); dataclasses through :func:`jsonable`."""
+    write_text(path, json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
 def write_csv(path: str | Path, header: Sequence[str], columns: ArrayLike) -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from afpsim._toml import tomllib
 from afpsim.contracts import JOINT_NAMES
@@ -186,6 +186,15 @@ class Machine:
     def cost_weights(self) -> NDArray[np.float64]:
         """``(7,)`` [1/rad or 1/m]."""
         return np.array([j.cost_weight for j in self.joints])
+
+    def theta6(self, q: ArrayLike) -> NDArray[np.float64]:
+        """D-H theta6 [rad] of joint vectors ``q (..., 7)``: wrist2's value plus its machine-file offset.
+
+        The wrist is singular at sin(theta6) = 0 and the sign of theta6 is the
+        wrist branch, whatever ``theta_deg`` the machine file gives wrist2.
+        """
+        out: NDArray[np.float64] = np.asarray(q, dtype=float)[..., 5] + self.joints[5].theta
+        return out
 
     def with_continuous_mandrel(self) -> Machine:
         """The same machine with the mandrel axis unlimited (hoop courses)."""

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from afpsim.config import Config
-from afpsim.errors import AfpsimError
+from afpsim.errors import AfpsimError, InfeasiblePathError
 
 
 @dataclass(frozen=True)
@@ -26,11 +26,15 @@ class BatchResult:
         ok: Whether the course was planned.
         report: The plan's report (``Plan.report``) when ok.
         error: The one-line reason when not ok (bad input or infeasible plan).
+        blockers: The joints that block an infeasible plan (its error's field).
+        interval_m: Where an infeasible plan fails, ``(s_start, s_end)`` [m].
     """
 
     ok: bool
     report: dict[str, Any] | None
     error: str | None
+    blockers: tuple[str, ...] = ()
+    interval_m: tuple[float, float] | None = None
 
 
 def plan_one(cfg: Config, method: str = "manifold") -> BatchResult:
@@ -46,8 +50,10 @@ def plan_one(cfg: Config, method: str = "manifold") -> BatchResult:
             plan = plan_course_mink(cfg)
         else:
             raise ValueError(f"method = {method!r}; allowed: 'manifold', 'mink'")
+    except InfeasiblePathError as exc:
+        return BatchResult(False, None, exc.summary, exc.blockers, exc.interval_m)
     except AfpsimError as exc:
-        return BatchResult(False, None, str(exc).splitlines()[0])
+        return BatchResult(False, None, str(exc))
     return BatchResult(True, plan.report, None)
 
 

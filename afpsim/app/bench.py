@@ -44,7 +44,8 @@ from afpsim.files import OutputDir, atomic_path, write_json, write_text
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, SteeringRadiusWarning, course_for
 from afpsim.planning.baseline import LIMIT_TOLERANCE, plan_course_mink
-from afpsim.planning.planner import Plan, joint_path_metrics, plan_course
+from afpsim.planning.metrics import joint_path_metrics
+from afpsim.planning.planner import Plan, plan_course
 
 FloatArray = NDArray[np.float64]
 
@@ -247,16 +248,16 @@ def plan_metrics(machine: Machine, course: Course, q: FloatArray) -> dict[str, A
     shared = joint_path_metrics(machine, course, q)
     outside = (q < machine.lower - LIMIT_TOLERANCE) | (q > machine.upper + LIMIT_TOLERANCE)
     travel = np.sum(np.abs(np.diff(q, axis=0)), axis=0)
-    branch = np.where(q[:, 5] < 0.0, -1, 1)
+    branch = np.where(machine.theta6(q) < 0.0, -1, 1)
     return {
-        **{k: shared[k] for k in ("max_pos_err_mm", "rms_pos_err_mm", "max_ang_err_deg", "rms_ang_err_deg")},
+        **{k: getattr(shared, k) for k in ("max_pos_err_mm", "rms_pos_err_mm", "max_ang_err_deg", "rms_ang_err_deg")},
         "limit_violations": int(np.any(outside, axis=1).sum()),
         "limit_violations_by_joint": {
             n: int(outside[:, j].sum()) for j, n in enumerate(JOINT_NAMES) if outside[:, j].any()
         },
-        "joint_travel": shared["joint_travel"],
+        "joint_travel": shared.joint_travel,
         "weighted_travel": float(travel @ machine.cost_weights),
-        "min_sin_theta6": shared["min_sin_theta6"],
+        "min_sin_theta6": shared.min_sin_theta6,
         "branch_start": f"b={int(branch[0]):+d}",
         "branch_switches": int(np.count_nonzero(np.diff(branch))),
         "mandrel_range_deg": [float(np.degrees(q[:, 0].min())), float(np.degrees(q[:, 0].max()))],
@@ -311,7 +312,9 @@ def _timed(run: Callable[[], Plan], repeats: int, rec: dict[str, Any]) -> tuple[
         try:
             plan = run()
         except InfeasiblePathError as exc:
-            plan, error = None, str(exc)
+            plan, error = None, exc.summary
+            rec["failure_blockers"] = list(exc.blockers)
+            rec["failure_interval_m"] = list(exc.interval_m) if exc.interval_m else None
         times.append(time.perf_counter() - t0)
     rec["plan_time_s"] = min(times)
     rec["plan_times_s"] = times

@@ -17,7 +17,7 @@ from typing import Any, NoReturn
 
 from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
-from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError, UnreachableError
+from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
@@ -68,11 +68,11 @@ def _cmd_path(args: argparse.Namespace, cfg: Config) -> int:
 def _cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.app.commands import write_plan_outputs
 
-    report = write_plan_outputs(cfg, args.out)["plan"]
+    m = write_plan_outputs(cfg, args.out)
     _say(
         args,
-        f"planned {report['n_poses']} poses x {report['psi_samples']} angles in {report['timings']['total_s']:.3f} s; "
-        f"lay-up {report['layup_time_s']:.2f} s, min |sin theta6| {report['min_sin_theta6']:.3f}",
+        f"planned {m.n_poses} poses x {m.psi_samples} angles in {m.timings['total_s']:.3f} s; "
+        f"lay-up {m.layup_time_s:.2f} s, min |sin theta6| {m.min_sin_theta6:.3f}",
     )
     return 0
 
@@ -156,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     except ConfigError as exc:
         return _fail(exc, EXIT_BAD_INPUT)
-    except (InfeasiblePathError, UnreachableError) as exc:
+    except InfeasiblePathError as exc:
         return _fail(exc, EXIT_INFEASIBLE)
     except AfpsimError as exc:
         return _fail(exc, EXIT_BAD_INPUT)

@@ -29,6 +29,7 @@ from afpsim.mandrel import SDuct
 from afpsim.output.figures import plot_course, plot_manifold_map, plot_pose_manifold
 from afpsim.paths import course_for, course_summary, generate_course, write_desired_path_csv
 from afpsim.planning.manifold import N_SLOTS, feasible_intervals
+from afpsim.planning.metrics import PlanMetrics
 from afpsim.planning.planner import course_poses, plan_course, pose_manifold, psi_grid, write_trajectory_csv
 
 
@@ -56,18 +57,19 @@ def write_path_outputs(cfg: Config, out_dir: str | Path) -> dict[str, Any]:
     return course_summary(course, elapsed)
 
 
-def write_plan_outputs(cfg: Config, out_dir: str | Path) -> dict[str, Any]:
-    """``afpsim plan``: desired_path.csv, joint_trajectory.csv, manifold.png, report.json."""
-
+def write_plan_outputs(cfg: Config, out_dir: str | Path) -> PlanMetrics:
+    """``afpsim plan``: desired_path.csv, joint_trajectory.csv, manifold.png, report.json; returns the metrics."""
     machine = machine_for(cfg)
     plan = plan_course(cfg, machine)
     report = {"plan": plan.report, "course": course_summary(plan.course), "config": dataclasses.asdict(cfg)}
     with OutputDir(out_dir) as out:
         write_desired_path_csv(out.path(DESIRED_PATH_FILE), plan.course)
         write_trajectory_csv(out.path(TRAJECTORY_FILE), plan.trajectory, cfg.plan.control_rate_hz)
-        plot_manifold_map(cfg, machine, plan, out.path(MANIFOLD_FIGURE))
+        plot_manifold_map(machine, plan, out.path(MANIFOLD_FIGURE))
         write_json(out.path(REPORT_FILE), report)
-    return report
+    if not isinstance(plan.metrics, PlanMetrics):
+        raise TypeError("plan_course returned a plan without manifold metrics")
+    return plan.metrics
 
 
 def write_pose_manifold(cfg: Config, out_dir: str | Path, pose: int) -> dict[str, Any]:
@@ -76,11 +78,10 @@ def write_pose_manifold(cfg: Config, out_dir: str | Path, pose: int) -> dict[str
     Raises:
         ConfigError: if ``pose`` is not a sample index of the course.
     """
-
     machine = machine_for(cfg)
     course = course_for(cfg)
     if not 0 <= pose < course.n_samples:
-        raise ConfigError(f"--pose {pose} is out of range; allowed: 0 <= value <= {course.n_samples - 1}")
+        raise ConfigError(key="--pose", value=pose, allowed=f"0 <= value <= {course.n_samples - 1}")
     grid = psi_grid(cfg.plan.psi_samples)
     sol, feasible = pose_manifold(cfg, machine, course_poses(course)[pose : pose + 1])
     intervals = {

@@ -104,31 +104,27 @@ def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan |
     """
     from afpsim.kinematics import T_mandrel_tcp
     from afpsim.output.figures import plot_manifold_map, plot_pose_manifold
-    from afpsim.planning.planner import course_poses, pose_manifold, psi_grid, tightest_pose
+    from afpsim.planning.planner import tightest_pose_manifold
 
     if plan is not None and plan.route is not None:
-        plot_manifold_map(cfg, machine, plan, path)
+        plot_manifold_map(machine, plan, path)
         return "manifold map of the course with the DP route (Fig. 4 of the tightest pose below)"
-    T = course_poses(course)
-    _, feasible = pose_manifold(cfg, machine, T)
-    tight = tightest_pose(feasible)
+    tight = tightest_pose_manifold(cfg, machine, course)
     if plan is not None:
-        mark = plan.q[tight]
+        mark = plan.q[tight.pose]
     else:
         p_plan = T_mandrel_tcp(machine, q_file)[:, :3, 3]
-        mark = q_file[int(np.argmin(np.linalg.norm(p_plan - T[tight, :3, 3], axis=1)))]
-    one, one_feasible = pose_manifold(cfg, machine, T[tight : tight + 1])
+        mark = q_file[int(np.argmin(np.linalg.norm(p_plan - course.p_mandrel_tcp[tight.pose], axis=1)))]
     plot_pose_manifold(
-        psi_grid(cfg.plan.psi_samples),
-        one,
-        one_feasible,
+        tight.psi,
+        tight.solutions,
+        tight.feasible,
         machine,
         path,
-        title=f"self-motion manifold of the tightest pose, sample {tight} (s = {course.arc_length[tight]:.3f} m); "
-        "star: the plan",
+        title=f"self-motion manifold of the tightest pose, sample {tight.pose} (s = {tight.s_m:.3f} m); star: the plan",
         mark=mark,
     )
-    return f"self-motion manifold of the tightest pose (sample {tight}) with the plan's joints (no manifold route)"
+    return f"self-motion manifold of the tightest pose (sample {tight.pose}) with the plan's joints (no manifold route)"
 
 
 def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, Any]]:

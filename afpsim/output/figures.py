@@ -20,7 +20,6 @@ from afpsim.files import atomic_path
 from afpsim.mandrel import SDuct
 
 if TYPE_CHECKING:
-    from afpsim.config import Config
     from afpsim.machine import Machine
     from afpsim.paths import Course
     from afpsim.planning.manifold import IKSolutions
@@ -216,31 +215,33 @@ def plot_pose_manifold(
     _save(fig, path)
 
 
-def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Path) -> None:
+def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     """``manifold.png`` of a plan: the course's manifold map with the chosen route.
 
     Top: over (arc length x psi), the cheapest node penalty of any slot
-    (grey where no slot is feasible) with the DP route and the smooth psi(s).
+    (grey where no slot is feasible) with the DP route and the smooth psi(s),
+    from the map the plan carries (:attr:`Plan.manifold_map`).
     Bottom: the Fig. 4 curves of the tightest pose with the planned joints.
     """
-    from afpsim.planning.planner import cost_weights, course_poses, pose_manifold
-    from afpsim.planning.selection import node_costs
-
-    if plan.route is None or plan.psi_grid is None:
+    if plan.route is None or plan.psi_grid is None or plan.manifold_map is None or plan.tightest is None:
         raise ValueError("a manifold map needs a manifold plan")
-    route, grid = plan.route, plan.psi_grid
-    T = course_poses(plan.course)
-    sol, feasible = pose_manifold(cfg, machine, T)
-    node = node_costs(sol, feasible, cost_weights(cfg, machine)).min(axis=0)  # (N, M)
+    route, grid, mmap = plan.route, plan.psi_grid, plan.manifold_map
     s = plan.course.arc_length
-    deg = np.degrees(grid)
 
     fig = Figure(figsize=(13, 9.5))
     gs = fig.add_gridspec(3, 3, height_ratios=[1.6, 1, 1])
     ax = fig.add_subplot(gs[0, :])
-    shown = np.ma.masked_invalid(np.where(np.isfinite(node), node, np.nan)).T
+    shown = np.ma.masked_invalid(np.where(np.isfinite(mmap.cost), mmap.cost, np.nan)).T
     ax.set_facecolor("0.82")
-    im = ax.pcolormesh(s, deg, shown, shading="auto", cmap="viridis", vmin=0.0, vmax=max(float(np.nanmax(shown)), 1e-9))
+    im = ax.pcolormesh(
+        mmap.s,
+        np.degrees(mmap.psi),
+        shown,
+        shading="auto",
+        cmap="viridis",
+        vmin=0.0,
+        vmax=max(float(np.nanmax(shown)), 1e-9),
+    )
     fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
     stages = plan.route_index if plan.route_index is not None else np.arange(len(s))
     route_psi = np.degrees(_wrap_pi(route.psi(grid)))
@@ -259,13 +260,13 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
         f"manifold map: {plan.course.n_samples} poses x {grid.size} angles x 6 slots; grey = no feasible joint solution"
     )
     ax.legend(loc="upper left", fontsize=8)
-    tight = int(plan.report["tightest_pose"]["index"])
-    ax.axvline(s[tight], color="w", ls=":", lw=1)
-    one, one_f = pose_manifold(cfg, machine, T[tight : tight + 1])
+    tight = plan.tightest
+    ax.axvline(tight.s_m, color="w", ls=":", lw=1)
     axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
-    _pose_panels(axes, grid, one, one_f, machine, plan.q[tight])
+    _pose_panels(axes, tight.psi, tight.solutions, tight.feasible, machine, plan.q[tight.pose])
     axes[1].set_title(
-        f"tightest pose: sample {tight}, s = {s[tight]:.3f} m (Fig. 4 analogue, star = plan)\n{axes[1].get_title()}",
+        f"tightest pose: sample {tight.pose}, s = {tight.s_m:.3f} m (Fig. 4 analogue, star = plan)\n"
+        f"{axes[1].get_title()}",
         fontsize=9,
     )
     fig.tight_layout()

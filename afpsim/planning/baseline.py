@@ -39,7 +39,6 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import mink
 import mujoco
@@ -52,7 +51,8 @@ from afpsim.contracts import JOINT_NAMES, MANDREL_BODY, TCP_SITE
 from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course
-from afpsim.planning.planner import Plan, course_poses, parameterize, path_metrics, step_times
+from afpsim.planning.metrics import MinkMetrics, TimedPathMetrics, course_poses, path_metrics, per_joint
+from afpsim.planning.planner import Plan, parameterize, step_times
 from afpsim.planning.timing import Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -307,18 +307,19 @@ def speed_bound_joints(machine: Machine, q: FloatArray, dt: FloatArray, i: int) 
     return [JOINT_NAMES[j] for j in np.flatnonzero(frac >= 1.0 - 1e-6)]
 
 
-def _failure_message(
+def _failure(
     course: Course, machine: Machine, tracking: Tracking, bad: NDArray[np.bool_], margin: float, dt: FloatArray
-) -> str:
-    """One line: where mink lost the course and what held it."""
+) -> InfeasiblePathError:
+    """Where mink lost the course and what held it."""
     runs = _runs(bad)
     i0, i1 = runs[0]
     s = course.arc_length
-    where = f"s = {s[i0]:.3f}..{s[i1]:.3f} m (samples {i0}..{i1})"
     lo, hi = machine.lower - LIMIT_TOLERANCE, machine.upper + LIMIT_TOLERANCE
     outside = np.flatnonzero((tracking.q[i0] < lo) | (tracking.q[i0] > hi))
+    blockers: list[str] = []
     if outside.size:
-        why = f"joint {JOINT_NAMES[int(outside[0])]!r} left its range"
+        blockers = [JOINT_NAMES[int(outside[0])]]
+        why = f"joint {blockers[0]!r} left its range"
     else:
         kind = "stalled" if tracking.stalled[i0] else f"hit the {int(tracking.iterations[i0])}-iteration cap"
         pressed = pressed_joints(machine, tracking.q[i0], margin)
@@ -326,8 +327,15 @@ def _failure_message(
         fast = speed_bound_joints(machine, tracking.q, dt, i0)
         held += f" and {', '.join(map(repr, fast))} at full speed" if fast else ""
         why = f"{kind}{held} ({tracking.pos_err[i0] * 1e3:.3g} mm, {math.degrees(tracking.ang_err[i0]):.3g} deg off)"
+        blockers = list(dict.fromkeys([p.split()[0] for p in pressed] + fast))
     more = f"; {len(runs) - 1} more interval(s), {int(bad.sum())} poses in all" if len(runs) > 1 else ""
-    return f"mink IK cannot track the course at {where}: {why}{more}"
+    return InfeasiblePathError(
+        "mink IK cannot track the course at",
+        interval_m=(float(s[i0]), float(s[i1])),
+        samples=(i0, i1),
+        blockers=blockers,
+        cause=why + more,
+    )
 
 
 def plan_course_mink(
@@ -381,17 +389,16 @@ def plan_course_mink(
     outside = np.any((q < machine.lower - LIMIT_TOLERANCE) | (q > machine.upper + LIMIT_TOLERANCE), axis=1)
     bad = ~tracking.converged | outside
     if strict and bad.any():
-        raise InfeasiblePathError(_failure_message(course, machine, tracking, bad, cfg.baseline.limit_margin, dt))
+        raise _failure(course, machine, tracking, bad, cfg.baseline.limit_margin, dt)
 
     t0 = time.perf_counter()
     traj = parameterize(cfg, machine, course, q)
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
-    sin6 = np.abs(np.sin(q[:, 5]))
-    report = mink_report(cfg, machine, course, tracking, outside, dt, traj, timings)
-    if bad.any():
-        report["failure"] = _failure_message(course, machine, tracking, bad, cfg.baseline.limit_margin, dt)
+    sin6 = np.abs(np.sin(machine.theta6(q)))
+    failure = _failure(course, machine, tracking, bad, cfg.baseline.limit_margin, dt) if bad.any() else None
+    metrics = mink_metrics(cfg, machine, course, tracking, outside, dt, traj, timings, failure)
     return Plan(
         course=course,
         q=q,
@@ -400,11 +407,11 @@ def plan_course_mink(
         route_index=None,
         psi_grid=None,
         trajectory=traj,
-        report=report,
+        metrics=metrics,
     )
 
 
-def mink_report(
+def mink_metrics(
     cfg: Config,
     machine: Machine,
     course: Course,
@@ -413,7 +420,8 @@ def mink_report(
     dt: FloatArray,
     traj: Trajectory,
     timings: dict[str, float],
-) -> dict[str, Any]:
+    failure: InfeasiblePathError | None = None,
+) -> MinkMetrics:
     """Metrics of a mink plan, with the keys of :func:`afpsim.planning.planner.plan_report` where they mean the same."""
     q = tracking.q
     step_frac = (
@@ -421,44 +429,46 @@ def mink_report(
         if len(dt)
         else np.zeros(len(JOINT_NAMES))
     )
-    branch = np.where(q[:, 5] < 0.0, -1, 1)
+    branch = np.where(machine.theta6(q) < 0.0, -1, 1)
     not_converged = ~tracking.converged
     s = course.arc_length
     it = tracking.iterations
-    return {
-        "method": "mink",
-        "n_poses": int(course.n_samples),
-        "solver": SOLVER,
-        "route_branch": f"b={int(branch[0]):+d}",
-        "branch_switches": int(np.count_nonzero(np.diff(branch))),
-        **path_metrics(cfg, machine, course, q, traj),
-        "max_step_velocity_fraction": dict(zip(JOINT_NAMES, map(float, step_frac), strict=True)),
-        "iterations": {
+    timed = path_metrics(machine, course, q, traj, cfg.plan.control_rate_hz)
+    return MinkMetrics(
+        **{f: getattr(timed, f) for f in TimedPathMetrics.__dataclass_fields__},
+        method="mink",
+        n_poses=int(course.n_samples),
+        solver=SOLVER,
+        route_branch=f"b={int(branch[0]):+d}",
+        branch_switches=int(np.count_nonzero(np.diff(branch))),
+        max_step_velocity_fraction=per_joint(step_frac),
+        iterations={
             "total": int(it.sum()),
             "mean": float(it.mean()),
             "max": int(it.max()),
             "first_pose": int(it[0]),
             "mean_after_first": float(it[1:].mean()) if it.size > 1 else 0.0,
         },
-        "soft_steps": int(tracking.soft_steps),
-        "qp_failures": int(tracking.qp_failures),
-        "non_converged_poses": int(not_converged.sum()),
-        "stalled_poses": int(tracking.stalled.sum()),
-        "capped_poses": int((not_converged & ~tracking.stalled).sum()),
-        "non_converged_intervals_m": [[float(s[a]), float(s[b])] for a, b in _runs(not_converged)],
-        "pressed_at_first_failure": (
+        soft_steps=int(tracking.soft_steps),
+        qp_failures=int(tracking.qp_failures),
+        non_converged_poses=int(not_converged.sum()),
+        stalled_poses=int(tracking.stalled.sum()),
+        capped_poses=int((not_converged & ~tracking.stalled).sum()),
+        non_converged_intervals_m=[[float(s[a]), float(s[b])] for a, b in _runs(not_converged)],
+        pressed_at_first_failure=(
             pressed_joints(machine, q[int(np.argmax(not_converged))], cfg.baseline.limit_margin)
             if not_converged.any()
             else []
         ),
-        "speed_bound_at_first_failure": (
+        speed_bound_at_first_failure=(
             speed_bound_joints(machine, q, dt, int(np.argmax(not_converged))) if not_converged.any() else []
         ),
-        "limit_violations": int(outside.sum()),
-        "tolerances": {
+        limit_violations=int(outside.sum()),
+        tolerances={
             "position_m": cfg.baseline.position_tolerance_m,
             "orientation_rad": cfg.baseline.orientation_tolerance_rad,
             "max_iterations": cfg.baseline.max_iterations,
         },
-        "timings": timings,
-    }
+        timings=timings,
+        failure=str(failure) if failure is not None else None,
+    )

@@ -17,7 +17,6 @@ batch of courses can run on a process pool:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -29,25 +28,73 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
-from afpsim.contracts import JOINT_NAMES, TRAJECTORY_HEADER
-from afpsim.errors import InfeasiblePathError
-from afpsim.files import write_csv
-from afpsim.kinematics import T_mandrel_tcp, pose_error
+from afpsim.contracts import TRAJECTORY_HEADER
+from afpsim.files import jsonable, write_csv
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
+from afpsim.planning.diagnose import diagnose, feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK, IKSolutions
+from afpsim.planning.metrics import (
+    MinkMetrics,
+    PlanMetrics,
+    TightestPose,
+    TimedPathMetrics,
+    course_poses,
+    path_metrics,
+    per_joint,
+)
 from afpsim.planning.selection import (
     CostWeights,
     Route,
     band_width,
     banded_dp,
     node_costs,
-    reachable_until,
     route_joints,
 )
 from afpsim.planning.timing import Trajectory, time_parameterize
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ManifoldMap:
+    """The course's manifold map for figures: the cheapest node penalty of any slot.
+
+    Downsampled to at most :data:`MAP_CELLS` cells by taking every k-th pose
+    and every l-th mandrel angle (a figure cannot show more).
+
+    Attributes:
+        s: Arc length of the rows [m], ``(n,)``.
+        psi: Mandrel angle of the columns [rad], ``(m,)``.
+        cost: Cheapest node penalty, ``inf`` where no slot is feasible, ``(n, m)`` float32.
+    """
+
+    s: FloatArray
+    psi: FloatArray
+    cost: NDArray[np.float32]
+
+
+MAP_CELLS = 1_000_000
+"""Largest manifold map a plan keeps for its figures (cells)."""
+
+
+@dataclass(frozen=True)
+class PoseManifold:
+    """The self-motion manifold of one course pose (the paper's Fig. 4).
+
+    Attributes:
+        pose: Course sample index.
+        s_m: Its arc length [m].
+        psi: The mandrel-angle grid [rad], ``(M,)``.
+        solutions: Closed-form solutions of that pose over ``psi``.
+        feasible: ``(N_SLOTS, 1, M)``, the singularity floor applied.
+    """
+
+    pose: int
+    s_m: float
+    psi: FloatArray
+    solutions: IKSolutions
+    feasible: NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -62,7 +109,9 @@ class Plan:
         route_index: The course samples the DP stages sit on, ``(n_stages,)``.
         psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
         trajectory: The time parameterization.
-        report: Metrics and timings (JSON-serialisable).
+        metrics: What the plan is judged by (:class:`PlanMetrics` or :class:`MinkMetrics`).
+        manifold_map: The course's manifold map for figures (None for a numerical plan).
+        tightest: The manifold of the tightest pose, for the Fig. 4 panels.
     """
 
     course: Course
@@ -72,16 +121,15 @@ class Plan:
     route_index: NDArray[np.int64] | None
     psi_grid: FloatArray | None
     trajectory: Trajectory
-    report: dict[str, Any]
+    metrics: PlanMetrics | MinkMetrics
+    manifold_map: ManifoldMap | None = None
+    tightest: PoseManifold | None = None
 
-
-def course_poses(course: Course) -> FloatArray:
-    """Desired tool poses T_mandrel_tcp of a course, ``(N, 4, 4)``."""
-    T = np.zeros((course.n_samples, 4, 4))
-    T[:, :3, :3] = course.R_mandrel_tcp
-    T[:, :3, 3] = course.p_mandrel_tcp
-    T[:, 3, 3] = 1.0
-    return T
+    @property
+    def report(self) -> dict[str, Any]:
+        """The metrics as JSON data (``report.json`` ``plan``)."""
+        out: dict[str, Any] = jsonable(self.metrics)
+        return out
 
 
 def psi_grid(samples: int) -> FloatArray:
@@ -100,12 +148,6 @@ def cost_weights(cfg: Config, machine: Machine) -> CostWeights:
 def step_times(course: Course, layup_speed: float) -> FloatArray:
     """Time between consecutive samples at lay-up speed [s], ``(N - 1,)``."""
     out: FloatArray = np.diff(course.arc_length) / layup_speed
-    return out
-
-
-def feasible_nodes(sol: IKSolutions, feasible: NDArray[np.bool_], min_sin_theta6: float) -> NDArray[np.bool_]:
-    """Joint-limit feasibility with the singularity floor applied, ``(N_SLOTS, N, M)``."""
-    out: NDArray[np.bool_] = feasible & (sol.sin_theta6 >= min_sin_theta6)[None]
     return out
 
 
@@ -199,7 +241,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         if route is None or refined is not None:
             break
     if route is None or refined is None:
-        raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, continuous))
+        raise diagnose(cfg, machine, course, sol, feasible, node, dt, continuous)
     q, sin6 = refined
 
     t0 = time.perf_counter()
@@ -207,8 +249,19 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
-    report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
-    return Plan(course, q, sin6, route, stages, grid, traj, report)
+    metrics = plan_metrics(cfg, machine, course, feasible, route, stages, grid, q, traj, weights, timings)
+    return Plan(
+        course,
+        q,
+        sin6,
+        route,
+        stages,
+        grid,
+        traj,
+        metrics,
+        manifold_map=manifold_map(course, grid, node),
+        tightest=pose_manifold_of(course, grid, sol, feasible, metrics.tightest_pose.index),
+    )
 
 
 def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -> Trajectory:
@@ -290,7 +343,7 @@ def refine(
 
     def solve(psi: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
         q = ik.solve_slot(T, psi, branch, q7_near)
-        sin6 = np.abs(np.sin(q[:, 5]))
+        sin6 = np.abs(np.sin(machine.theta6(q)))
         return q, sin6, np.any((q < lo) | (q > hi), axis=1) | (sin6 < min_sin_theta6)
 
     for _ in range(30):
@@ -305,166 +358,84 @@ def refine(
     return None if bad.any() else (q, sin6)
 
 
-def _interval(course: Course, i0: int, i1: int) -> str:
-    s = course.arc_length
-    return f"s = {s[i0]:.3f}..{s[min(i1, len(s) - 1)]:.3f} m (samples {i0}..{i1})"
+def manifold_map(course: Course, grid: FloatArray, node: FloatArray) -> ManifoldMap:
+    """The cheapest node penalty of any slot over (pose, psi), downsampled to :data:`MAP_CELLS`.
+
+    Args:
+        course: The course (rows are its samples).
+        grid: The psi grid [rad], ``(M,)``.
+        node: Node penalties ``(N_SLOTS, N, M)``, ``inf`` where infeasible.
+    """
+    n, m = node.shape[1:]
+    step_psi = max(1, math.ceil(m / 1440))
+    step_pose = max(1, math.ceil(n * math.ceil(m / step_psi) / MAP_CELLS))
+    rows = np.arange(0, n, step_pose)
+    cols = np.arange(0, m, step_psi)
+    cost = node[:, rows][:, :, cols].min(axis=0).astype(np.float32)
+    return ManifoldMap(course.arc_length[rows].copy(), grid[cols].copy(), cost)
 
 
-def diagnose(
+def pose_manifold_of(
+    course: Course, grid: FloatArray, sol: IKSolutions, feasible: NDArray[np.bool_], pose: int
+) -> PoseManifold:
+    """The manifold of course sample ``pose``, cut from the whole course's."""
+    idx = np.array([pose])
+    return PoseManifold(pose, float(course.arc_length[pose]), grid, take_poses(sol, idx), feasible[:, idx])
+
+
+def tightest_pose_manifold(cfg: Config, machine: Machine, course: Course) -> PoseManifold:
+    """The manifold of the course's tightest pose, for plans that carry none (mink, plan files)."""
+    grid = psi_grid(cfg.plan.psi_samples)
+    sol, feasible = pose_manifold(cfg, machine, course_poses(course))
+    return pose_manifold_of(course, grid, sol, feasible, tightest_pose(feasible))
+
+
+def plan_metrics(
     cfg: Config,
     machine: Machine,
     course: Course,
-    sol: IKSolutions,
-    feasible: NDArray[np.bool_],
-    node: FloatArray,
-    dt: FloatArray,
-    continuous: bool,
-) -> str:
-    """One line: where the course cannot be followed and which joint blocks it."""
-    names = JOINT_NAMES
-    empty = np.asarray(~feasible.any(axis=(0, 2)), dtype=bool)
-    n_poses = int(empty.size)
-    if empty.any():
-        i0 = int(np.argmax(empty))
-        i1 = i0
-        while i1 + 1 < n_poses and empty[i1 + 1]:
-            i1 += 1
-        blockers = []
-        for j in range(7):
-            lo, hi = sol.lower.copy(), sol.upper.copy()
-            lo[j], hi[j] = -math.inf, math.inf
-            relaxed = dataclasses.replace(sol, lower=lo, upper=hi).feasible()[:, i0 : i1 + 1]
-            relaxed &= (sol.sin_theta6[i0 : i1 + 1] >= cfg.plan.min_sin_theta6)[None]
-            if relaxed.any(axis=(0, 2)).all():
-                blockers.append(names[j])
-        what = (
-            f"the range of joint {' or '.join(repr(b) for b in blockers)} blocks it"
-            if blockers
-            else "no single joint's range frees it (outside the workspace or at the wrist singularity)"
-        )
-        return f"no joint solution at any mandrel angle for {_interval(course, i0, i1)}: {what}"
-    dead = reachable_until(sol, node, dt, machine.velocity_limits, continuous)
-    last = max(dead - 1, 0)
-    reach: dict[str, int] = {}
-    for j in range(7):
-        lo, hi = sol.lower.copy(), sol.upper.copy()
-        lo[j], hi[j] = -math.inf, math.inf
-        relaxed_sol = dataclasses.replace(sol, lower=lo, upper=hi)
-        relaxed = feasible_nodes(relaxed_sol, relaxed_sol.feasible(), cfg.plan.min_sin_theta6)
-        relaxed_node = np.where(relaxed, 0.0, np.inf)
-        reach[f"the range of joint {names[j]!r}"] = reachable_until(
-            relaxed_sol, relaxed_node, dt, machine.velocity_limits, continuous
-        )
-    for j in range(7):
-        v = machine.velocity_limits.copy()
-        v[j] *= 10.0
-        if band_width(float(sol.psi[1] - sol.psi[0]), dt, v[0]) < sol.psi.size // 2:
-            reach[f"the velocity limit of joint {names[j]!r}"] = reachable_until(sol, node, dt, v, continuous)
-    furthest = max(reach.values())
-    blockers = [k for k, v in reach.items() if v == furthest and v > dead]
-    hints = []
-    if any("range of joint 'mandrel'" in b for b in blockers):
-        hints.append("set machine.continuous_mandrel = true")
-    if any("velocity limit" in b for b in blockers):
-        hints.append(f"lower process.layup_speed_m_s = {cfg.process.layup_speed_m_s:g}")
-    what = " or ".join(blockers) if blockers else "the joint ranges and velocity limits together"
-    hint = f" ({'; '.join(hints)})" if hints else ""
-    return f"no feasible route beyond {_interval(course, last, dead)}: {what} blocks it{hint}"
-
-
-def joint_path_metrics(machine: Machine, course: Course, q: FloatArray) -> dict[str, Any]:
-    """What a joint path ``(N, 7)`` is judged by, the same way for every planner.
-
-    Limit margins, singularity distance, pose errors of the path's FK against
-    the desired poses, and joint travel.
-    """
-    lo, hi = machine.lower, machine.upper
-    margins: dict[str, Any] = {}
-    for j, name in enumerate(JOINT_NAMES):
-        m = float(np.min(np.minimum(q[:, j] - lo[j], hi[j] - q[:, j])))
-        frac = m / (hi[j] - lo[j]) if math.isfinite(hi[j] - lo[j]) else None
-        margins[name] = {"min_margin": m if math.isfinite(m) else None, "min_margin_fraction": frac}
-    dp, da = pose_error(T_mandrel_tcp(machine, q), course_poses(course))
-    travel = np.sum(np.abs(np.diff(q, axis=0)), axis=0)
-    return {
-        "limit_margins": margins,
-        "min_sin_theta6": float(np.min(np.abs(np.sin(q[:, 5])))),
-        "max_pos_err_mm": float(dp.max() * 1e3),
-        "max_ang_err_deg": float(np.degrees(da.max())),
-        "rms_pos_err_mm": float(np.sqrt(np.mean(dp**2)) * 1e3),
-        "rms_ang_err_deg": float(np.degrees(np.sqrt(np.mean(da**2)))),
-        "joint_travel": dict(zip(JOINT_NAMES, map(float, travel), strict=True)),
-    }
-
-
-def path_metrics(cfg: Config, machine: Machine, course: Course, q: FloatArray, traj: Trajectory) -> dict[str, Any]:
-    """:func:`joint_path_metrics` plus the time parameterization's peak rates and lay-up time.
-
-    Peak velocity and acceleration are fractions of the limits, sampled at the control rate.
-    """
-    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
-    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
-    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
-    return {
-        **joint_path_metrics(machine, course, q),
-        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
-        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
-        "layup_time_s": float(traj.duration),
-        "trajectory_samples": int(t.size),
-    }
-
-
-def plan_report(
-    cfg: Config,
-    machine: Machine,
-    course: Course,
-    sol: IKSolutions,
     feasible: NDArray[np.bool_],
     route: Route,
     stages: NDArray[np.int64],
     grid: FloatArray,
     q: FloatArray,
-    sin6: FloatArray,
     traj: Trajectory,
     weights: CostWeights,
     timings: dict[str, float],
-) -> dict[str, Any]:
-    """Metrics of a plan for ``report.json``."""
+) -> PlanMetrics:
+    """Metrics of a manifold plan for ``report.json``."""
     width = feasible_share(feasible)
     tight = int(np.argmin(width))
     slot_share = feasible.mean(axis=(1, 2))
-    return {
-        "method": "manifold",
-        "n_poses": int(course.n_samples),
-        "psi_samples": int(grid.size),
-        "dp_stages": int(len(stages)),
-        "dp_stride": int(stages[1] - stages[0]) if len(stages) > 1 else 1,
-        "band": band_width(
+    timed = path_metrics(machine, course, q, traj, cfg.plan.control_rate_hz)
+    return PlanMetrics(
+        **{f: getattr(timed, f) for f in TimedPathMetrics.__dataclass_fields__},
+        method="manifold",
+        n_poses=int(course.n_samples),
+        psi_samples=int(grid.size),
+        dp_stages=int(len(stages)),
+        dp_stride=int(stages[1] - stages[0]) if len(stages) > 1 else 1,
+        band=band_width(
             float(grid[1] - grid[0]),
             np.diff(course.arc_length[stages]) / cfg.process.layup_speed_m_s,
             float(machine.velocity_limits[0]),
         ),
-        "slots": int(N_SLOTS),
-        "feasible_share_per_slot": [float(v) for v in slot_share],
-        "branches_feasible": int(sum(1 for b in range(2) if slot_share[3 * b : 3 * b + 3].sum() > 0)),
-        "route_branch": "b=+1" if int(route.branch[0]) == 0 else "b=-1",
-        "branch_switches": int(np.count_nonzero(np.diff(route.branch))),
-        "route_cost": float(route.cost),
-        "cost_weights": {
-            "joint": dict(zip(JOINT_NAMES, map(float, weights.joint), strict=True)),
+        slots=int(N_SLOTS),
+        feasible_share_per_slot=[float(v) for v in slot_share],
+        branches_feasible=int(sum(1 for b in range(2) if slot_share[3 * b : 3 * b + 3].sum() > 0)),
+        route_branch="b=+1" if int(route.branch[0]) == 0 else "b=-1",
+        branch_switches=int(np.count_nonzero(np.diff(route.branch))),
+        route_cost=float(route.cost),
+        cost_weights={
+            "joint": per_joint(weights.joint),
             "margin": weights.margin,
             "margin_threshold": weights.margin_threshold,
             "singularity": weights.singularity,
             "singularity_threshold": weights.singularity_threshold,
         },
-        **path_metrics(cfg, machine, course, q, traj),
-        "tightest_pose": {
-            "index": tight,
-            "s_m": float(course.arc_length[tight]),
-            "feasible_psi_share": float(width[tight]),
-        },
-        "timings": timings,
-    }
+        tightest_pose=TightestPose(tight, float(course.arc_length[tight]), float(width[tight])),
+        timings=timings,
+    )
 
 
 def write_trajectory_csv(path: str | Path, traj: Trajectory, rate_hz: float) -> None:
