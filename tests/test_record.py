@@ -11,9 +11,10 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun as rr
+from conftest import short_course
 from rerun.chunk import RrdReader
 
-from afpsim.config import Config, CourseConfig
+from afpsim.config import Config
 from afpsim.contracts import JOINT_NAMES
 from afpsim.machine import Machine
 from afpsim.output import record
@@ -22,7 +23,7 @@ from afpsim.planning.planner import Plan, plan_course
 from afpsim.scene import SceneAssets, build_model, make_assets
 from afpsim.sim.simulate import SimResult, simulate
 
-COURSE = CourseConfig(alpha_deg=45.0, s0_m=0.5, phi0_deg=0.0, trim_end_m=1.3716 - 0.65)
+COURSE = short_course(s0_m=0.5, phi0_deg=0.0, trim_end_m=short_course().trim_end_m + 0.1)
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import short_course
 
-from afpsim.config import Config, CourseConfig, ProcessConfig, SimConfig
+from afpsim.config import Config, ProcessConfig, SimConfig
 from afpsim.contracts import JOINT_NAMES, SIMULATED_PATH_HEADER
 from afpsim.errors import ConfigError
 from afpsim.kinematics import T_mandrel_tcp
@@ -30,7 +31,7 @@ from afpsim.sim.simulate import (
 )
 
 # about 0.2 m at 45 deg across the middle of the duct, as in tests/test_run.py
-SHORT_COURSE = CourseConfig(alpha_deg=45.0, s0_m=0.6, phi0_deg=-30.0, trim_end_m=1.3716 - 0.75)
+SHORT_COURSE = short_course()
 
 
 @pytest.fixture(scope="module")

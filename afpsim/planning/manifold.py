@@ -26,9 +26,7 @@ Slots: a solution is addressed by (branch index bi, wrap k), bi = 0 for b = +1,
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from afpsim.errors import MachineFileError
 from afpsim.kinematics import R_MANDREL_BASE, T_base_frames
 from afpsim.machine import Machine
+from afpsim.planning.blocks import over_row_blocks
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -49,7 +48,6 @@ TWO_PI = 2.0 * math.pi
 # rows -r02, -r12, r22, r20, -r21 so that theta5 = atan2(row1, row0),
 # theta6 = atan2(hypot(row0, row1), row2), theta7 = atan2(row4, row3).
 _R_ENTRIES = ((0, 2, -1.0), (1, 2, -1.0), (2, 2, 1.0), (2, 0, 1.0), (2, 1, -1.0))
-_BLOCK_ELEMENTS = 32_768  # poses x angles per block: the temporaries stay in cache
 
 
 def _wrap(angle: FloatArray) -> FloatArray:
@@ -73,11 +71,18 @@ def _flip(angle: FloatArray) -> FloatArray:
 
 
 def _feasible_into(
-    psi: FloatArray, gantry: FloatArray, wrist: FloatArray, lo: FloatArray, hi: FloatArray, out: BoolArray
+    psi: FloatArray,
+    gantry: FloatArray,
+    wrist: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    out: BoolArray,
+    theta6_offset: float = 0.0,
 ) -> None:
     """Write slot feasibility ``(N_SLOTS, n, M)`` of a block of poses into ``out``.
 
-    ``psi`` is ``(M,)`` or ``(n, M)``; ``gantry`` and ``wrist`` are ``(3, n, M)``.
+    ``psi`` is ``(M,)`` or ``(n, M)``; ``gantry`` and ``wrist`` are ``(3, n, M)``;
+    ``theta6_offset`` is wrist2's D-H theta offset [rad] (theta6 = offset + q6).
     """
     ok = np.ones(gantry.shape[1:], dtype=bool)
     if psi.min() < lo[0] or psi.max() > hi[0]:
@@ -87,9 +92,9 @@ def _feasible_into(
         ok &= g >= lo[1 + i]
         ok &= g <= hi[1 + i]
     w1, w2, w3 = wrist
-    # branch b = -1 has wrist1, wrist3 shifted by pi and wrist2 negated: compare
-    # wrist2 against the negated limits instead of negating the plane
-    limits2 = ((lo[5], hi[5]), (-hi[5], -lo[5]))
+    # branch b = -1 has wrist1, wrist3 shifted by pi and theta6 negated (q6 -> -q6 - 2 offset):
+    # compare wrist2 against the mirrored limits instead of negating the plane
+    limits2 = ((lo[5], hi[5]), (-hi[5] - 2.0 * theta6_offset, -lo[5] - 2.0 * theta6_offset))
     for bi, (a1, a3) in enumerate(((w1, w3), (_flip(w1), _flip(w3)))):
         ok_b = ok & (a1 >= lo[4])
         ok_b &= a1 <= hi[4]
@@ -120,6 +125,8 @@ class IKSolutions:
             each in [-pi, pi].
         sin_theta6: |sin(theta6)|, the distance to the wrist singularity, ``(N, M)``.
         lower, upper: Joint limits ``(7,)`` [rad or m].
+        theta6_offset: Wrist2's D-H theta offset [rad]: theta6 = offset + q6, so
+            the other branch's wrist2 is -q6 - 2 offset.
     """
 
     psi: FloatArray
@@ -128,6 +135,18 @@ class IKSolutions:
     sin_theta6: FloatArray
     lower: FloatArray
     upper: FloatArray
+    theta6_offset: float = 0.0
+
+    def take(self, idx: ArrayLike | slice) -> IKSolutions:
+        """The solutions of a subset (or slice) of the poses."""
+        if isinstance(idx, slice):
+            psi = self.psi if np.ndim(self.psi) == 1 else self.psi[idx]
+            return replace(
+                self, psi=psi, gantry=self.gantry[:, idx], wrist=self.wrist[:, idx], sin_theta6=self.sin_theta6[idx]
+            )
+        i = np.asarray(idx)
+        psi = self.psi if np.ndim(self.psi) == 1 else self.psi[i]
+        return replace(self, psi=psi, gantry=self.gantry[:, i], wrist=self.wrist[:, i], sin_theta6=self.sin_theta6[i])
 
     @property
     def psi_grid(self) -> FloatArray:
@@ -139,7 +158,7 @@ class IKSolutions:
         w = np.empty((2,) + self.wrist.shape)
         w[0] = self.wrist
         w[1, 0] = _flip(self.wrist[0])
-        w[1, 1] = -self.wrist[1]
+        w[1, 1] = _wrap(-self.wrist[1] - 2.0 * self.theta6_offset) if self.theta6_offset else -self.wrist[1]
         w[1, 2] = _flip(self.wrist[2])
         return w
 
@@ -160,7 +179,7 @@ class IKSolutions:
     def feasible(self) -> BoolArray:
         """Joint-limit feasibility of every slot, ``(N_SLOTS, N, M)``."""
         out = np.empty((N_SLOTS,) + self.sin_theta6.shape, dtype=bool)
-        _feasible_into(self.psi, self.gantry, self.wrist, self.lower, self.upper, out)
+        _feasible_into(self.psi, self.gantry, self.wrist, self.lower, self.upper, out, self.theta6_offset)
         return out
 
 
@@ -276,7 +295,7 @@ class ClosedFormIK:
             raise ValueError(f"psi has {psi.shape[0]} rows for {C.shape[0]} poses")
         gantry, wrist, s6 = np.empty((3,) + shape), np.empty((3,) + shape), np.empty(shape)
         self._solve_block(C, psi, gantry, wrist, s6)
-        return IKSolutions(psi, gantry, wrist, s6, self.lower, self.upper)
+        return IKSolutions(psi, gantry, wrist, s6, self.lower, self.upper, float(self._theta_offset[1]))
 
     def manifold(self, T_mandrel_tcp: ArrayLike, psi: ArrayLike) -> tuple[IKSolutions, BoolArray]:
         """The whole self-motion manifold of a course and its feasibility.
@@ -299,22 +318,21 @@ class ClosedFormIK:
         N, M = C.shape[0], psi.size
         gantry, wrist, s6 = np.empty((3, N, M)), np.empty((3, N, M)), np.empty((N, M))
         feasible = np.empty((N_SLOTS, N, M), dtype=bool)
-        rows = max(1, _BLOCK_ELEMENTS // max(M, 1))
-        starts = range(0, N, rows)
 
-        def block(a: int) -> None:
-            b = min(a + rows, N)
+        def block(a: int, b: int) -> None:
             self._solve_block(C[a:b], psi, gantry[:, a:b], wrist[:, a:b], s6[a:b])
-            _feasible_into(psi, gantry[:, a:b], wrist[:, a:b], self.lower, self.upper, feasible[:, a:b])
+            _feasible_into(
+                psi,
+                gantry[:, a:b],
+                wrist[:, a:b],
+                self.lower,
+                self.upper,
+                feasible[:, a:b],
+                float(self._theta_offset[1]),
+            )
 
-        workers = min(os.cpu_count() or 1, 8)
-        if workers == 1 or len(starts) < 2 * workers:
-            for a in starts:
-                block(a)
-        else:
-            with ThreadPoolExecutor(workers) as pool:
-                list(pool.map(block, starts))
-        return IKSolutions(psi, gantry, wrist, s6, self.lower, self.upper), feasible
+        over_row_blocks(N, M, block)
+        return IKSolutions(psi, gantry, wrist, s6, self.lower, self.upper, float(self._theta_offset[1])), feasible
 
     def _solve_block(
         self, C: FloatArray, psi: FloatArray, gantry: FloatArray, wrist: FloatArray, s6: FloatArray

@@ -302,8 +302,7 @@ def dp_stages(
 
 def take_poses(sol: IKSolutions, idx: NDArray[np.int64]) -> IKSolutions:
     """The solutions of a subset of poses."""
-    psi = sol.psi if np.ndim(sol.psi) == 1 else sol.psi[idx]
-    return IKSolutions(psi, sol.gantry[:, idx], sol.wrist[:, idx], sol.sin_theta6[idx], sol.lower, sol.upper)
+    return sol.take(idx)
 
 
 def refine(

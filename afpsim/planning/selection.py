@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.planning.blocks import over_row_blocks
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, IKSolutions
 
 FloatArray = NDArray[np.float64]
@@ -102,19 +103,12 @@ def node_costs(sol: IKSolutions, feasible: BoolArray, weights: CostWeights) -> F
     ``singularity * ramp(|sin theta6|)``. Computed in cache-sized blocks of
     poses on every core.
     """
-    N = sol.sin_theta6.shape[0]
     out = np.empty(feasible.shape)
-    rows = max(1, 32_768 // max(sol.sin_theta6.shape[1], 1))
-    starts = range(0, N, rows)
 
-    def block(a: int) -> None:
-        b = min(a + rows, N)
-        psi = sol.psi if np.ndim(sol.psi) == 1 else sol.psi[a:b]
-        part = IKSolutions(psi, sol.gantry[:, a:b], sol.wrist[:, a:b], sol.sin_theta6[a:b], sol.lower, sol.upper)
-        _node_costs_into(part, feasible[:, a:b], weights, out[:, a:b])
+    def block(a: int, b: int) -> None:
+        _node_costs_into(sol.take(slice(a, b)), feasible[:, a:b], weights, out[:, a:b])
 
-    with ThreadPoolExecutor(min(os.cpu_count() or 1, 8)) as pool:
-        list(pool.map(block, starts))
+    over_row_blocks(sol.sin_theta6.shape[0], sol.sin_theta6.shape[1], block)
     return out
 
 
