@@ -13,6 +13,8 @@ import pytest
 import afpsim.app.bench as bench
 from afpsim.config import Config
 
+pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
+
 
 def afpsim(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "afpsim", *args], capture_output=True, text=True, timeout=300)

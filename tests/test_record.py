@@ -23,6 +23,8 @@ from afpsim.planning.planner import Plan, plan_course
 from afpsim.scene import SceneAssets, build_model, make_assets
 from afpsim.sim.simulate import SimResult, simulate
 
+pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
+
 COURSE = short_course(s0_m=0.5, phi0_deg=0.0, trim_end_m=short_course().trim_end_m + 0.1)
 
 

@@ -30,6 +30,8 @@ from afpsim.sim.simulate import (
     write_simulated_path_csv,
 )
 
+pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
+
 # about 0.2 m at 45 deg across the middle of the duct, as in tests/test_run.py
 SHORT_COURSE = short_course()
 
