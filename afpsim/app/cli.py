@@ -17,6 +17,7 @@ from typing import Any, NoReturn
 
 from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
+from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 
 EXIT_BAD_INPUT = 2
@@ -59,7 +60,7 @@ def _cmd_path(args: argparse.Namespace, cfg: Config) -> int:
     summary = write_path_outputs(cfg, args.out)
     _say(
         args,
-        f"wrote {Path(args.out) / 'desired_path.csv'}: {summary['n_samples']} samples, "
+        f"wrote {Path(args.out) / DESIRED_PATH_FILE}: {summary['n_samples']} samples, "
         f"{float(summary['length_m']):.3f} m",
     )
     return 0
@@ -81,7 +82,7 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.app.commands import write_pose_manifold
 
     summary = write_pose_manifold(cfg, args.out, args.pose)
-    _say(args, f"wrote {Path(args.out) / 'manifold.png'} for sample {summary['pose']} (s = {summary['s_m']:.3f} m)")
+    _say(args, f"wrote {Path(args.out) / MANIFOLD_FIGURE} for sample {summary['pose']} (s = {summary['s_m']:.3f} m)")
     return 0
 
 

@@ -51,6 +51,7 @@ from afpsim.contracts import (
     ROLLER_CARRIER_BODY,
     SIMULATED_PATH_HEADER,
     TCP_POS_SENSOR,
+    TCP_QUAT_SENSOR,
     TCP_SITE,
     TRAJECTORY_HEADER,
 )
@@ -491,7 +492,7 @@ def simulate(
 
     adr = {model.sensor(i).name: int(model.sensor_adr[i]) for i in range(model.nsensor)}
     p_sim = sensors[:, adr[TCP_POS_SENSOR] : adr[TCP_POS_SENSOR] + 3]
-    quat_sim = sensors[:, adr["tcp_quat"] : adr["tcp_quat"] + 4]
+    quat_sim = sensors[:, adr[TCP_QUAT_SENSOR] : adr[TCP_QUAT_SENSOR] + 4]
     found = sensors[:, adr[NIP_CONTACT_SENSOR]] > 0.0
     force = np.linalg.norm(sensors[:, adr[NIP_CONTACT_SENSOR] + 1 : adr[NIP_CONTACT_SENSOR] + 4], axis=1)
     T_des = T_mandrel_tcp(machine, program.q)
