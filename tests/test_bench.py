@@ -10,8 +10,10 @@ from typing import Any
 
 import pytest
 
-import afpsim.bench as bench
+import afpsim.app.bench as bench
 from afpsim.config import Config
+
+pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
 
 
 def afpsim(*args: str) -> subprocess.CompletedProcess[str]:

@@ -11,9 +11,9 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
+from afpsim.app.cli import main
 from afpsim.app.part import EVENTS_HEADER, PROGRAM_HEADER, TOWS_HEADER, run_part
 from afpsim.app.part_plan import PartInfeasibleError
-from afpsim.cli import main
 from afpsim.config import Config, CourseConfig, PartConfig
 from afpsim.planning.plies_standin import build_plies
 

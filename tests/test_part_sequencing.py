@@ -12,7 +12,7 @@ from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.planning.sequencing import _chain_dp, _Pricer, chains, naive_ply, sequence_ply
 from afpsim.planning.transit import PartEnvelope, TransitLimits, move_time, plan_transit, sample_move
-from afpsim.simulate import SurfaceLocator
+from afpsim.sim.simulate import SurfaceLocator
 
 
 def _limits(machine: Machine) -> TransitLimits:

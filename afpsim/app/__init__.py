@@ -1,1 +1,4 @@
-"""afpsim.app layer."""
+"""Applications: the command line, the run pipeline, the benchmark and batch executors.
+
+The only layer that decides which files a command writes.
+"""

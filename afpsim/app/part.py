@@ -20,16 +20,27 @@ import numpy as np
 from afpsim.app.executors import executor
 from afpsim.app.part_plan import PartPlan, part_machine, plan_part, transit_limits, with_part_machine
 from afpsim.config import Config
-from afpsim.io import OutputDir, write_csv, write_json, write_text
+from afpsim.contracts import (
+    COURSES_FILE,
+    COURSES_HEADER,
+    EVENTS_FILE,
+    EVENTS_HEADER,
+    PART_FIGURE,
+    PART_PROGRAM_FILE,
+    PART_PROGRAM_HEADER,
+    RECORDING_FILE,
+    REPORT_FILE,
+    SIMULATED_PATH_FILE,
+    TOWS_FILE,
+    TOWS_HEADER,
+)
+from afpsim.files import OutputDir, write_csv, write_json, write_text
 from afpsim.mandrel import SDuct
 from afpsim.planning.part_program import PHASES, PartProgram, TowEvents, build_part_program, tow_events
 from afpsim.planning.plies_standin import PlyLayout, build_plies
 from afpsim.planning.sequencing import PlySequence
 
-COURSES_HEADER = ("ply", "course", "s", "x", "y", "z", "qw", "qx", "qy", "qz")
-TOWS_HEADER = ("ply", "course", "tow", "s_start", "s_end")
-PROGRAM_HEADER = ("t", "mandrel", "x", "y", "z", "wrist1", "wrist2", "wrist3", "ply", "course", "phase", "s")
-EVENTS_HEADER = ("t", "ply", "course", "tow", "event")
+PROGRAM_HEADER = PART_PROGRAM_HEADER
 
 
 def write_courses_csv(path: Path, plies: tuple[PlyLayout, ...]) -> None:
@@ -148,12 +159,12 @@ def _simulate(
 ) -> Any:
     from afpsim.scene import stage_scene
     from afpsim.sim.part import simulate_part
-    from afpsim.simulate import write_simulated_path_csv
+    from afpsim.sim.simulate import write_simulated_path_csv
 
     machine = part_machine(cfg)
     assets, _, model = stage_scene(cfg, machine, out)
     sim = simulate_part(model, machine, program, plies, cfg, duct=assets.duct, progress=progress)
-    write_simulated_path_csv(out.path("simulated_path.csv"), sim.result)
+    write_simulated_path_csv(out.path(SIMULATED_PATH_FILE), sim.result)
     c = sim.courses
     report["simulation"] = {
         "courses": list(c),
@@ -179,8 +190,8 @@ def run_part(
         PartInfeasibleError: naming every course no direction can lay (nothing is written).
         ConfigError: a bad option (nothing is written).
     """
+    from afpsim.app.run import Progress, versions
     from afpsim.output.part_figure import plot_part
-    from afpsim.run import Progress, versions
 
     start = time.perf_counter()
     cfg = with_part_machine(cfg)
@@ -200,10 +211,10 @@ def run_part(
         "versions": versions(),
     }
     with OutputDir(out_dir) as out:
-        write_courses_csv(out.path("courses.csv"), plies_t)
-        write_csv(out.path("tows.csv"), TOWS_HEADER, ev.laid)
-        write_program_csv(out.path("part_program.csv"), program)
-        write_events_csv(out.path("events.csv"), ev)
+        write_courses_csv(out.path(COURSES_FILE), plies_t)
+        write_csv(out.path(TOWS_FILE), TOWS_HEADER, ev.laid)
+        write_program_csv(out.path(PART_PROGRAM_FILE), program)
+        write_events_csv(out.path(EVENTS_FILE), ev)
         if simulate:
             with progress.stage("simulate") as update:
                 model, assets, sim = _simulate(cfg, out, program, plies_t, report, update)
@@ -211,7 +222,7 @@ def run_part(
                 from afpsim.output.part_record import write_part_recording
 
                 report["recording"] = write_part_recording(
-                    out.path("recording.rrd"), model, assets.mesh_stl, program, sim, plies_t, ev, cfg, progress=update
+                    out.path(RECORDING_FILE), model, assets.mesh_stl, program, sim, plies_t, ev, cfg, progress=update
                 )
         plot_part(
             program,
@@ -220,10 +231,10 @@ def run_part(
                 "layup_time_s": sum(n.layup_time_s for n in plan.naive),
                 "transit_time_s": sum(n.transit_time_s for n in plan.naive),
             },
-            out.path("part.png"),
+            out.path(PART_FIGURE),
         )
         report["timings"] = {**plan.timings, "total_s": time.perf_counter() - start}
-        write_json(out.path("report.json"), report)
+        write_json(out.path(REPORT_FILE), report)
     return report
 
 

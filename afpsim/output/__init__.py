@@ -1,1 +1,1 @@
-"""afpsim.output layer."""
+"""Outputs: figures and the rerun recording, pure functions of arrays and result objects."""

@@ -10,7 +10,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from afpsim.io import atomic_path
+from afpsim.files import atomic_path
 from afpsim.planning.part_program import LAYUP, PartProgram
 
 

@@ -30,11 +30,12 @@ import rerun as rr
 from numpy.typing import NDArray
 
 from afpsim.config import Config
-from afpsim.io import atomic_path
+from afpsim.contracts import MANDREL_BODY
+from afpsim.files import atomic_path
 from afpsim.mandrel import SDuct
+from afpsim.output.record import APPLICATION_ID, SIM_TIME, _body_geometry, _body_poses, _mandrel_mesh
 from afpsim.planning.part_program import LAYUP, PartProgram, TowEvents, desired_poses
 from afpsim.planning.plies_standin import PlyLayout
-from afpsim.record import APPLICATION_ID, SIM_TIME, _body_geometry, _body_poses, _mandrel_mesh
 from afpsim.sim.part import PartSimResult
 
 FloatArray = NDArray[np.float64]
@@ -127,7 +128,7 @@ def write_part_recording(
         rec.log("world/mandrel/mesh", _mandrel_mesh(mesh_stl), static=True)
         pos, quat = _body_poses(model, result, steps)
         index = [rr.TimeColumn(SIM_TIME, duration=t[steps]), rr.TimeColumn(COURSE_TIMELINE, sequence=course_seq[steps])]
-        mandrel = model.body("mandrel").id
+        mandrel = model.body(MANDREL_BODY).id
         for body in range(1, model.nbody):
             entity = "world/mandrel" if body == mandrel else f"world/robot/{model.body(body).name}"
             if body != mandrel:

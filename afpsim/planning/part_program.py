@@ -27,8 +27,8 @@ from scipy.interpolate import CubicSpline
 
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
-from afpsim.manifold import ClosedFormIK
 from afpsim.paths import Course, tool_poses
+from afpsim.planning.manifold import ClosedFormIK
 from afpsim.planning.plies_standin import TowSegments
 from afpsim.planning.segments import Segment
 from afpsim.planning.sequencing import PlySequence

@@ -29,9 +29,9 @@ from numpy.typing import NDArray
 from afpsim.config import Config
 from afpsim.errors import InfeasiblePathError
 from afpsim.machine import Machine
-from afpsim.manifold import ClosedFormIK
 from afpsim.paths import Course
-from afpsim.plan import Plan, course_poses, parameterize, plan_course, pose_manifold
+from afpsim.planning.manifold import ClosedFormIK
+from afpsim.planning.planner import Plan, course_poses, parameterize, plan_course, pose_manifold
 
 FloatArray = NDArray[np.float64]
 
@@ -215,8 +215,8 @@ def shifted(cfg: Config, machine: Machine, plan: Plan, offset: float) -> Plan | 
         traj = parameterize(cfg, machine, plan.course, q)
     except InfeasiblePathError:
         return None
-    report = {**plan.report, "layup_time_s": float(traj.duration), "self_motion_offset_deg": math.degrees(offset)}
-    return dataclasses.replace(plan, q=q, sin_theta6=sin6, trajectory=traj, report=report)
+    metrics = dataclasses.replace(plan.metrics, layup_time_s=float(traj.duration))
+    return dataclasses.replace(plan, q=q, sin_theta6=sin6, trajectory=traj, metrics=metrics)
 
 
 def plan_options(
@@ -245,7 +245,8 @@ def plan_options(
     for i0, i1 in runs:
         part = laid if len(runs) == 1 else sub_course(laid, i0, i1)
         try:
-            plans.append(plan_course(cfg, machine, part))
+            # the figures' manifold map stays behind: it would be most of what a worker sends back
+            plans.append(dataclasses.replace(plan_course(cfg, machine, part), manifold_map=None, tightest=None))
         except InfeasiblePathError as exc:
             return CourseOptions(ply, index, reverse, (), str(exc).splitlines()[0])
     last = float(course.arc_length[-1])

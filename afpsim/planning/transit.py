@@ -29,14 +29,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.contracts import PART_PHASES
 from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 
 FloatArray = NDArray[np.float64]
 
-PHASES = ("layup", "retract", "transit", "approach", "settle")
-"""Phase names of the part program, in DESIGN.md section 7's spelling."""
+PHASES = PART_PHASES
+"""Phase names of the part program (DESIGN.md section 7)."""
 CHECK_SAMPLES = 48
 """Samples of a joint move checked for clearance."""
 

@@ -1,1 +1,1 @@
-"""afpsim.sim layer."""
+"""Simulation: the head program, feedforward and the MuJoCo placement simulation with its metrics."""

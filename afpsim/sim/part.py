@@ -23,7 +23,7 @@ from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.planning.part_program import APPROACH, LAYUP, RETRACT, SETTLE, TRANSIT, PartProgram, desired_poses
 from afpsim.planning.plies_standin import PlyLayout
-from afpsim.simulate import FORCE_BAND, LIFTOFF_FRACTION, PHASES, Program, SimResult, simulate_program
+from afpsim.sim.simulate import FORCE_BAND, LIFTOFF_FRACTION, PHASES, Program, SimResult, simulate_program
 
 FloatArray = NDArray[np.float64]
 

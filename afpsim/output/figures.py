@@ -16,15 +16,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from afpsim.io import atomic_path
+from afpsim.files import atomic_path
 from afpsim.mandrel import SDuct
 
 if TYPE_CHECKING:
-    from afpsim.config import Config
     from afpsim.machine import Machine
-    from afpsim.manifold import IKSolutions
     from afpsim.paths import Course
-    from afpsim.plan import Plan
+    from afpsim.planning.manifold import IKSolutions
+    from afpsim.planning.planner import Plan
 
 _BAND_QUADS = 400
 """Most quads used to fill the tow band in 3-D (more only slows the render)."""
@@ -140,7 +139,7 @@ def _pose_curves(j: int, sol: IKSolutions, feasible: np.ndarray) -> list[tuple[n
     where any slot is); wrist1/wrist2 have one curve per branch; wrist3 one per
     branch and 2 pi wrap, each feasible on its own slot.
     """
-    from afpsim.manifold import WRAPS
+    from afpsim.planning.manifold import WRAPS
 
     nw = len(WRAPS)
     if j <= 3:
@@ -168,7 +167,7 @@ def _pose_panels(
     ``sol`` holds one pose (N = 1); ``feasible`` is ``(N_SLOTS, 1, M)``.
     Infeasible stretches are faded, limits dashed, ``mark`` (7,) the chosen joints.
     """
-    from afpsim.machine import JOINT_NAMES
+    from afpsim.contracts import JOINT_NAMES
 
     deg = np.degrees(psi)
     scale = [1.0, 1.0, 1.0, 1.0, 180 / np.pi, 180 / np.pi, 180 / np.pi]
@@ -216,31 +215,33 @@ def plot_pose_manifold(
     _save(fig, path)
 
 
-def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Path) -> None:
+def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     """``manifold.png`` of a plan: the course's manifold map with the chosen route.
 
     Top: over (arc length x psi), the cheapest node penalty of any slot
-    (grey where no slot is feasible) with the DP route and the smooth psi(s).
+    (grey where no slot is feasible) with the DP route and the smooth psi(s),
+    from the map the plan carries (:attr:`Plan.manifold_map`).
     Bottom: the Fig. 4 curves of the tightest pose with the planned joints.
     """
-    from afpsim.plan import cost_weights, course_poses, pose_manifold
-    from afpsim.selection import node_costs
-
-    if plan.route is None or plan.psi_grid is None:
+    if plan.route is None or plan.psi_grid is None or plan.manifold_map is None or plan.tightest is None:
         raise ValueError("a manifold map needs a manifold plan")
-    route, grid = plan.route, plan.psi_grid
-    T = course_poses(plan.course)
-    sol, feasible = pose_manifold(cfg, machine, T)
-    node = node_costs(sol, feasible, cost_weights(cfg, machine)).min(axis=0)  # (N, M)
+    route, grid, mmap = plan.route, plan.psi_grid, plan.manifold_map
     s = plan.course.arc_length
-    deg = np.degrees(grid)
 
     fig = Figure(figsize=(13, 9.5))
     gs = fig.add_gridspec(3, 3, height_ratios=[1.6, 1, 1])
     ax = fig.add_subplot(gs[0, :])
-    shown = np.ma.masked_invalid(np.where(np.isfinite(node), node, np.nan)).T
+    shown = np.ma.masked_invalid(np.where(np.isfinite(mmap.cost), mmap.cost, np.nan)).T
     ax.set_facecolor("0.82")
-    im = ax.pcolormesh(s, deg, shown, shading="auto", cmap="viridis", vmin=0.0, vmax=max(float(np.nanmax(shown)), 1e-9))
+    im = ax.pcolormesh(
+        mmap.s,
+        np.degrees(mmap.psi),
+        shown,
+        shading="auto",
+        cmap="viridis",
+        vmin=0.0,
+        vmax=max(float(np.nanmax(shown)), 1e-9),
+    )
     fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
     stages = plan.route_index if plan.route_index is not None else np.arange(len(s))
     route_psi = np.degrees(_wrap_pi(route.psi(grid)))
@@ -259,13 +260,13 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
         f"manifold map: {plan.course.n_samples} poses x {grid.size} angles x 6 slots; grey = no feasible joint solution"
     )
     ax.legend(loc="upper left", fontsize=8)
-    tight = int(plan.report["tightest_pose"]["index"])
-    ax.axvline(s[tight], color="w", ls=":", lw=1)
-    one, one_f = pose_manifold(cfg, machine, T[tight : tight + 1])
+    tight = plan.tightest
+    ax.axvline(tight.s_m, color="w", ls=":", lw=1)
     axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
-    _pose_panels(axes, grid, one, one_f, machine, plan.q[tight])
+    _pose_panels(axes, tight.psi, tight.solutions, tight.feasible, machine, plan.q[tight.pose])
     axes[1].set_title(
-        f"tightest pose: sample {tight}, s = {s[tight]:.3f} m (Fig. 4 analogue, star = plan)\n{axes[1].get_title()}",
+        f"tightest pose: sample {tight.pose}, s = {tight.s_m:.3f} m (Fig. 4 analogue, star = plan)\n"
+        f"{axes[1].get_title()}",
         fontsize=9,
     )
     fig.tight_layout()
@@ -273,7 +274,7 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
 
 
 if TYPE_CHECKING:
-    from afpsim.simulate import SimResult
+    from afpsim.sim.simulate import SimResult
 
 
 def _mandrel_wireframe(ax: Any, duct: SDuct) -> None:

@@ -15,9 +15,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from afpsim import __version__
+from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
-from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError, UnreachableError
+from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE
+from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
@@ -54,39 +55,39 @@ def _cmd_scene(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_path(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.paths import write_path_outputs
+    from afpsim.app.commands import write_path_outputs
 
     summary = write_path_outputs(cfg, args.out)
     _say(
         args,
-        f"wrote {Path(args.out) / 'desired_path.csv'}: {summary['n_samples']} samples, "
+        f"wrote {Path(args.out) / DESIRED_PATH_FILE}: {summary['n_samples']} samples, "
         f"{float(summary['length_m']):.3f} m",
     )
     return 0
 
 
 def _cmd_plan(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.plan import write_plan_outputs
+    from afpsim.app.commands import write_plan_outputs
 
-    report = write_plan_outputs(cfg, args.out)["plan"]
+    m = write_plan_outputs(cfg, args.out)
     _say(
         args,
-        f"planned {report['n_poses']} poses x {report['psi_samples']} angles in {report['timings']['total_s']:.3f} s; "
-        f"lay-up {report['layup_time_s']:.2f} s, min |sin theta6| {report['min_sin_theta6']:.3f}",
+        f"planned {m.n_poses} poses x {m.psi_samples} angles in {m.timings['total_s']:.3f} s; "
+        f"lay-up {m.layup_time_s:.2f} s, min |sin theta6| {m.min_sin_theta6:.3f}",
     )
     return 0
 
 
 def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.plan import write_pose_manifold
+    from afpsim.app.commands import write_pose_manifold
 
     summary = write_pose_manifold(cfg, args.out, args.pose)
-    _say(args, f"wrote {Path(args.out) / 'manifold.png'} for sample {summary['pose']} (s = {summary['s_m']:.3f} m)")
+    _say(args, f"wrote {Path(args.out) / MANIFOLD_FIGURE} for sample {summary['pose']} (s = {summary['s_m']:.3f} m)")
     return 0
 
 
 def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.run import run_pipeline, summary_table
+    from afpsim.app.run import run_pipeline, summary_table
 
     if args.plan:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, plan_file=args.plan))
@@ -97,7 +98,7 @@ def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.bench import bench_table, run_bench
+    from afpsim.app.bench import bench_table, run_bench
 
     records = run_bench(cfg, args.out, quick=args.quick, quiet=args.quiet or not sys.stderr.isatty())
     _say(args, bench_table(records))
@@ -172,7 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     except ConfigError as exc:
         return _fail(exc, EXIT_BAD_INPUT)
-    except (InfeasiblePathError, UnreachableError) as exc:
+    except InfeasiblePathError as exc:
         return _fail(exc, EXIT_INFEASIBLE)
     except AfpsimError as exc:
         return _fail(exc, EXIT_BAD_INPUT)
