@@ -203,7 +203,22 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class PartConfig:
-    """A whole part: its plies (the ply issue) and how they are sequenced and planned (``afpsim part``)."""
+    """A whole part: its plies (the ply issue) and how they are sequenced and planned (``afpsim part``).
+
+    Sequencing and execution: courses are planned on ``executor`` ("serial",
+    "pool": ``workers`` local processes, 0 = one per CPU; "ray": the cluster
+    at ``ray_address``, else ``RAY_ADDRESS``, else a local Ray).
+    ``bidirectional`` lets a course be laid from either end (head turned 180
+    deg about z_T); ``self_motion_offsets_deg`` are the constant mandrel
+    offsets along the self-motion tried on each course's DP route (the
+    sequencer picks one per course). ``continuous_mandrel`` plans the part on
+    the unlimited mandrel of production rotators (a ply needs courses at
+    every start angle). ``clearance_m``: least roller-part gap on a transit
+    (roller-only model). ``tow_areal_weight_kg_m2``: prepreg tow mass per
+    area (fibre 190 g/m^2 + 35 % resin) for the deposition rate. The
+    recording re-logs the laminate at ``laminate_record_rate_hz`` and the
+    plots at ``plot_rate_hz``.
+    """
 
     # sequencing and execution (part issue)
     workers: int = field(default=0, metadata=_bounds(0, 1024, doc="planning processes; 0 = one per CPU"))

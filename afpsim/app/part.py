@@ -105,6 +105,9 @@ def _ply_row(
         "safe_retracts": sum(t.safe for t in seq.transits) + int(seq.entry is not None and seq.entry.safe),
         "min_transit_clearance_mm": 1e3 * min([t.clearance_m for t in seq.transits] or [math.inf]),
         "order": [[p.course, "reverse" if p.reverse else "forward", math.degrees(p.offset_rad)] for p in seq.picks],
+        "transit_move_time_s": seq.move_time_s,
+        "transits": len(seq.transits_all),
+        "naive_transit_move_time_s": naive.move_time_s,
         "naive_layup_time_s": naive.layup_time_s,
         "naive_transit_time_s": naive.transit_time_s,
         "naive_total_time_s": naive.total_time_s,
@@ -134,6 +137,8 @@ def part_report(cfg: Config, plan: PartPlan, ev: TowEvents) -> dict[str, Any]:
         "naive_transit_time_s": naive_tra,
         "naive_total_time_s": lay + sum(r["naive_layup_time_s"] - r["layup_time_s"] for r in plies) + naive_tra,
         "transit_ratio_vs_naive": tra / naive_tra if naive_tra > 0 else None,
+        "move_ratio_vs_naive": sum(r["transit_move_time_s"] for r in plies)
+        / max(sum(r["naive_transit_move_time_s"] for r in plies), 1e-9),
         "tow_events": int(ev.t.size),
         "planning": {
             "jobs": n_jobs,

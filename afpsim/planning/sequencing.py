@@ -79,6 +79,17 @@ class PlySequence:
     def total_time_s(self) -> float:
         return self.layup_time_s + self.transit_time_s
 
+    @property
+    def transits_all(self) -> tuple[Transit, ...]:
+        """Every transit of the ply: the entry, those between courses, the seams."""
+        head = (self.entry,) if self.entry is not None else ()
+        return head + self.transits + tuple(t for s in self.seams for t in s)
+
+    @property
+    def move_time_s(self) -> float:
+        """The joint moves of all transits, without the fixed retract, approach and settle [s]."""
+        return float(sum(t.move_time_s for t in self.transits_all))
+
 
 def chains(n: int) -> list[list[int]]:
     """Orders round a ply of n courses: every start, both ways round (one order for n = 1)."""
