@@ -30,10 +30,9 @@ import rerun as rr
 from numpy.typing import NDArray
 
 from afpsim.config import Config
-from afpsim.contracts import MANDREL_BODY
 from afpsim.files import atomic_path
 from afpsim.mandrel import SDuct
-from afpsim.output.record import APPLICATION_ID, SIM_TIME, _body_geometry, _body_poses, _mandrel_mesh
+from afpsim.output.record import APPLICATION_ID, SIM_TIME, _body_geometry, _mandrel_mesh, log_bodies
 from afpsim.planning.part_program import LAYUP, PartProgram, TowEvents, desired_poses
 from afpsim.planning.plies_standin import PlyLayout
 from afpsim.sim.part import PartSimResult
@@ -50,22 +49,14 @@ def laminate_entity(ply: int, course: int) -> str:
 
 
 def _ribbons(
-    duct: SDuct,
-    ply: PlyLayout,
-    course: int,
-    width: float,
-    n_tows: int,
-    segs: FloatArray,
-    upto: float,
-    lo: float,
-    hi: float,
+    duct: SDuct, ply: PlyLayout, course: int, width: float, n_tows: int, segs: FloatArray, nip: float, reverse: bool
 ) -> rr.Mesh3D | None:
-    """Tow ribbons of one course laid so far (arc lengths in [lo, hi] up to the nip at ``upto``)."""
+    """Ribbons of the tow segments ``segs`` (tow, s_start, s_end) laid by the time the nip is at ``nip`` [m]."""
     c = ply.courses[course]
     verts: list[FloatArray] = []
     tris: list[NDArray[np.int64]] = []
     for tow, a, b in segs:
-        a, b = max(a, lo), min(b, hi, upto)
+        a, b = (max(a, nip), b) if reverse else (a, min(b, nip))
         if b - a < 1e-6:
             continue
         s = np.unique(np.append(np.arange(a, b, RIBBON_STEP_M), b))
@@ -126,21 +117,8 @@ def write_part_recording(
         if cell is not None:
             rec.log("world/cell", cell, static=True)
         rec.log("world/mandrel/mesh", _mandrel_mesh(mesh_stl), static=True)
-        pos, quat = _body_poses(model, result, steps)
         index = [rr.TimeColumn(SIM_TIME, duration=t[steps]), rr.TimeColumn(COURSE_TIMELINE, sequence=course_seq[steps])]
-        mandrel = model.body(MANDREL_BODY).id
-        for body in range(1, model.nbody):
-            entity = "world/mandrel" if body == mandrel else f"world/robot/{model.body(body).name}"
-            if body != mandrel:
-                geometry = _body_geometry(model, body)
-                if geometry is None:
-                    continue
-                rec.log(f"{entity}/geometry", geometry, static=True)
-            rec.send_columns(
-                entity,
-                indexes=index,
-                columns=rr.Transform3D.columns(translation=pos[:, body], quaternion=quat[:, body][:, [1, 2, 3, 0]]),
-            )
+        log_bodies(rec, model, result, steps, index)
         report(0.2)
         w, n_tows = cfg.process.tow_width_m, cfg.process.tow_count
         every = max(1, round(1.0 / (cfg.part.laminate_record_rate_hz * h)))
@@ -155,7 +133,7 @@ def write_part_recording(
             for k in rows:
                 rec.set_time(SIM_TIME, duration=float(t[k]))
                 rec.set_time(COURSE_TIMELINE, sequence=n)
-                mesh = _grown(duct, ply, sp.course, w, n_tows, segs, float(program.s[k]), lo, hi, sp.reverse)
+                mesh = _ribbons(duct, ply, sp.course, w, n_tows, segs, float(program.s[k]), sp.reverse)
                 if mesh is not None:
                     rec.log(laminate_entity(sp.ply, sp.course) + f"/seg_{n}", mesh)
                     n_logs += 1
@@ -185,26 +163,6 @@ def write_part_recording(
         size = os.path.getsize(tmp)
     report(1.0)
     return {"file": Path(path).name, "bytes": int(size), "laminate_logs": n_logs, "tow_segments": int(len(events.laid))}
-
-
-def _grown(
-    duct: SDuct,
-    ply: PlyLayout,
-    course: int,
-    width: float,
-    n_tows: int,
-    segs: FloatArray,
-    nip: float,
-    lo: float,
-    hi: float,
-    reverse: bool,
-) -> rr.Mesh3D | None:
-    """The course's ribbons laid by the time the nip is at arc length ``nip``."""
-    if reverse:
-        clipped = np.column_stack([segs[:, 0], np.maximum(segs[:, 1], nip), segs[:, 2]])
-    else:
-        clipped = np.column_stack([segs[:, 0], segs[:, 1], np.minimum(segs[:, 2], nip)])
-    return _ribbons(duct, ply, course, width, n_tows, clipped, hi, lo, hi)
 
 
 def _centrelines(

@@ -151,6 +151,33 @@ def _band(p: FloatArray, R: FloatArray, width: float) -> rr.Mesh3D:
     return rr.Mesh3D(vertex_positions=verts, triangle_indices=tris.astype(np.uint32), albedo_factor=_BAND)
 
 
+def log_bodies(
+    rec: rr.RecordingStream, model: mujoco.MjModel, result: SimResult, steps: NDArray[np.int64], index: list[Any]
+) -> list[str]:
+    """Log every moving body's geometry (static) and its world pose at the given steps; returns the entities.
+
+    The mandrel body is ``world/mandrel`` (its transform turns what is logged under it); the others
+    are ``world/robot/<body>``. ``index`` holds the time columns of ``steps``.
+    """
+    pos, quat = _body_poses(model, result, steps)
+    mandrel = model.body(MANDREL_BODY).id
+    entities = []
+    for body in range(1, model.nbody):
+        entity = "world/mandrel" if body == mandrel else f"world/robot/{model.body(body).name}"
+        if body != mandrel:
+            geometry = _body_geometry(model, body)
+            if geometry is None:
+                continue
+            rec.log(f"{entity}/geometry", geometry, static=True)
+        rec.send_columns(
+            entity,
+            indexes=index,
+            columns=rr.Transform3D.columns(translation=pos[:, body], quaternion=quat[:, body][:, [1, 2, 3, 0]]),
+        )
+        entities.append(entity)
+    return entities
+
+
 def write_recording(
     path: str | Path,
     model: mujoco.MjModel,
@@ -208,23 +235,8 @@ def write_recording(
         entities += ["world/mandrel/mesh", "world/mandrel/desired_path"]
         report(0.1)
 
-        pos, quat = _body_poses(model, result, steps)
         index = [rr.TimeColumn(SIM_TIME, duration=t[steps]), rr.TimeColumn(WAYPOINT, sequence=wp_all[steps])]
-        mandrel = model.body(MANDREL_BODY).id
-        for body in range(1, model.nbody):
-            name = model.body(body).name
-            entity = "world/mandrel" if body == mandrel else f"world/robot/{name}"
-            if body != mandrel:
-                geometry = _body_geometry(model, body)
-                if geometry is None:
-                    continue
-                rec.log(f"{entity}/geometry", geometry, static=True)
-            rec.send_columns(
-                entity,
-                indexes=index,
-                columns=rr.Transform3D.columns(translation=pos[:, body], quaternion=quat[:, body][:, [1, 2, 3, 0]]),
-            )
-            entities.append(entity)
+        entities += log_bodies(rec, model, result, steps, index)
         report(0.3)
 
         on_course = np.flatnonzero(result.phase == COURSE)
