@@ -46,6 +46,7 @@ from afpsim.config import Config, CourseConfig, ProcessConfig
 from afpsim.contracts import DESIRED_PATH_HEADER
 from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.files import write_csv
+from afpsim.intervals import true_runs
 from afpsim.mandrel import SDuct, SurfaceDerivatives
 
 FloatArray = NDArray[np.float64]
@@ -337,9 +338,6 @@ def _violations(arc: FloatArray, kappa_g: FloatArray, kappa_max: float) -> tuple
     bad = excess > 0.0
     if not bad.any():
         return ()
-    flags = np.concatenate([[0], bad.astype(np.int8), [0]])
-    starts = np.flatnonzero(np.diff(flags) == 1)
-    ends = np.flatnonzero(np.diff(flags) == -1) - 1
 
     def crossing(i: int, j: int) -> float:
         # linear interpolation of the zero of the excess between samples i (ok) and j (bad)
@@ -352,7 +350,7 @@ def _violations(arc: FloatArray, kappa_g: FloatArray, kappa_max: float) -> tuple
             float(arc[a]) if a == 0 else crossing(a - 1, a),
             float(arc[b]) if b == n - 1 else crossing(b + 1, b),
         )
-        for a, b in zip(starts.tolist(), ends.tolist(), strict=True)
+        for a, b in true_runs(bad)
     )
 
 

@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from afpsim.files import atomic_path
+from afpsim.intervals import wrap_angle
 from afpsim.mandrel import SDuct
 
 if TYPE_CHECKING:
@@ -182,7 +183,7 @@ def _pose_panels(
         for v in (machine.lower[j] * scale[j], machine.upper[j] * scale[j]):
             ax.axhline(v, color="k", ls="--", lw=0.8)
         if mark is not None:
-            ax.plot(np.degrees(_wrap_pi(mark[0])), mark[j] * scale[j], "k*", ms=10, label="chosen")
+            ax.plot(np.degrees(wrap_angle(mark[0])), mark[j] * scale[j], "k*", ms=10, label="chosen")
         ax.set_title(f"{JOINT_NAMES[j]} [{units[j]}]", fontsize=9)
         ax.set_xlim(-180, 180)
         ax.set_xticks([-180, -90, 0, 90, 180])
@@ -190,10 +191,6 @@ def _pose_panels(
         ax.grid(alpha=0.3)
     axes[0].set_xlabel("mandrel angle psi [deg]", fontsize=8)
     axes[-1].legend(fontsize=6, loc="best")
-
-
-def _wrap_pi(a: np.ndarray | float) -> np.ndarray:
-    return np.asarray((np.asarray(a) + np.pi) % (2 * np.pi) - np.pi)
 
 
 def plot_pose_manifold(
@@ -244,8 +241,8 @@ def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     )
     fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
     stages = plan.route_index if plan.route_index is not None else np.arange(len(s))
-    route_psi = np.degrees(_wrap_pi(route.psi(grid)))
-    smooth_psi = np.degrees(_wrap_pi(plan.q[:, 0]))
+    route_psi = np.degrees(wrap_angle(route.psi(grid)))
+    smooth_psi = np.degrees(wrap_angle(plan.q[:, 0]))
     for x, y, style, label in (
         (s[stages], route_psi, "w.", "DP route (grid, stages)"),
         (s, smooth_psi, "r-", "refined psi(s)"),

@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 from afpsim.config import BaselineConfig, Config
 from afpsim.contracts import JOINT_NAMES, MANDREL_BODY, TCP_SITE
 from afpsim.errors import ConfigError, InfeasiblePathError
+from afpsim.intervals import true_runs
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course
 from afpsim.planning.metrics import MinkMetrics, TimedPathMetrics, course_poses, path_metrics, per_joint
@@ -273,14 +274,6 @@ def track_poses(
     return Tracking(q_out, iterations, converged, stalled & ~converged, pos_err, ang_err, soft_steps, qp_failures)
 
 
-def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
-    """Index intervals ``(first, last)`` where ``mask`` is true."""
-    flags = np.concatenate([[0], mask.astype(np.int8), [0]])
-    starts = np.flatnonzero(np.diff(flags) == 1)
-    ends = np.flatnonzero(np.diff(flags) == -1) - 1
-    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
-
-
 def pressed_joints(machine: Machine, q: FloatArray, margin: float = 0.0) -> list[str]:
     """Joints at a bound at configuration ``q`` ``(7,)``, as ``'name lower|upper'``.
 
@@ -311,7 +304,7 @@ def _failure(
     course: Course, machine: Machine, tracking: Tracking, bad: NDArray[np.bool_], margin: float, dt: FloatArray
 ) -> InfeasiblePathError:
     """Where mink lost the course and what held it."""
-    runs = _runs(bad)
+    runs = true_runs(bad)
     i0, i1 = runs[0]
     s = course.arc_length
     lo, hi = machine.lower - LIMIT_TOLERANCE, machine.upper + LIMIT_TOLERANCE
@@ -454,7 +447,7 @@ def mink_metrics(
         non_converged_poses=int(not_converged.sum()),
         stalled_poses=int(tracking.stalled.sum()),
         capped_poses=int((not_converged & ~tracking.stalled).sum()),
-        non_converged_intervals_m=[[float(s[a]), float(s[b])] for a, b in _runs(not_converged)],
+        non_converged_intervals_m=[[float(s[a]), float(s[b])] for a, b in true_runs(not_converged)],
         pressed_at_first_failure=(
             pressed_joints(machine, q[int(np.argmax(not_converged))], cfg.baseline.limit_margin)
             if not_converged.any()

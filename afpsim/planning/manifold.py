@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from afpsim.errors import MachineFileError
+from afpsim.intervals import true_runs, wrap_angle
 from afpsim.kinematics import R_MANDREL_BASE, T_base_frames
 from afpsim.machine import Machine
 from afpsim.planning.blocks import over_row_blocks
@@ -48,11 +49,6 @@ TWO_PI = 2.0 * math.pi
 # rows -r02, -r12, r22, r20, -r21 so that theta5 = atan2(row1, row0),
 # theta6 = atan2(hypot(row0, row1), row2), theta7 = atan2(row4, row3).
 _R_ENTRIES = ((0, 2, -1.0), (1, 2, -1.0), (2, 2, 1.0), (2, 0, 1.0), (2, 1, -1.0))
-
-
-def _wrap(angle: FloatArray) -> FloatArray:
-    """Angles to [-pi, pi)."""
-    return (angle + math.pi) % TWO_PI - math.pi
 
 
 def _rot_x_basis() -> FloatArray:
@@ -158,7 +154,7 @@ class IKSolutions:
         w = np.empty((2,) + self.wrist.shape)
         w[0] = self.wrist
         w[1, 0] = _flip(self.wrist[0])
-        w[1, 1] = _wrap(-self.wrist[1] - 2.0 * self.theta6_offset) if self.theta6_offset else -self.wrist[1]
+        w[1, 1] = wrap_angle(-self.wrist[1] - 2.0 * self.theta6_offset) if self.theta6_offset else -self.wrist[1]
         w[1, 2] = _flip(self.wrist[2])
         return w
 
@@ -205,9 +201,8 @@ def feasible_intervals(psi: FloatArray, mask: BoolArray) -> list[tuple[float, fl
     step = float(psi[1] - psi[0]) if len(psi) > 1 else 0.0
     period = step * len(psi)
     idx = (np.arange(len(m)) + shift) % len(m)
-    edges = np.diff(np.concatenate([[0], rolled.astype(np.int8), [0]]))
     runs = []
-    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1, strict=True):
+    for a, b in true_runs(rolled):
         start, end = float(psi[idx[a]]), float(psi[idx[b]])
         if end < start:
             end += period
@@ -355,7 +350,7 @@ class ClosedFormIK:
         np.arctan2(E[7], E[6], out=wrist[2])
         for i in range(3):
             if self._theta_offset[i] != 0.0:
-                wrist[i] = _wrap(wrist[i] - self._theta_offset[i])
+                wrist[i] = wrap_angle(wrist[i] - self._theta_offset[i])
 
     def solve_slot(self, T_mandrel_tcp: ArrayLike, psi: ArrayLike, branch: ArrayLike, q7_near: ArrayLike) -> FloatArray:
         """One solution per pose: given psi, branch index and the wrist3 value to stay near.

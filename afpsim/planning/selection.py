@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.intervals import wrap_angle
 from afpsim.planning.blocks import over_row_blocks
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, IKSolutions
 
@@ -410,7 +411,7 @@ def dense_ladder_dp(
         b = q[i + 1].reshape(-1, 7)
         d = b[None, :, :] - a[:, None, :]  # (src, dst, 7)
         if continuous:
-            d[..., 0] = (d[..., 0] + math.pi) % TWO_PI - math.pi
+            d[..., 0] = wrap_angle(d[..., 0])
         ad = np.abs(d)
         ok = np.all(ad <= inst.dq_max[i], axis=-1)
         edge = np.where(ok, ad @ inst.weights, np.inf)

@@ -57,6 +57,7 @@ from afpsim.contracts import (
 )
 from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.files import write_csv
+from afpsim.intervals import true_runs
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
@@ -529,10 +530,7 @@ def simulate(
 
 # ------------------------------------------------------------------- metrics
 def _intervals(mask: NDArray[np.bool_], t: FloatArray) -> list[tuple[float, float]]:
-    flags = np.concatenate([[0], mask.astype(np.int8), [0]])
-    starts = np.flatnonzero(np.diff(flags) == 1)
-    ends = np.flatnonzero(np.diff(flags) == -1) - 1
-    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends, strict=True)]
+    return [(float(t[a]), float(t[b])) for a, b in true_runs(mask)]
 
 
 def sim_metrics(result: SimResult) -> dict[str, Any]:
