@@ -180,93 +180,123 @@ def write_recording(
     """
     report = progress or (lambda _x: None)
     t = result.t
-    h = float(t[1] - t[0])
-    stride = max(1, round(1.0 / (record_rate_hz * h)))
+    stride = max(1, round(1.0 / (record_rate_hz * float(t[1] - t[0]))))
     steps = np.unique(np.append(np.arange(0, t.size, stride), t.size - 1))
     wp_all = waypoint_index(t, t_waypoints)
-    entities: list[str] = []
     rec = rr.RecordingStream(APPLICATION_ID)
     # the wall clock of the logging says nothing about the placement: only sim_time and waypoint
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     with atomic_path(path) as tmp:
         rec.save(tmp)
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        cell = _body_geometry(model, 0)
-        if cell is not None:
-            rec.log("world/cell", cell, static=True)
-            entities.append("world/cell")
-        rec.log("world/mandrel/mesh", _mandrel_mesh(mesh_stl), static=True)
-        stubs = _body_geometry(model, model.body(MANDREL_BODY).id)
-        if stubs is not None:
-            rec.log("world/mandrel/stubs", stubs, static=True)
-        rec.log(
-            "world/mandrel/desired_path",
-            rr.LineStrips3D([course.p_mandrel_tcp], colors=[_DESIRED], radii=[0.0015], labels=["desired"]),
-            static=True,
-        )
-        entities += ["world/mandrel/mesh", "world/mandrel/desired_path"]
+        entities = _log_static(rec, model, mesh_stl, course)
         report(0.1)
-
-        pos, quat = _body_poses(model, result, steps)
-        index = [rr.TimeColumn(SIM_TIME, duration=t[steps]), rr.TimeColumn(WAYPOINT, sequence=wp_all[steps])]
-        mandrel = model.body(MANDREL_BODY).id
-        for body in range(1, model.nbody):
-            name = model.body(body).name
-            entity = "world/mandrel" if body == mandrel else f"world/robot/{name}"
-            if body != mandrel:
-                geometry = _body_geometry(model, body)
-                if geometry is None:
-                    continue
-                rec.log(f"{entity}/geometry", geometry, static=True)
-            rec.send_columns(
-                entity,
-                indexes=index,
-                columns=rr.Transform3D.columns(translation=pos[:, body], quaternion=quat[:, body][:, [1, 2, 3, 0]]),
-            )
-            entities.append(entity)
+        entities += _log_bodies(rec, model, result, steps, wp_all)
         report(0.3)
-
-        on_course = np.flatnonzero(result.phase == COURSE)
-        picks = on_course[_path_samples(result.p_mandrel_tcp[on_course], course.spacing_m)]
-        R_sim = quat_wxyz_to_matrix(result.quat_mandrel_tcp[picks])
-        # the path and the band grow over the course and stay as they were when it ended
-        logged = np.unique(np.append(steps[(steps >= on_course[0]) & (steps <= on_course[-1])], on_course[-1]))
-        for i, k in enumerate(logged):
-            upto = int(np.searchsorted(picks, k, side="right"))
-            if upto < 2:
-                continue
-            rec.set_time(SIM_TIME, duration=float(t[k]))
-            rec.set_time(WAYPOINT, sequence=int(wp_all[k]))
-            p = result.p_mandrel_tcp[picks[:upto]]
-            strip = rr.LineStrips3D([p], colors=[_SIMULATED], radii=[0.001], labels=["simulated"])
-            rec.log("world/mandrel/simulated_path", strip)
-            if i % 5 == 0 or k == logged[-1]:
-                rec.log("world/mandrel/tow_band", _band(p, R_sim[:upto], course.width_m))
-            if i % 20 == 0:
-                report(0.3 + 0.4 * i / len(logged))
-        entities += ["world/mandrel/simulated_path", "world/mandrel/tow_band"]
+        entities += _log_growing_path(rec, result, course, steps, wp_all, lambda share: report(0.3 + 0.4 * share))
         report(0.7)
-
-        index = [rr.TimeColumn(SIM_TIME, duration=t), rr.TimeColumn(WAYPOINT, sequence=wp_all)]
-        series: dict[str, FloatArray] = {}
-        for j, name in enumerate(JOINT_NAMES):
-            series[f"plots/joints/{name}"] = result.q[:, j]
-            series[f"plots/tracking_error/{name}_{_UNITS[name]}"] = (result.q_ref[:, j] - result.q[:, j]) * 1e3
-        series["plots/errors/in_plane_mm"] = result.in_plane_error * 1e3
-        series["plots/errors/normal_offset_mm"] = result.normal_offset * 1e3
-        series["plots/errors/tool_axis_deg"] = np.degrees(result.tool_axis_error)
-        series["plots/force/contact_n"] = result.force
-        series["plots/force/set_point_n"] = np.where(result.in_contact, result.force_set_n, 0.0)
-        series["plots/compaction/slide_mm"] = result.slide * 1e3
-        for entity, values in series.items():
-            rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
-            entities.append(entity)
+        entities += _log_series(rec, result, wp_all)
         rec.flush()
         rec.disconnect()
         size = os.path.getsize(tmp)
     report(1.0)
     return {"file": Path(path).name, "bytes": int(size), "record_steps": int(steps.size), "entities": entities}
+
+
+def _log_static(rec: rr.RecordingStream, model: mujoco.MjModel, mesh_stl: bytes, course: Course) -> list[str]:
+    """The world, the cell, the mandrel mesh and the desired path: logged once."""
+    entities = []
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    cell = _body_geometry(model, 0)
+    if cell is not None:
+        rec.log("world/cell", cell, static=True)
+        entities.append("world/cell")
+    rec.log("world/mandrel/mesh", _mandrel_mesh(mesh_stl), static=True)
+    stubs = _body_geometry(model, model.body(MANDREL_BODY).id)
+    if stubs is not None:
+        rec.log("world/mandrel/stubs", stubs, static=True)
+    rec.log(
+        "world/mandrel/desired_path",
+        rr.LineStrips3D([course.p_mandrel_tcp], colors=[_DESIRED], radii=[0.0015], labels=["desired"]),
+        static=True,
+    )
+    return [*entities, "world/mandrel/mesh", "world/mandrel/desired_path"]
+
+
+def _log_bodies(
+    rec: rr.RecordingStream,
+    model: mujoco.MjModel,
+    result: SimResult,
+    steps: NDArray[np.int64],
+    wp_all: NDArray[np.int64],
+) -> list[str]:
+    """Every moving body's geometry (once) and its pose at the recorded steps (columns)."""
+    entities = []
+    pos, quat = _body_poses(model, result, steps)
+    index = [rr.TimeColumn(SIM_TIME, duration=result.t[steps]), rr.TimeColumn(WAYPOINT, sequence=wp_all[steps])]
+    mandrel = model.body(MANDREL_BODY).id
+    for body in range(1, model.nbody):
+        entity = "world/mandrel" if body == mandrel else f"world/robot/{model.body(body).name}"
+        if body != mandrel:
+            geometry = _body_geometry(model, body)
+            if geometry is None:
+                continue
+            rec.log(f"{entity}/geometry", geometry, static=True)
+        rec.send_columns(
+            entity,
+            indexes=index,
+            columns=rr.Transform3D.columns(translation=pos[:, body], quaternion=quat[:, body][:, [1, 2, 3, 0]]),
+        )
+        entities.append(entity)
+    return entities
+
+
+def _log_growing_path(
+    rec: rr.RecordingStream,
+    result: SimResult,
+    course: Course,
+    steps: NDArray[np.int64],
+    wp_all: NDArray[np.int64],
+    progress: Callable[[float], None],
+) -> list[str]:
+    """The simulated path and the tow band, growing over the course and staying as they were when it ended."""
+    t = result.t
+    on_course = np.flatnonzero(result.phase == COURSE)
+    picks = on_course[_path_samples(result.p_mandrel_tcp[on_course], course.spacing_m)]
+    R_sim = quat_wxyz_to_matrix(result.quat_mandrel_tcp[picks])
+    logged = np.unique(np.append(steps[(steps >= on_course[0]) & (steps <= on_course[-1])], on_course[-1]))
+    for i, k in enumerate(logged):
+        upto = int(np.searchsorted(picks, k, side="right"))
+        if upto < 2:
+            continue
+        rec.set_time(SIM_TIME, duration=float(t[k]))
+        rec.set_time(WAYPOINT, sequence=int(wp_all[k]))
+        p = result.p_mandrel_tcp[picks[:upto]]
+        strip = rr.LineStrips3D([p], colors=[_SIMULATED], radii=[0.001], labels=["simulated"])
+        rec.log("world/mandrel/simulated_path", strip)
+        if i % 5 == 0 or k == logged[-1]:
+            rec.log("world/mandrel/tow_band", _band(p, R_sim[:upto], course.width_m))
+        if i % 20 == 0:
+            progress(i / len(logged))
+    return ["world/mandrel/simulated_path", "world/mandrel/tow_band"]
+
+
+def _log_series(rec: rr.RecordingStream, result: SimResult, wp_all: NDArray[np.int64]) -> list[str]:
+    """Scalar series under ``plots/``: joints, tracking errors, path errors, force, compaction slide."""
+    index = [rr.TimeColumn(SIM_TIME, duration=result.t), rr.TimeColumn(WAYPOINT, sequence=wp_all)]
+    series: dict[str, FloatArray] = {}
+    for j, name in enumerate(JOINT_NAMES):
+        series[f"plots/joints/{name}"] = result.q[:, j]
+        series[f"plots/tracking_error/{name}_{_UNITS[name]}"] = (result.q_ref[:, j] - result.q[:, j]) * 1e3
+    series["plots/errors/in_plane_mm"] = result.in_plane_error * 1e3
+    series["plots/errors/normal_offset_mm"] = result.normal_offset * 1e3
+    series["plots/errors/tool_axis_deg"] = np.degrees(result.tool_axis_error)
+    series["plots/force/contact_n"] = result.force
+    series["plots/force/set_point_n"] = np.where(result.in_contact, result.force_set_n, 0.0)
+    series["plots/compaction/slide_mm"] = result.slide * 1e3
+    for entity, values in series.items():
+        rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+    return list(series)
 
 
 def open_viewer(path: str | Path) -> str:
