@@ -43,29 +43,8 @@ def _violation_mask(course: Course) -> np.ndarray:
     return mask
 
 
-def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
-    """Draw a course on the mandrel and save it as a PNG.
-
-    Three panels: a 3-D view of the mandrel (analytic surface, light and
-    semi-transparent) with the tow band (centreline, both edges, filled band),
-    the unrolled (s, phi) map, and |kappa_g| against arc length with the
-    steering limit. Samples that violate the minimum steering radius are red.
-
-    Args:
-        duct: The mandrel surface the course lies on.
-        course: The sampled course (positions in frame M [m]).
-        path: Target PNG file; written atomically.
-    """
-    fig = Figure(figsize=(13.0, 6.5), layout="constrained")
-    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1.0))
-    bad = _violation_mask(course)
-    title = (
-        f"{course.course.kind.replace('_', ' ')} course, alpha0 = {course.course.alpha_deg:g} deg, "
-        f"{course.length_m:.3f} m, {course.n_samples} samples, band {course.width_m * 1e3:.1f} mm"
-    )
-    fig.suptitle(title)
-
-    ax3 = fig.add_subplot(grid[:, 0], projection="3d")
+def _course_3d(ax3: Any, duct: SDuct, course: Course, bad: np.ndarray) -> None:
+    """3-D view: the mandrel, the tow band, its edges and centreline; violations red."""
     s_grid = np.linspace(0.0, duct.length_m, 41)
     phi_grid = np.linspace(-np.pi, np.pi, 73)
     surface = duct.point(s_grid[:, None], phi_grid[None, :])
@@ -94,7 +73,9 @@ def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
     ax3.view_init(elev=22.0, azim=-60.0)
     ax3.legend(loc="upper left", fontsize=8)
 
-    ax_map = fig.add_subplot(grid[0, 1])
+
+def _course_map(ax_map: Any, duct: SDuct, course: Course, bad: np.ndarray) -> None:
+    """The unrolled (s, phi) map of the band between the trims."""
     band = np.vstack([course.sphi_left, course.sphi_right[::-1]])
     ax_map.fill(band[:, 0], np.degrees(band[:, 1]), color="tab:orange", alpha=0.35, linewidth=0.0, label="band")
     ax_map.plot(course.s, np.degrees(course.phi), color="tab:blue", linewidth=1.2, label="centreline")
@@ -110,7 +91,9 @@ def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
     ax_map.set_title("unrolled surface")
     ax_map.legend(loc="best", fontsize=8)
 
-    ax_k = fig.add_subplot(grid[1, 1])
+
+def _course_steering(ax_k: Any, course: Course, bad: np.ndarray) -> None:
+    """|kappa_g| against arc length with the steering limit."""
     limit = 1.0 / course.process.min_steering_radius_m
     kappa = np.abs(course.kappa_g)
     ax_k.plot(course.arc_length, kappa, color="tab:blue", linewidth=1.2, label="|kappa_g|")
@@ -126,6 +109,32 @@ def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
     ax_k.set_title(f"steering: smallest radius {course.min_radius_m:.3g} m")
     ax_k.legend(loc="best", fontsize=8)
 
+
+def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
+    """Draw a course on the mandrel and save it as a PNG.
+
+    Three panels: a 3-D view of the mandrel (analytic surface, light and
+    semi-transparent) with the tow band (centreline, both edges, filled band),
+    the unrolled (s, phi) map, and |kappa_g| against arc length with the
+    steering limit. Samples that violate the minimum steering radius are red.
+
+    Args:
+        duct: The mandrel surface the course lies on.
+        course: The sampled course (positions in frame M [m]).
+        path: Target PNG file; written atomically.
+    """
+    fig = Figure(figsize=(13.0, 6.5), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1.0))
+    bad = _violation_mask(course)
+    title = (
+        f"{course.course.kind.replace('_', ' ')} course, alpha0 = {course.course.alpha_deg:g} deg, "
+        f"{course.length_m:.3f} m, {course.n_samples} samples, band {course.width_m * 1e3:.1f} mm"
+    )
+    fig.suptitle(title)
+
+    _course_3d(fig.add_subplot(grid[:, 0], projection="3d"), duct, course, bad)
+    _course_map(fig.add_subplot(grid[0, 1]), duct, course, bad)
+    _course_steering(fig.add_subplot(grid[1, 1]), course, bad)
     _save(fig, path)
 
 
@@ -287,6 +296,40 @@ def _mandrel_wireframe(ax: Any, duct: SDuct) -> None:
     ax.tick_params(labelsize=6)
 
 
+def _error_traces(ax: Any, arc: np.ndarray, err: np.ndarray, result: SimResult, c: Any) -> None:
+    """In-plane error and normal offset [mm] and the tool-axis error [deg] against arc length."""
+    ax.plot(arc, err, color="tab:red", linewidth=1.0, label="in-plane error [mm]")
+    ax.plot(arc, result.normal_offset[c] * 1e3, color="tab:purple", linewidth=1.0, label="normal offset [mm] (+ gap)")
+    ax.axhline(0.0, color="0.5", linewidth=0.6)
+    ax.set_xlabel("arc length along the course [m]")
+    ax.set_ylabel("[mm]")
+    ax.set_xlim(0.0, float(arc[-1]))
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(
+        arc, np.degrees(result.tool_axis_error[c]), color="tab:green", linewidth=0.8, label="tool-axis error [deg]"
+    )
+    ax2.set_ylabel("tool-axis error [deg]")
+    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    ax.set_title("errors against the desired pose at the same instant")
+
+
+def _force_trace(ax: Any, arc: np.ndarray, result: SimResult, c: Any) -> None:
+    """The compaction force against arc length, with the set point's +-10 % band."""
+    f_set = result.force_set_n
+    ax.axhspan(0.9 * f_set, 1.1 * f_set, color="tab:green", alpha=0.15, label="set point +-10 %")
+    ax.axhline(f_set, color="tab:green", linewidth=0.8)
+    ax.plot(arc, result.force[c], color="k", linewidth=0.8, label="contact force")
+    ax.set_ylim(0.0, 1.5 * f_set)
+    ax.set_xlim(0.0, float(arc[-1]))
+    ax.set_xlabel("arc length along the course [m]")
+    ax.set_ylabel("roller-mandrel force [N]")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title("compaction force")
+
+
 def plot_paths(duct: SDuct, result: SimResult, path: str | Path) -> None:
     """``paths.png``: the desired and the simulated tool path on the mandrel (the paper's Fig. 5 / 6).
 
@@ -340,33 +383,6 @@ def plot_paths(duct: SDuct, result: SimResult, path: str | Path) -> None:
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title("overlaid")
 
-    ax = fig.add_subplot(grid[1, 0:2])
-    ax.plot(arc, err, color="tab:red", linewidth=1.0, label="in-plane error [mm]")
-    ax.plot(arc, result.normal_offset[c] * 1e3, color="tab:purple", linewidth=1.0, label="normal offset [mm] (+ gap)")
-    ax.axhline(0.0, color="0.5", linewidth=0.6)
-    ax.set_xlabel("arc length along the course [m]")
-    ax.set_ylabel("[mm]")
-    ax.set_xlim(0.0, float(arc[-1]))
-    ax.grid(alpha=0.3)
-    ax2 = ax.twinx()
-    ax2.plot(
-        arc, np.degrees(result.tool_axis_error[c]), color="tab:green", linewidth=0.8, label="tool-axis error [deg]"
-    )
-    ax2.set_ylabel("tool-axis error [deg]")
-    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
-    ax.legend(handles=handles, loc="upper right", fontsize=8)
-    ax.set_title("errors against the desired pose at the same instant")
-
-    ax = fig.add_subplot(grid[1, 2])
-    f_set = result.force_set_n
-    ax.axhspan(0.9 * f_set, 1.1 * f_set, color="tab:green", alpha=0.15, label="set point +-10 %")
-    ax.axhline(f_set, color="tab:green", linewidth=0.8)
-    ax.plot(arc, result.force[c], color="k", linewidth=0.8, label="contact force")
-    ax.set_ylim(0.0, 1.5 * f_set)
-    ax.set_xlim(0.0, float(arc[-1]))
-    ax.set_xlabel("arc length along the course [m]")
-    ax.set_ylabel("roller-mandrel force [N]")
-    ax.legend(loc="lower right", fontsize=8)
-    ax.grid(alpha=0.3)
-    ax.set_title("compaction force")
+    _error_traces(fig.add_subplot(grid[1, 0:2]), arc, err, result, c)
+    _force_trace(fig.add_subplot(grid[1, 2]), arc, result, c)
     _save(fig, path)
