@@ -202,6 +202,32 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
+class PartConfig:
+    """The ply book: each ply's fiber angle in lay-up order, its courses and its tow cuts (DESIGN.md section 7).
+
+    ``plies_deg`` entries in (-90, 90) are courses from trim to trim, +-90 are
+    hoops. ``strategy``: ``rotational`` (constant angle), ``steered`` (constant
+    angle held within ``process.min_steering_radius_m``), ``offset`` (geodesic
+    parallels), ``geodesic``, or ``auto`` (steered, reported as rotational where
+    no course needed the limit). ``coverage`` is the tow cut rule: the share
+    of a tow's width allowed over other material (0 = no overlap .. 1 = no
+    gap). ``raster_cell_m`` is the cell size of the coverage raster.
+    """
+
+    plies_deg: tuple[float, ...] = field(default=(45.0, -45.0, 0.0, 90.0), metadata=_bounds(-90.0, 90.0))
+    strategy: str = field(
+        default="auto", metadata=_bounds(choices=("auto", "rotational", "steered", "offset", "geodesic"))
+    )
+    coverage: float = field(default=0.5, metadata=_bounds(0.0, 1.0))
+    min_tow_length_m: float = field(default=0.1, metadata=_bounds(0.0, None))
+    raster_cell_m: float = field(default=0.001, metadata=_bounds(1.0e-4, 0.01))
+
+    def __post_init__(self) -> None:
+        if not self.plies_deg:
+            raise ConfigError("part.plies_deg = [] is out of range; allowed: at least one ply angle")
+
+
+@dataclass(frozen=True)
 class Config:
     """Everything one run needs; the defaults are the embedded demo."""
 
@@ -213,6 +239,7 @@ class Config:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    part: PartConfig = field(default_factory=PartConfig)
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:

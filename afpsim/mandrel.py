@@ -217,6 +217,24 @@ class SDuct:
         axial = math.sqrt(w2) - bend * math.cos(phi)
         return axial * axial + R1 * R1, R * R, 2.0 * axial * bend * math.sin(phi), 2.0 * R * R1
 
+    def metric_arrays(self, s: ArrayLike, phi: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`metric` vectorised: ``E, G, E_phi, G_s``, each of the broadcast shape of (s, phi).
+
+        The laws of s are evaluated on ``s`` as given, so a column of stations
+        against a row of angles costs one evaluation per station.
+        """
+        s_arr, phi_arr = np.asarray(s, dtype=float), np.asarray(phi, dtype=float)
+        shape = np.broadcast_shapes(s_arr.shape, phi_arr.shape)
+        _, z1, z2, _ = self._z(s_arr)
+        R, R1, _ = self._radius(s_arr)
+        w2 = 1.0 + z1 * z1
+        bend = R * z2 / w2
+        axial = np.sqrt(w2) - bend * np.cos(phi_arr)
+        E, G, E_phi, G_s = axial * axial + R1 * R1, R * R, 2.0 * axial * bend * np.sin(phi_arr), 2.0 * R * R1
+        if s_arr.shape != shape or phi_arr.shape != shape:
+            E, G, E_phi, G_s = (np.broadcast_to(a, shape) for a in (E, G, E_phi, G_s))
+        return E, G, E_phi, G_s
+
     def point(self, s: ArrayLike, phi: ArrayLike) -> FloatArray:
         """Surface point X(s, phi) in M [m], shape ``(..., 3)``."""
         s, phi = np.broadcast_arrays(np.asarray(s, dtype=float), np.asarray(phi, dtype=float))

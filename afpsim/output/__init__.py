@@ -1,0 +1,1 @@
+"""Output layer: figures and files drawn from result objects (never recomputing them)."""
