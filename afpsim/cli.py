@@ -104,6 +104,31 @@ def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_ply(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.ply_outputs import write_ply_outputs
+
+    report = write_ply_outputs(cfg, args.out, args.ply)
+    for p in report["part"]["plies"]:
+        _say(
+            args,
+            f"ply {p['index']} {p['angle_deg']:+g} deg {p['strategy']}: {p['courses']} courses, "
+            f"gap {100 * p['gap_area_share']:.2f} %, overlap {100 * p['overlap_area_share']:.2f} %, "
+            f"{p['tow_cuts']} cuts / {p['tow_adds']} adds, max angle deviation {p['max_angle_deviation_deg']:.2f} deg, "
+            f"{len(p['steering_violations'])} steering violations",
+        )
+    bad = [(p["index"], v) for p in report["part"]["plies"] for v in p["steering_violations"]]
+    if args.strict and bad:
+        ply, v = min(bad, key=lambda item: item[1]["radius_m"])
+        print(
+            f"afpsim: error: {len(bad)} course stretches bend below process.min_steering_radius_m = "
+            f"{cfg.process.min_steering_radius_m:g} m; tightest: ply {ply} course {v['course']} "
+            f"l = {v['l_m'][0]:.3f}..{v['l_m'][1]:.3f} m, radius {v['radius_m']:.3f} m",
+            file=sys.stderr,
+        )
+        return EXIT_INFEASIBLE
+    return 0
+
+
 _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, bool]] = {
     "config": (_cmd_config, "print the configuration (default: the embedded demo) as TOML", False),
     "scene": (_cmd_scene, "write the MuJoCo scene (scene.xml + mandrel mesh)", True),
@@ -112,6 +137,7 @@ _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, boo
     "plan": (_cmd_plan, "plan the course through the self-motion manifold (joint_trajectory.csv, report.json)", True),
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
     "bench": (_cmd_bench, "compare the manifold planner with mink differential IK (bench.json/.md/.png)", True),
+    "ply": (_cmd_ply, "build the ply book: courses, tow cuts, coverage (courses.csv, tows.csv, coverage.png)", True),
 }
 
 
@@ -134,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(
                 "--plan", metavar="FILE", help="simulate this joint_trajectory.csv instead of planning (sim.plan_file)"
             )
+        if name == "ply":
+            p.add_argument("--ply", type=int, default=None, metavar="K", help="only ply K of part.plies_deg")
+            p.add_argument("--strict", action="store_true", help="exit 3 when a course breaks the steering radius")
         if name == "bench":
             p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser
