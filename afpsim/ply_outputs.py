@@ -37,7 +37,9 @@ def courses_table(layouts: list[PlyLayout]) -> np.ndarray:
 def tows_table(layouts: list[PlyLayout]) -> np.ndarray:
     """Rows of ``tows.csv``: one laid tow segment per row, ``(rows, 5)``."""
     blocks = [
-        np.column_stack([np.full(len(lay.tows), lay.index), lay.tows.course, lay.tows.tow, lay.tows.s_start, lay.tows.s_end])
+        np.column_stack(
+            [np.full(len(lay.tows), lay.index), lay.tows.course, lay.tows.tow, lay.tows.s_start, lay.tows.s_end]
+        )
         for lay in layouts
     ]
     return np.concatenate(blocks) if blocks else np.zeros((0, len(TOWS_HEADER)))

@@ -30,13 +30,6 @@ def _cylinder_cfg(n: int, alpha_deg: float) -> Config:
     return Config(mandrel=mandrel, part=PartConfig(plies_deg=(alpha_deg,), strategy="rotational"))
 
 
-def _cell_areas(cfg: Config, cov: PlyCoverage) -> np.ndarray:
-    duct = SDuct.from_config(cfg.mandrel)
-    E, G, _, _ = duct.metric_arrays(cov.s_m[:, None], cov.phi_rad[None, :])
-    ds, dphi = cov.s_m[1] - cov.s_m[0], cov.phi_rad[1] - cov.phi_rad[0]
-    return np.sqrt(E * G) * ds * dphi
-
-
 @pytest.fixture(scope="module")
 def cylinder() -> tuple[Config, PlyLayout, PlyCoverage]:
     cfg = _cylinder_cfg(20, 45.0)
@@ -51,7 +44,6 @@ def test_cylinder_ply_abuts_exactly_and_cuts_no_tow(cylinder: tuple[Config, PlyL
     assert cov.tow_cuts == 0 and cov.tow_adds == 0
     assert len(layout.tows) == 20 * 8  # one segment per tow, trim to trim
     # away from the trims (where square tow ends leave their saw-tooth) nothing is open or doubled
-    area = _cell_areas(cfg, cov)
     s_lo, s_hi = cfg.course.trim_start_m, SDuct.from_config(cfg.mandrel).length_m - cfg.course.trim_end_m
     interior = (cov.s_m > s_lo + BAND) & (cov.s_m < s_hi - BAND)
     layers = cov.layers[interior]

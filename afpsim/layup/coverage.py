@@ -117,10 +117,10 @@ class PlyCoverage:
 
 def _tow_theta(geom: TowGeometry, cells: TowCells) -> FloatArray:
     """Fiber direction [rad] of each cell's tow at the cell's arc length."""
-    theta = np.empty(len(cells.l))
+    theta = np.empty(len(cells.arc))
     for k in range(geom.tow_count):
         sel = cells.tow == k
-        theta[sel] = np.interp(cells.l[sel], geom.l, geom.theta[2 * k + 1])
+        theta[sel] = np.interp(cells.arc[sel], geom.arc, geom.theta[2 * k + 1])
     return theta
 
 
@@ -135,7 +135,9 @@ def _max_run(mask: BoolArray, length: FloatArray, axis: int, periodic: bool) -> 
         m, w = np.concatenate([m, m], axis=-1), np.concatenate([w, w], axis=-1)
     pad = np.zeros((m.shape[0], 1), dtype=bool)
     flags = np.concatenate([pad, m, pad], axis=-1).ravel().astype(np.int8)
-    csum = np.concatenate([[0.0], np.cumsum(np.concatenate([np.zeros((m.shape[0], 1)), w, np.zeros((m.shape[0], 1))], axis=-1).ravel())])
+    csum = np.concatenate(
+        [[0.0], np.cumsum(np.concatenate([np.zeros((m.shape[0], 1)), w, np.zeros((m.shape[0], 1))], axis=-1).ravel())]
+    )
     step = np.diff(flags)
     starts, ends = np.flatnonzero(step == 1) + 1, np.flatnonzero(step == -1) + 1
     return min(float(np.max(csum[ends] - csum[starts])), full)
@@ -156,9 +158,11 @@ def _widths(grid: PlyGrid, layers: NDArray[np.int32], angle_deg: float, edge_m: 
     return gap, over
 
 
-def _sphi(geom: TowGeometry, tow: int, l: float) -> tuple[float, float]:
+def _sphi(geom: TowGeometry, tow: int, arc: float) -> tuple[float, float]:
     row = 2 * tow + 1
-    return float(np.interp(l, geom.l, geom.s[row])), float(np.interp(l, geom.l, geom.phi[row]) % (2.0 * math.pi))
+    return float(np.interp(arc, geom.arc, geom.s[row])), float(
+        np.interp(arc, geom.arc, geom.phi[row]) % (2.0 * math.pi)
+    )
 
 
 def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
@@ -193,7 +197,9 @@ def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
         sum_area += float(np.sum(w))
         if np.any(in_ply[flat]):
             dev_max = max(dev_max, float(np.max(np.abs(dev[in_ply[flat]]))))
-        for k, a, e, is_add, is_cut in zip(t.tow[mine], t.s_start[mine], t.s_end[mine], t.add[mine], t.cut[mine], strict=True):
+        for k, a, e, is_add, is_cut in zip(
+            t.tow[mine], t.s_start[mine], t.s_end[mine], t.add[mine], t.cut[mine], strict=True
+        ):
             if is_add:
                 adds.append(_sphi(geom, int(k), float(a)))
             if is_cut:

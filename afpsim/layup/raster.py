@@ -11,8 +11,8 @@ Every boundary is monotone along the scan direction (s for courses, phi for
 hoops), so each scan line meets each tow in one interval: the cells whose
 centres lie in it are the tow's cells there (point sampling; tows that abut
 share no cell and leave none out). Each cell also gets the course arc length
-``l`` of the lateral geodesic through it, by linear interpolation across the
-tow, so a square tow cut at ``l`` is exact to first order.
+``arc`` of the lateral geodesic through it, by linear interpolation across the
+tow, so a square tow cut at ``arc`` is exact to first order.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _EXTRAPOLATE_M = 0.5
-"""How far [m] the tow boundaries are continued straight past the course ends (cells there get l < 0 or > L)."""
+"""How far [m] the tow boundaries are continued straight past the course ends (cells there get arc < 0 or > L)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -78,8 +78,8 @@ def ply_grid(duct: SDuct, s_lo: float, s_hi: float, ghost_m: float, cell_m: floa
     dphi = 2.0 * math.pi / cols
     below = min(math.ceil(ghost_m / ds), math.floor(s_lo / ds))
     above = min(math.ceil(ghost_m / ds), math.floor((duct.length_m - s_hi) / ds))
-    s = s_lo + ds * (np.arange(-below, rows + above) + 0.5)
-    phi = dphi * (np.arange(cols) + 0.5)
+    s = s_lo + ds * (np.arange(-below, rows + above, dtype=float) + 0.5)
+    phi = dphi * (np.arange(cols, dtype=float) + 0.5)
     E, G, _, _ = duct.metric_arrays(s[:, None], phi[None, :])
     sqrt_e = np.sqrt(E)
     inside = (s > s_lo) & (s < s_hi)
@@ -94,12 +94,12 @@ class TowCells:
     Attributes:
         flat: Flat cell index ``row * cols + col``, ``(m,)``.
         tow: Tow index 0..n-1, ``(m,)``.
-        l: Course arc length of the cell's lateral geodesic [m], ``(m,)``.
+        arc: Course arc length of the cell's lateral geodesic [m], ``(m,)``.
     """
 
     flat: IntArray
     tow: IntArray
-    l: FloatArray
+    arc: FloatArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,13 +110,13 @@ class TowGeometry:
         s, phi, theta: ``(2 n + 1, samples)``: row ``2k`` is the boundary at
             offset ``(k - n/2) w``, row ``2k + 1`` the centre of tow k;
             theta is the fiber direction there [rad].
-        l: The course's arc length at each sample [m], ``(samples,)``.
+        arc: The course's arc length at each sample [m], ``(samples,)``.
     """
 
     s: FloatArray
     phi: FloatArray
     theta: FloatArray
-    l: FloatArray
+    arc: FloatArray
 
     @property
     def tow_count(self) -> int:
@@ -139,32 +139,30 @@ def tow_geometries(duct: SDuct, courses: tuple[Course, ...] | list[Course]) -> l
     return out
 
 
-def _extended(u: FloatArray, v: FloatArray, l: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _extended(u: FloatArray, v: FloatArray, arc: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Continue a boundary (u increasing) straight past both ends so interpolation extrapolates."""
     du0, du1 = u[1] - u[0], u[-1] - u[-2]
     k0, k1 = _EXTRAPOLATE_M / max(abs(du0), 1e-12), _EXTRAPOLATE_M / max(abs(du1), 1e-12)
     u_ext = np.concatenate([[u[0] - k0 * du0], u, [u[-1] + k1 * du1]])
     v_ext = np.concatenate([[v[0] - k0 * (v[1] - v[0])], v, [v[-1] + k1 * (v[-1] - v[-2])]])
-    l_ext = np.concatenate([[l[0] - k0 * (l[1] - l[0])], l, [l[-1] + k1 * (l[-1] - l[-2])]])
+    l_ext = np.concatenate([[arc[0] - k0 * (arc[1] - arc[0])], arc, [arc[-1] + k1 * (arc[-1] - arc[-2])]])
     return u_ext, v_ext, l_ext
 
 
-def _intervals(
-    u_q: FloatArray, U: FloatArray, V: FloatArray, L: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Each boundary's v and l at the scan lines ``u_q``: two ``(boundaries, lines)`` arrays."""
+def _intervals(u_q: FloatArray, U: FloatArray, V: FloatArray, L: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Each boundary's v and arc at the scan lines ``u_q``: two ``(boundaries, lines)`` arrays."""
     v_q = np.empty((U.shape[0], len(u_q)))
     l_q = np.empty_like(v_q)
     for b in range(U.shape[0]):
-        u, v, l = U[b], V[b], L
+        u, v, arc = U[b], V[b], L
         if u[-1] < u[0]:
-            u, v, l = u[::-1], v[::-1], l[::-1]
+            u, v, arc = u[::-1], v[::-1], arc[::-1]
         if np.any(np.diff(u) <= 0.0):
             raise InfeasiblePathError(
                 "a tow boundary turns back along the scan direction; allowed: courses whose band stays monotone in s "
                 "(|alpha| < 90 deg) or in phi (hoops)"
             )
-        u_e, v_e, l_e = _extended(u, v, l)
+        u_e, v_e, l_e = _extended(u, v, arc)
         v_q[b] = np.interp(u_q, u_e, v_e)
         l_q[b] = np.interp(u_q, u_e, l_e)
     return v_q, l_q
@@ -188,7 +186,7 @@ def tow_cells(grid: PlyGrid, geom: TowGeometry, hoop: bool) -> TowCells:
         hoop: Scan along phi (columns) instead of along s (rows).
     """
     bounds = slice(0, None, 2)
-    S, P, L = geom.s[bounds], geom.phi[bounds], geom.l
+    S, P, L = geom.s[bounds], geom.phi[bounds], geom.arc
     rows, cols = grid.shape
     if hoop:
         lo_u, hi_u = float(P.min()), float(P.max())
@@ -213,7 +211,7 @@ def tow_cells(grid: PlyGrid, geom: TowGeometry, hoop: bool) -> TowCells:
     centre = v0 + (j + 0.5) * dv
     aa, bb = a.ravel()[owner], b.ravel()[owner]
     t = (centre - aa) / np.where(bb == aa, 1.0, bb - aa)
-    l = la.ravel()[owner] + t * (lb.ravel()[owner] - la.ravel()[owner])
+    arc = la.ravel()[owner] + t * (lb.ravel()[owner] - la.ravel()[owner])
     tow, q = np.divmod(owner, a.shape[1])
     if hoop:
         ok = (j >= 0) & (j < rows)
@@ -221,4 +219,4 @@ def tow_cells(grid: PlyGrid, geom: TowGeometry, hoop: bool) -> TowCells:
     else:
         ok = np.ones(len(j), dtype=bool)
         flat = line[q] * cols + np.mod(j, cols)
-    return TowCells(flat[ok].astype(np.int64), tow[ok].astype(np.int64), l[ok])
+    return TowCells(flat[ok].astype(np.int64), tow[ok].astype(np.int64), arc[ok])

@@ -142,7 +142,10 @@ def integrate_courses(
         # cubic Hermite between the step ends
         t2, t3 = frac**2, frac**3
         mid = (
-            (2 * t3 - 3 * t2 + 1) * y + (t3 - 2 * t2 + frac) * h * rate + (-2 * t3 + 3 * t2) * y_next + (t3 - t2) * h * rate_next
+            (2 * t3 - 3 * t2 + 1) * y
+            + (t3 - 2 * t2 + frac) * h * rate
+            + (-2 * t3 + 3 * t2) * y_next
+            + (t3 - t2) * h * rate_next
         )
         track.extend(mid)
         track.append(y_next)
@@ -256,7 +259,9 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
     alpha, phi0 = math.radians(alpha_deg), math.radians(cfg.course.phi0_deg)
     lo, hi = course_span(duct, cfg, alpha_deg)
     seed_cfg = _course_cfg(duct, cfg, alpha_deg, phi0, "constant_angle")
-    s, phi, theta = integrate_courses(duct, "constant_angle", alpha, np.array([phi0]), lo, hi, seed_cfg.spacing_m, 1.0)[0]
+    s, phi, theta = integrate_courses(duct, "constant_angle", alpha, np.array([phi0]), lo, hi, seed_cfg.spacing_m, 1.0)[
+        0
+    ]
     courses = [course_from_curve(duct, s, phi, theta, seed_cfg, cfg.process)]
     s_lo, s_hi = ply_limits(duct, cfg)
     rows = np.linspace(s_lo, s_hi, _ROWS)
@@ -276,7 +281,9 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
     raise InfeasiblePathError(f"offset courses at {alpha_deg:g} deg do not close the circumference in {_MAX_COURSES}")
 
 
-def _parallel(duct: SDuct, course: Course, distance: float, lo: float, hi: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _parallel(
+    duct: SDuct, course: Course, distance: float, lo: float, hi: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The geodesic parallel at ``distance`` [m] on the ``y_T`` side, extended or cut to ``lo <= s <= hi``.
 
     Returns ``(s, phi, theta)`` sampled every ``course.spacing_m`` of its own arc length.

@@ -68,7 +68,9 @@ def lateral_fan(
     rows = 2 * steps + 1
     out = np.empty((3, rows, n))
     out[:, steps] = np.stack([s, phi, theta])
-    y = np.stack([np.concatenate([s, s]), np.concatenate([phi, phi]), np.concatenate([theta - 0.5 * np.pi, theta + 0.5 * np.pi])])
+    y = np.stack(
+        [np.concatenate([s, s]), np.concatenate([phi, phi]), np.concatenate([theta - 0.5 * np.pi, theta + 0.5 * np.pi])]
+    )
     for m in range(1, steps + 1):
         y = rk4_step(duct, y, step_m)
         out[:, steps + m] = y[:, :n]

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -116,31 +117,44 @@ def _runs(row: BoolArray) -> list[list[int]]:
     return [[int(a), int(b)] for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True)]
 
 
-def _min_length(runs: list[list[int]], min_bins: int, bins: int, coverage: float) -> tuple[list[list[int]], int, int]:
-    """Drop or lengthen one tow's runs shorter than ``min_bins``; return them, dropped and lengthened counts.
+Segment = list[Any]
+"""``[start_m, end_m, add, cut]`` of one laid segment."""
 
-    A short run of n bins is dropped where ``n c < (min_bins - n)(1 - c)``:
-    c = 0 always drops, c = 1 always lengthens, c = 0.5 drops runs under half
-    the minimum.
+
+def _min_length(
+    segments: list[Segment], min_m: float, length_m: float, coverage: float
+) -> tuple[list[Segment], int, int]:
+    """Drop or lengthen one tow's segments shorter than ``min_m``; return them and the dropped / lengthened counts.
+
+    A segment of length x is dropped where ``x c < (min_m - x)(1 - c)`` (c = 0
+    always drops, c = 1 always lengthens, c = 0.5 drops those under half the
+    minimum). Lengthening moves the ends that are tow cuts or adds inside the
+    ply, sharing the growth between them, and merges segments that then meet.
     """
-    kept, dropped, lengthened = [], 0, 0
-    for a, b in runs:
-        n = b - a
-        if n >= min_bins:
-            kept.append([a, b])
-        elif n * coverage < (min_bins - n) * (1.0 - coverage):
+    kept: list[Segment] = []
+    dropped = lengthened = 0
+    for a, e, add, cut in segments:
+        x = e - a
+        if x >= min_m - 1e-12:
+            kept.append([a, e, add, cut])
+            continue
+        if x * coverage < (min_m - x) * (1.0 - coverage):
             dropped += 1
+            continue
+        lengthened += 1
+        grow = min_m - x
+        back = grow if (add and not cut) else 0.0 if (cut and not add) else 0.5 * grow
+        a = max(0.0, a - back)
+        e = min(length_m, a + min_m)
+        a = max(0.0, e - min_m)
+        kept.append([a, e, add, cut])
+    merged: list[Segment] = []
+    for seg in sorted(kept, key=lambda s: s[0]):
+        if merged and seg[0] <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], seg[1])
+            merged[-1][3] = seg[3]
         else:
-            lengthened += 1
-            lo = max(0, math.floor(0.5 * (a + b) - 0.5 * min_bins))
-            hi = min(bins, lo + min_bins)
-            kept.append([max(0, hi - min_bins), hi])
-    merged: list[list[int]] = []
-    for a, b in kept:
-        if merged and a <= merged[-1][1]:
-            merged[-1][1] = max(merged[-1][1], b)
-        else:
-            merged.append([a, b])
+            merged.append(seg)
     return merged, dropped, lengthened
 
 
@@ -151,7 +165,7 @@ def boundary_margin(geom: TowGeometry, edges: FloatArray, rule: CutRule) -> Floa
     where the point at fraction c across it (from the inner side) is on the
     ply: a smooth function of arc length whose zero is the exact tow end.
     """
-    s_b = np.stack([np.interp(edges, geom.l, geom.s[2 * k]) for k in range(geom.tow_count + 1)])
+    s_b = np.stack([np.interp(edges, geom.arc, geom.s[2 * k]) for k in range(geom.tow_count + 1)])
     s_min, s_max = np.minimum(s_b[:-1], s_b[1:]), np.maximum(s_b[:-1], s_b[1:])
     c = rule.coverage
     margin: FloatArray = np.minimum(s_min + c * (s_max - s_min) - rule.s_lo, rule.s_hi - (s_max - c * (s_max - s_min)))
@@ -171,7 +185,13 @@ def _window(x: FloatArray, half: int) -> FloatArray:
 
 
 def cut_course(
-    grid: PlyGrid, occupied: BoolArray, geom: TowGeometry, cells: TowCells, length_m: float, turn_m: float, rule: CutRule
+    grid: PlyGrid,
+    occupied: BoolArray,
+    geom: TowGeometry,
+    cells: TowCells,
+    length_m: float,
+    turn_m: float,
+    rule: CutRule,
 ) -> CourseTows:
     """Decide where each tow of one course is laid, and mark its cells in ``occupied`` (updated in place).
 
@@ -192,65 +212,82 @@ def cut_course(
     bins = len(edges) - 1
     h = boundary_margin(geom, edges, rule)
     allowed = (h[:, :-1] >= 0.0) | (h[:, 1:] >= 0.0)
-    valid = (cells.l >= 0.0) & (cells.l <= length_m)
+    valid = (cells.arc >= 0.0) & (cells.arc <= length_m)
     flat, tow = cells.flat[valid], cells.tow[valid]
-    b = np.clip(np.searchsorted(edges, cells.l[valid], side="right") - 1, 0, bins - 1)
+    b = np.clip(np.searchsorted(edges, cells.arc[valid], side="right") - 1, 0, bins - 1)
     key = tow * bins + b
     area = np.where(grid.ghost[flat], 0.0, grid.area.ravel()[flat])
-    total = np.bincount(key, area, tows * bins).reshape(tows, bins)
-    min_bins = max(1, math.ceil(rule.min_tow_length_m / rule.bin_m - 1e-9))
+    total = np.bincount(key, area, tows * bins).astype(float).reshape(tows, bins)
     bin_pass = np.searchsorted(turn_ends, edges[:-1], side="right")
-    n_pass = len(turn_ends) + 1
-    runs: list[list[list[int]]] = [[] for _ in range(tows)]
+    laid = np.zeros((tows, bins), dtype=bool)
+    segments: list[list[Segment]] = []
     dropped = lengthened = 0
-    for p in range(n_pass):
+    for p in range(len(turn_ends) + 1):
         mine = bin_pass[b] == p
-        covered = np.bincount(key[mine], area[mine] * occupied[flat[mine]], tows * bins).reshape(tows, bins)
+        covered = (
+            np.bincount(key[mine], area[mine] * occupied[flat[mine]], tows * bins).astype(float).reshape(tows, bins)
+        )
         here = bin_pass == p
-        window = _window(total * here, _WINDOW)
+        window = _window(np.where(here[None, :], total, 0.0), _WINDOW)
         with np.errstate(invalid="ignore", divide="ignore"):
             share = np.where(window > 0.0, _window(covered, _WINDOW) / window, 0.0)
-        ok = allowed & (share <= rule.coverage) & (share < 1.0) & here[None, :]
+        laid |= allowed & (share <= rule.coverage) & (share < 1.0) & here[None, :]
+        segments, dropped, lengthened = [], 0, 0
         for k in range(tows):
-            new, d, g = _min_length(_runs(ok[k]), min_bins, bins, rule.coverage)
+            segs, d, g = _min_length(
+                _segments(_runs(laid[k]), edges, h[k]), rule.min_tow_length_m, length_m, rule.coverage
+            )
+            segments.append(segs)
             dropped, lengthened = dropped + d, lengthened + g
-            row = np.zeros(bins, dtype=bool)
-            for a, e in runs[k] + new:
-                row[a:e] = True
-            runs[k] = _runs(row & allowed[k])
-        result = _segments(runs, edges, h)
-        occupied[flat[laid_mask(TowCells(flat, tow, cells.l[valid]), *result[:3])]] = True
-    tow_i, start, end, add, cut = _segments(runs, edges, h)
-    return CourseTows(tow_i, start, end, add, cut, dropped, lengthened)
+        tow_k = [k for k, segs in enumerate(segments) for _ in segs]
+        mask = laid_mask(
+            TowCells(flat, tow, cells.arc[valid]),
+            tow_k,
+            [s[0] for x in segments for s in x],
+            [s[1] for x in segments for s in x],
+        )
+        occupied[flat[mask]] = True
+    flat_segs = [(k, s) for k, segs in enumerate(segments) for s in segs]
+    return CourseTows(
+        tuple(k for k, _ in flat_segs),
+        tuple(float(s[0]) for _, s in flat_segs),
+        tuple(float(s[1]) for _, s in flat_segs),
+        tuple(bool(s[2]) for _, s in flat_segs),
+        tuple(bool(s[3]) for _, s in flat_segs),
+        dropped,
+        lengthened,
+    )
 
 
-def _segments(
-    runs: list[list[list[int]]], edges: FloatArray, h: FloatArray
-) -> tuple[tuple[int, ...], tuple[float, ...], tuple[float, ...], tuple[bool, ...], tuple[bool, ...]]:
-    """Bin runs to segments with exact ends on the trims; flag adds and cuts inside the ply."""
-    tow, start, end, add, cut = [], [], [], [], []
+def _segments(runs: list[list[int]], edges: FloatArray, h: FloatArray) -> list[Segment]:
+    """One tow's bin runs as segments with exact ends on the trims, adds and cuts inside the ply flagged.
+
+    Args:
+        runs: ``[first_bin, end_bin)`` of each run.
+        edges: Bin edges in arc length [m], ``(bins + 1,)``.
+        h: :func:`boundary_margin` of the tow at the edges, ``(bins + 1,)``.
+    """
     bins = len(edges) - 1
-    for k, tow_runs in enumerate(runs):
-        hk = h[k]
-        for a, e in tow_runs:
-            tow.append(k)
-            start.append(_crossing(edges, hk, a) if hk[a] < 0.0 else float(edges[a]))
-            end.append(_crossing(edges, hk, e - 1) if hk[e] < 0.0 else float(edges[e]))
-            add.append(bool(a > 0 and hk[a - 1] >= 0.0 and hk[a] >= 0.0))
-            cut.append(bool(e < bins and hk[e] >= 0.0 and hk[e + 1] >= 0.0))
-    return tuple(tow), tuple(start), tuple(end), tuple(add), tuple(cut)
+    out: list[Segment] = []
+    for a, e in runs:
+        start = _crossing(edges, h, a) if h[a] < 0.0 else float(edges[a])
+        end = _crossing(edges, h, e - 1) if h[e] < 0.0 else float(edges[e])
+        add = bool(a > 0 and h[a - 1] >= 0.0 and h[a] >= 0.0)
+        cut = bool(e < bins and h[e] >= 0.0 and h[e + 1] >= 0.0)
+        out.append([start, end, add, cut])
+    return out
 
 
 def laid_mask(cells: TowCells, tows: Sequence[int], starts: Sequence[float], ends: Sequence[float]) -> BoolArray:
     """Which cells lie on one of the given segments of their tow (segments of one course)."""
     if len(starts) == 0:
-        return np.zeros(len(cells.l), dtype=bool)
+        return np.zeros(len(cells.arc), dtype=bool)
     t, a, e = np.asarray(tows, dtype=float), np.asarray(starts, dtype=float), np.asarray(ends, dtype=float)
-    span = float(max(np.max(e), np.max(np.abs(cells.l)))) * 2.0 + 1.0
+    span = float(max(np.max(e), np.max(np.abs(cells.arc)))) * 2.0 + 1.0
     key_start = t * span + a
     order = np.argsort(key_start)
     key_start, key_end = key_start[order], (t * span + e)[order]
-    key = cells.tow * span + cells.l
+    key = cells.tow * span + cells.arc
     i = np.searchsorted(key_start, key, side="right") - 1
     hit = np.zeros(len(key), dtype=bool)
     ok = i >= 0

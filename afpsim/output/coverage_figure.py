@@ -39,7 +39,12 @@ def plot_coverage(plies: Sequence[PlyCoverage], path: str | Path, dpi: int = 110
         extent = (0.0, 360.0, float(cov.s_m[0]), float(cov.s_m[-1]))
         ax = row[0]
         im = ax.imshow(
-            np.minimum(cov.layers, 3), origin="lower", aspect="auto", extent=extent, cmap=layer_map, norm=layer_norm,
+            np.minimum(cov.layers, 3),
+            origin="lower",
+            aspect="auto",
+            extent=extent,
+            cmap=layer_map,
+            norm=layer_norm,
             interpolation="nearest",
         )
         for sphi, marker, colour, label in (
@@ -63,7 +68,13 @@ def plot_coverage(plies: Sequence[PlyCoverage], path: str | Path, dpi: int = 110
         ax = row[1]
         limit = max(0.5, math.ceil(cov.max_angle_deviation_deg))
         im = ax.imshow(
-            cov.deviation_deg, origin="lower", aspect="auto", extent=extent, cmap="coolwarm", vmin=-limit, vmax=limit,
+            cov.deviation_deg,
+            origin="lower",
+            aspect="auto",
+            extent=extent,
+            cmap="coolwarm",
+            vmin=-limit,
+            vmax=limit,
             interpolation="nearest",
         )
         ax.set_title(
