@@ -31,7 +31,6 @@ the part from outside), the *right* edge on the ``y_T`` side.
 from __future__ import annotations
 
 import math
-import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -44,14 +43,15 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from afpsim.config import Config, CourseConfig, ProcessConfig
+from afpsim.contracts import DESIRED_PATH_HEADER
 from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.io import OutputDir, write_csv
+from afpsim.files import write_csv
+from afpsim.intervals import true_runs
 from afpsim.mandrel import SDuct, SurfaceDerivatives
 
 FloatArray = NDArray[np.float64]
 
 KINDS = ("constant_angle", "geodesic")
-DESIRED_PATH_HEADER = ("s", "x", "y", "z", "qw", "qx", "qy", "qz")
 MAX_SAMPLES = 1_000_000
 """Most samples one course may have (a guard against near-hoops without ``turns``)."""
 
@@ -338,9 +338,6 @@ def _violations(arc: FloatArray, kappa_g: FloatArray, kappa_max: float) -> tuple
     bad = excess > 0.0
     if not bad.any():
         return ()
-    flags = np.concatenate([[0], bad.astype(np.int8), [0]])
-    starts = np.flatnonzero(np.diff(flags) == 1)
-    ends = np.flatnonzero(np.diff(flags) == -1) - 1
 
     def crossing(i: int, j: int) -> float:
         # linear interpolation of the zero of the excess between samples i (ok) and j (bad)
@@ -353,7 +350,7 @@ def _violations(arc: FloatArray, kappa_g: FloatArray, kappa_max: float) -> tuple
             float(arc[a]) if a == 0 else crossing(a - 1, a),
             float(arc[b]) if b == n - 1 else crossing(b + 1, b),
         )
-        for a, b in zip(starts.tolist(), ends.tolist(), strict=True)
+        for a, b in true_runs(bad)
     )
 
 
@@ -554,28 +551,3 @@ def course_summary(course: Course, generation_time_s: float | None = None) -> di
     if generation_time_s is not None:
         out["generation_time_s"] = float(generation_time_s)
     return out
-
-
-def write_path_outputs(cfg: Config, out_dir: str | Path) -> dict[str, Any]:
-    """Generate the configured course and write ``desired_path.csv`` and ``course.png``.
-
-    The files are published together (:class:`afpsim.io.OutputDir`): on any
-    error nothing is added to ``out_dir``.
-
-    Args:
-        cfg: The run configuration (mandrel, course, process).
-        out_dir: Target folder.
-
-    Returns:
-        :func:`course_summary` of the course, with its generation time.
-    """
-    from afpsim.figures import plot_course  # matplotlib is slow to import and only needed here
-
-    duct = SDuct.from_config(cfg.mandrel)
-    t0 = time.perf_counter()
-    course = generate_course(duct, cfg.course, cfg.process)
-    elapsed = time.perf_counter() - t0
-    with OutputDir(out_dir) as out:
-        write_desired_path_csv(out.path("desired_path.csv"), course)
-        plot_course(duct, course, out.path("course.png"))
-    return course_summary(course, elapsed)

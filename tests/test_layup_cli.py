@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from afpsim.cli import main
+from afpsim.app.cli import main
 
 
 def _write(path: Path, text: str) -> Path:

@@ -9,16 +9,17 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import short_course
 
-from afpsim.config import Config, CourseConfig, ProcessConfig, SimConfig
+from afpsim.config import Config, ProcessConfig, SimConfig
+from afpsim.contracts import JOINT_NAMES, SIMULATED_PATH_HEADER
 from afpsim.errors import ConfigError
 from afpsim.kinematics import T_mandrel_tcp
-from afpsim.machine import JOINT_NAMES, Machine
-from afpsim.plan import Plan, plan_course, write_trajectory_csv
+from afpsim.machine import Machine
+from afpsim.planning.planner import Plan, plan_course, write_trajectory_csv
 from afpsim.scene import SceneAssets, build_model, make_assets
-from afpsim.simulate import (
+from afpsim.sim.simulate import (
     COURSE,
-    SIMULATED_PATH_HEADER,
     SimResult,
     build_program,
     feedforward,
@@ -29,8 +30,10 @@ from afpsim.simulate import (
     write_simulated_path_csv,
 )
 
+pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
+
 # about 0.2 m at 45 deg across the middle of the duct, as in tests/test_run.py
-SHORT_COURSE = CourseConfig(alpha_deg=45.0, s0_m=0.6, phi0_deg=-30.0, trim_end_m=1.3716 - 0.75)
+SHORT_COURSE = short_course()
 
 
 @pytest.fixture(scope="module")

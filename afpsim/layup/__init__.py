@@ -3,7 +3,7 @@
 Layer: imports core modules (config, errors, mandrel, paths, ...) and itself only.
 """
 
-from afpsim.layup.coverage import PlyCoverage, SteeringViolation, analyse_coverage
+from afpsim.layup.coverage import PlyCoverage, PlySummary, SteeringViolation, analyse_coverage
 from afpsim.layup.plies import PlyLayout, build_plies, build_ply
 from afpsim.layup.strategies import STRATEGIES
 from afpsim.layup.tows import TowSegments
@@ -12,6 +12,7 @@ __all__ = [
     "STRATEGIES",
     "PlyCoverage",
     "PlyLayout",
+    "PlySummary",
     "SteeringViolation",
     "TowSegments",
     "analyse_coverage",

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,31 +87,55 @@ class PlyCoverage:
     cut_sphi: FloatArray
     violation_sphi: FloatArray
 
-    def report(self) -> dict[str, Any]:
-        """The ``part.plies`` entry of report.json (DESIGN.md section 7); time keys stay null."""
-        return {
-            "angle_deg": self.angle_deg,
-            "strategy": self.strategy,
-            "courses": self.courses,
-            "ply_area_m2": self.ply_area_m2,
-            "gap_area_share": self.gap_area_share,
-            "overlap_area_share": self.overlap_area_share,
-            "max_gap_width_mm": self.max_gap_width_mm,
-            "max_overlap_width_mm": self.max_overlap_width_mm,
-            "max_angle_deviation_deg": self.max_angle_deviation_deg,
-            "rms_angle_deviation_deg": self.rms_angle_deviation_deg,
-            "tow_cuts": self.tow_cuts,
-            "tow_adds": self.tow_adds,
-            "tow_segments": self.tow_segments,
-            "short_segments_dropped": self.short_dropped,
-            "short_segments_lengthened": self.short_lengthened,
-            "min_steering_radius_m": self.min_steering_radius_m if math.isfinite(self.min_steering_radius_m) else None,
-            "steering_violations": [
-                {"course": v.course, "l_m": [v.l_start_m, v.l_end_m], "radius_m": v.radius_m} for v in self.violations
-            ],
-            "layup_time_s": None,
-            "transit_time_s": None,
-        }
+    @property
+    def summary(self) -> PlySummary:
+        """The figures without the maps: the ``part.plies`` entry of report.json."""
+        return PlySummary(
+            index=self.index,
+            angle_deg=self.angle_deg,
+            strategy=self.strategy,
+            courses=self.courses,
+            ply_area_m2=self.ply_area_m2,
+            gap_area_share=self.gap_area_share,
+            overlap_area_share=self.overlap_area_share,
+            max_gap_width_mm=self.max_gap_width_mm,
+            max_overlap_width_mm=self.max_overlap_width_mm,
+            max_angle_deviation_deg=self.max_angle_deviation_deg,
+            rms_angle_deviation_deg=self.rms_angle_deviation_deg,
+            tow_cuts=self.tow_cuts,
+            tow_adds=self.tow_adds,
+            tow_segments=self.tow_segments,
+            short_segments_dropped=self.short_dropped,
+            short_segments_lengthened=self.short_lengthened,
+            min_steering_radius_m=self.min_steering_radius_m,
+            steering_violations=self.violations,
+        )
+
+
+@dataclass(frozen=True)
+class PlySummary:
+    """One ply's figures (DESIGN.md section 7, ``part.plies``); the time keys stay None until the part is planned."""
+
+    index: int
+    angle_deg: float
+    strategy: str
+    courses: int
+    ply_area_m2: float
+    gap_area_share: float
+    overlap_area_share: float
+    max_gap_width_mm: float
+    max_overlap_width_mm: float
+    max_angle_deviation_deg: float
+    rms_angle_deviation_deg: float
+    tow_cuts: int
+    tow_adds: int
+    tow_segments: int
+    short_segments_dropped: int
+    short_segments_lengthened: int
+    min_steering_radius_m: float
+    steering_violations: tuple[SteeringViolation, ...]
+    layup_time_s: float | None = None
+    transit_time_s: float | None = None
 
 
 def _tow_theta(geom: TowGeometry, cells: TowCells) -> FloatArray:

@@ -1,1 +1,1 @@
-"""Output layer: figures and files drawn from result objects (never recomputing them)."""
+"""Outputs: figures and the rerun recording, pure functions of arrays and result objects."""

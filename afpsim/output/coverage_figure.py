@@ -15,7 +15,7 @@ from matplotlib import colors
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from afpsim.io import atomic_path
+from afpsim.files import atomic_path
 from afpsim.layup import PlyCoverage
 
 _LAYER_COLOURS = ("#d62728", "#e8e8e8", "#1f77b4", "#08306b")

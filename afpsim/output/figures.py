@@ -16,15 +16,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-from afpsim.io import atomic_path
+from afpsim.files import atomic_path
+from afpsim.intervals import wrap_angle
 from afpsim.mandrel import SDuct
 
 if TYPE_CHECKING:
-    from afpsim.config import Config
     from afpsim.machine import Machine
-    from afpsim.manifold import IKSolutions
     from afpsim.paths import Course
-    from afpsim.plan import Plan
+    from afpsim.planning.manifold import IKSolutions
+    from afpsim.planning.planner import Plan
 
 _BAND_QUADS = 400
 """Most quads used to fill the tow band in 3-D (more only slows the render)."""
@@ -43,29 +43,8 @@ def _violation_mask(course: Course) -> np.ndarray:
     return mask
 
 
-def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
-    """Draw a course on the mandrel and save it as a PNG.
-
-    Three panels: a 3-D view of the mandrel (analytic surface, light and
-    semi-transparent) with the tow band (centreline, both edges, filled band),
-    the unrolled (s, phi) map, and |kappa_g| against arc length with the
-    steering limit. Samples that violate the minimum steering radius are red.
-
-    Args:
-        duct: The mandrel surface the course lies on.
-        course: The sampled course (positions in frame M [m]).
-        path: Target PNG file; written atomically.
-    """
-    fig = Figure(figsize=(13.0, 6.5), layout="constrained")
-    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1.0))
-    bad = _violation_mask(course)
-    title = (
-        f"{course.course.kind.replace('_', ' ')} course, alpha0 = {course.course.alpha_deg:g} deg, "
-        f"{course.length_m:.3f} m, {course.n_samples} samples, band {course.width_m * 1e3:.1f} mm"
-    )
-    fig.suptitle(title)
-
-    ax3 = fig.add_subplot(grid[:, 0], projection="3d")
+def _course_3d(ax3: Any, duct: SDuct, course: Course, bad: np.ndarray) -> None:
+    """3-D view: the mandrel, the tow band, its edges and centreline; violations red."""
     s_grid = np.linspace(0.0, duct.length_m, 41)
     phi_grid = np.linspace(-np.pi, np.pi, 73)
     surface = duct.point(s_grid[:, None], phi_grid[None, :])
@@ -94,7 +73,9 @@ def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
     ax3.view_init(elev=22.0, azim=-60.0)
     ax3.legend(loc="upper left", fontsize=8)
 
-    ax_map = fig.add_subplot(grid[0, 1])
+
+def _course_map(ax_map: Any, duct: SDuct, course: Course, bad: np.ndarray) -> None:
+    """The unrolled (s, phi) map of the band between the trims."""
     band = np.vstack([course.sphi_left, course.sphi_right[::-1]])
     ax_map.fill(band[:, 0], np.degrees(band[:, 1]), color="tab:orange", alpha=0.35, linewidth=0.0, label="band")
     ax_map.plot(course.s, np.degrees(course.phi), color="tab:blue", linewidth=1.2, label="centreline")
@@ -110,7 +91,9 @@ def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
     ax_map.set_title("unrolled surface")
     ax_map.legend(loc="best", fontsize=8)
 
-    ax_k = fig.add_subplot(grid[1, 1])
+
+def _course_steering(ax_k: Any, course: Course, bad: np.ndarray) -> None:
+    """|kappa_g| against arc length with the steering limit."""
     limit = 1.0 / course.process.min_steering_radius_m
     kappa = np.abs(course.kappa_g)
     ax_k.plot(course.arc_length, kappa, color="tab:blue", linewidth=1.2, label="|kappa_g|")
@@ -126,6 +109,32 @@ def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
     ax_k.set_title(f"steering: smallest radius {course.min_radius_m:.3g} m")
     ax_k.legend(loc="best", fontsize=8)
 
+
+def plot_course(duct: SDuct, course: Course, path: str | Path) -> None:
+    """Draw a course on the mandrel and save it as a PNG.
+
+    Three panels: a 3-D view of the mandrel (analytic surface, light and
+    semi-transparent) with the tow band (centreline, both edges, filled band),
+    the unrolled (s, phi) map, and |kappa_g| against arc length with the
+    steering limit. Samples that violate the minimum steering radius are red.
+
+    Args:
+        duct: The mandrel surface the course lies on.
+        course: The sampled course (positions in frame M [m]).
+        path: Target PNG file; written atomically.
+    """
+    fig = Figure(figsize=(13.0, 6.5), layout="constrained")
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.35, 1.0))
+    bad = _violation_mask(course)
+    title = (
+        f"{course.course.kind.replace('_', ' ')} course, alpha0 = {course.course.alpha_deg:g} deg, "
+        f"{course.length_m:.3f} m, {course.n_samples} samples, band {course.width_m * 1e3:.1f} mm"
+    )
+    fig.suptitle(title)
+
+    _course_3d(fig.add_subplot(grid[:, 0], projection="3d"), duct, course, bad)
+    _course_map(fig.add_subplot(grid[0, 1]), duct, course, bad)
+    _course_steering(fig.add_subplot(grid[1, 1]), course, bad)
     _save(fig, path)
 
 
@@ -140,7 +149,7 @@ def _pose_curves(j: int, sol: IKSolutions, feasible: np.ndarray) -> list[tuple[n
     where any slot is); wrist1/wrist2 have one curve per branch; wrist3 one per
     branch and 2 pi wrap, each feasible on its own slot.
     """
-    from afpsim.manifold import WRAPS
+    from afpsim.planning.manifold import WRAPS
 
     nw = len(WRAPS)
     if j <= 3:
@@ -168,7 +177,7 @@ def _pose_panels(
     ``sol`` holds one pose (N = 1); ``feasible`` is ``(N_SLOTS, 1, M)``.
     Infeasible stretches are faded, limits dashed, ``mark`` (7,) the chosen joints.
     """
-    from afpsim.machine import JOINT_NAMES
+    from afpsim.contracts import JOINT_NAMES
 
     deg = np.degrees(psi)
     scale = [1.0, 1.0, 1.0, 1.0, 180 / np.pi, 180 / np.pi, 180 / np.pi]
@@ -183,7 +192,7 @@ def _pose_panels(
         for v in (machine.lower[j] * scale[j], machine.upper[j] * scale[j]):
             ax.axhline(v, color="k", ls="--", lw=0.8)
         if mark is not None:
-            ax.plot(np.degrees(_wrap_pi(mark[0])), mark[j] * scale[j], "k*", ms=10, label="chosen")
+            ax.plot(np.degrees(wrap_angle(mark[0])), mark[j] * scale[j], "k*", ms=10, label="chosen")
         ax.set_title(f"{JOINT_NAMES[j]} [{units[j]}]", fontsize=9)
         ax.set_xlim(-180, 180)
         ax.set_xticks([-180, -90, 0, 90, 180])
@@ -191,10 +200,6 @@ def _pose_panels(
         ax.grid(alpha=0.3)
     axes[0].set_xlabel("mandrel angle psi [deg]", fontsize=8)
     axes[-1].legend(fontsize=6, loc="best")
-
-
-def _wrap_pi(a: np.ndarray | float) -> np.ndarray:
-    return np.asarray((np.asarray(a) + np.pi) % (2 * np.pi) - np.pi)
 
 
 def plot_pose_manifold(
@@ -216,35 +221,37 @@ def plot_pose_manifold(
     _save(fig, path)
 
 
-def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Path) -> None:
+def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     """``manifold.png`` of a plan: the course's manifold map with the chosen route.
 
     Top: over (arc length x psi), the cheapest node penalty of any slot
-    (grey where no slot is feasible) with the DP route and the smooth psi(s).
+    (grey where no slot is feasible) with the DP route and the smooth psi(s),
+    from the map the plan carries (:attr:`Plan.manifold_map`).
     Bottom: the Fig. 4 curves of the tightest pose with the planned joints.
     """
-    from afpsim.plan import cost_weights, course_poses, pose_manifold
-    from afpsim.selection import node_costs
-
-    if plan.route is None or plan.psi_grid is None:
+    if plan.route is None or plan.psi_grid is None or plan.manifold_map is None or plan.tightest is None:
         raise ValueError("a manifold map needs a manifold plan")
-    route, grid = plan.route, plan.psi_grid
-    T = course_poses(plan.course)
-    sol, feasible = pose_manifold(cfg, machine, T)
-    node = node_costs(sol, feasible, cost_weights(cfg, machine)).min(axis=0)  # (N, M)
+    route, grid, mmap = plan.route, plan.psi_grid, plan.manifold_map
     s = plan.course.arc_length
-    deg = np.degrees(grid)
 
     fig = Figure(figsize=(13, 9.5))
     gs = fig.add_gridspec(3, 3, height_ratios=[1.6, 1, 1])
     ax = fig.add_subplot(gs[0, :])
-    shown = np.ma.masked_invalid(np.where(np.isfinite(node), node, np.nan)).T
+    shown = np.ma.masked_invalid(np.where(np.isfinite(mmap.cost), mmap.cost, np.nan)).T
     ax.set_facecolor("0.82")
-    im = ax.pcolormesh(s, deg, shown, shading="auto", cmap="viridis", vmin=0.0, vmax=max(float(np.nanmax(shown)), 1e-9))
+    im = ax.pcolormesh(
+        mmap.s,
+        np.degrees(mmap.psi),
+        shown,
+        shading="auto",
+        cmap="viridis",
+        vmin=0.0,
+        vmax=max(float(np.nanmax(shown)), 1e-9),
+    )
     fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
     stages = plan.route_index if plan.route_index is not None else np.arange(len(s))
-    route_psi = np.degrees(_wrap_pi(route.psi(grid)))
-    smooth_psi = np.degrees(_wrap_pi(plan.q[:, 0]))
+    route_psi = np.degrees(wrap_angle(route.psi(grid)))
+    smooth_psi = np.degrees(wrap_angle(plan.q[:, 0]))
     for x, y, style, label in (
         (s[stages], route_psi, "w.", "DP route (grid, stages)"),
         (s, smooth_psi, "r-", "refined psi(s)"),
@@ -259,13 +266,13 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
         f"manifold map: {plan.course.n_samples} poses x {grid.size} angles x 6 slots; grey = no feasible joint solution"
     )
     ax.legend(loc="upper left", fontsize=8)
-    tight = int(plan.report["tightest_pose"]["index"])
-    ax.axvline(s[tight], color="w", ls=":", lw=1)
-    one, one_f = pose_manifold(cfg, machine, T[tight : tight + 1])
+    tight = plan.tightest
+    ax.axvline(tight.s_m, color="w", ls=":", lw=1)
     axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
-    _pose_panels(axes, grid, one, one_f, machine, plan.q[tight])
+    _pose_panels(axes, tight.psi, tight.solutions, tight.feasible, machine, plan.q[tight.pose])
     axes[1].set_title(
-        f"tightest pose: sample {tight}, s = {s[tight]:.3f} m (Fig. 4 analogue, star = plan)\n{axes[1].get_title()}",
+        f"tightest pose: sample {tight.pose}, s = {tight.s_m:.3f} m (Fig. 4 analogue, star = plan)\n"
+        f"{axes[1].get_title()}",
         fontsize=9,
     )
     fig.tight_layout()
@@ -273,7 +280,7 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
 
 
 if TYPE_CHECKING:
-    from afpsim.simulate import SimResult
+    from afpsim.sim.simulate import SimResult
 
 
 def _mandrel_wireframe(ax: Any, duct: SDuct) -> None:
@@ -287,6 +294,40 @@ def _mandrel_wireframe(ax: Any, duct: SDuct) -> None:
     ax.set_ylabel("y_M [m]", fontsize=8)
     ax.set_zlabel("z_M [m]", fontsize=8)
     ax.tick_params(labelsize=6)
+
+
+def _error_traces(ax: Any, arc: np.ndarray, err: np.ndarray, result: SimResult, c: Any) -> None:
+    """In-plane error and normal offset [mm] and the tool-axis error [deg] against arc length."""
+    ax.plot(arc, err, color="tab:red", linewidth=1.0, label="in-plane error [mm]")
+    ax.plot(arc, result.normal_offset[c] * 1e3, color="tab:purple", linewidth=1.0, label="normal offset [mm] (+ gap)")
+    ax.axhline(0.0, color="0.5", linewidth=0.6)
+    ax.set_xlabel("arc length along the course [m]")
+    ax.set_ylabel("[mm]")
+    ax.set_xlim(0.0, float(arc[-1]))
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(
+        arc, np.degrees(result.tool_axis_error[c]), color="tab:green", linewidth=0.8, label="tool-axis error [deg]"
+    )
+    ax2.set_ylabel("tool-axis error [deg]")
+    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
+    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    ax.set_title("errors against the desired pose at the same instant")
+
+
+def _force_trace(ax: Any, arc: np.ndarray, result: SimResult, c: Any) -> None:
+    """The compaction force against arc length, with the set point's +-10 % band."""
+    f_set = result.force_set_n
+    ax.axhspan(0.9 * f_set, 1.1 * f_set, color="tab:green", alpha=0.15, label="set point +-10 %")
+    ax.axhline(f_set, color="tab:green", linewidth=0.8)
+    ax.plot(arc, result.force[c], color="k", linewidth=0.8, label="contact force")
+    ax.set_ylim(0.0, 1.5 * f_set)
+    ax.set_xlim(0.0, float(arc[-1]))
+    ax.set_xlabel("arc length along the course [m]")
+    ax.set_ylabel("roller-mandrel force [N]")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    ax.set_title("compaction force")
 
 
 def plot_paths(duct: SDuct, result: SimResult, path: str | Path) -> None:
@@ -342,33 +383,6 @@ def plot_paths(duct: SDuct, result: SimResult, path: str | Path) -> None:
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title("overlaid")
 
-    ax = fig.add_subplot(grid[1, 0:2])
-    ax.plot(arc, err, color="tab:red", linewidth=1.0, label="in-plane error [mm]")
-    ax.plot(arc, result.normal_offset[c] * 1e3, color="tab:purple", linewidth=1.0, label="normal offset [mm] (+ gap)")
-    ax.axhline(0.0, color="0.5", linewidth=0.6)
-    ax.set_xlabel("arc length along the course [m]")
-    ax.set_ylabel("[mm]")
-    ax.set_xlim(0.0, float(arc[-1]))
-    ax.grid(alpha=0.3)
-    ax2 = ax.twinx()
-    ax2.plot(
-        arc, np.degrees(result.tool_axis_error[c]), color="tab:green", linewidth=0.8, label="tool-axis error [deg]"
-    )
-    ax2.set_ylabel("tool-axis error [deg]")
-    handles = ax.get_legend_handles_labels()[0] + ax2.get_legend_handles_labels()[0]
-    ax.legend(handles=handles, loc="upper right", fontsize=8)
-    ax.set_title("errors against the desired pose at the same instant")
-
-    ax = fig.add_subplot(grid[1, 2])
-    f_set = result.force_set_n
-    ax.axhspan(0.9 * f_set, 1.1 * f_set, color="tab:green", alpha=0.15, label="set point +-10 %")
-    ax.axhline(f_set, color="tab:green", linewidth=0.8)
-    ax.plot(arc, result.force[c], color="k", linewidth=0.8, label="contact force")
-    ax.set_ylim(0.0, 1.5 * f_set)
-    ax.set_xlim(0.0, float(arc[-1]))
-    ax.set_xlabel("arc length along the course [m]")
-    ax.set_ylabel("roller-mandrel force [N]")
-    ax.legend(loc="lower right", fontsize=8)
-    ax.grid(alpha=0.3)
-    ax.set_title("compaction force")
+    _error_traces(fig.add_subplot(grid[1, 0:2]), arc, err, result, c)
+    _force_trace(fig.add_subplot(grid[1, 2]), arc, result, c)
     _save(fig, path)
