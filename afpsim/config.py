@@ -203,11 +203,20 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class PartConfig:
-    """A whole part: its plies (the ply issue) and how they are sequenced and planned (``afpsim part``).
+    """The ply book: each ply's fiber angle in lay-up order, its courses and its tow cuts (DESIGN.md section 7).
 
-    Sequencing and execution: courses are planned on ``executor`` ("serial",
-    "pool": ``workers`` local processes, 0 = one per CPU; "ray": the cluster
-    at ``ray_address``, else ``RAY_ADDRESS``, else a local Ray).
+    ``plies_deg`` entries in (-90, 90) are courses from trim to trim, +-90 are
+    hoops. ``strategy``: ``rotational`` (constant angle), ``steered`` (constant
+    angle held within ``process.min_steering_radius_m``), ``offset`` (geodesic
+    parallels), ``geodesic``, or ``auto`` (steered, reported as rotational where
+    no course needed the limit). ``coverage`` is the tow cut rule: the share
+    of a tow's width allowed over other material (0 = no overlap .. 1 = no
+    gap). ``raster_cell_m`` is the cell size of the coverage raster.
+
+    Sequencing and execution (the part issue): courses are planned on
+    ``executor`` ("serial", "pool": ``workers`` local processes, 0 = one per
+    CPU; "ray": the cluster at ``ray_address``, else ``RAY_ADDRESS``, else a
+    local Ray).
     ``bidirectional`` lets a course be laid from either end (head turned 180
     deg about z_T); ``self_motion_offsets_deg`` are the constant mandrel
     offsets along the self-motion tried on each course's DP route (the
@@ -219,6 +228,14 @@ class PartConfig:
     recording re-logs the laminate at ``laminate_record_rate_hz`` and the
     plots at ``plot_rate_hz``.
     """
+
+    plies_deg: tuple[float, ...] = field(default=(45.0, -45.0, 0.0, 90.0), metadata=_bounds(-90.0, 90.0))
+    strategy: str = field(
+        default="auto", metadata=_bounds(choices=("auto", "rotational", "steered", "offset", "geodesic"))
+    )
+    coverage: float = field(default=0.5, metadata=_bounds(0.0, 1.0))
+    min_tow_length_m: float = field(default=0.1, metadata=_bounds(0.0, None))
+    raster_cell_m: float = field(default=0.001, metadata=_bounds(1.0e-4, 0.01))
 
     # sequencing and execution (part issue)
     workers: int = field(default=0, metadata=_bounds(0, 1024, doc="planning processes; 0 = one per CPU"))
@@ -233,6 +250,10 @@ class PartConfig:
     tow_areal_weight_kg_m2: float = field(default=0.29, metadata=_bounds(0.0, 10.0, lo_open=True))
     laminate_record_rate_hz: float = field(default=5.0, metadata=_bounds(0.1, 100.0))
     plot_rate_hz: float = field(default=100.0, metadata=_bounds(1.0, 1000.0))
+
+    def __post_init__(self) -> None:
+        if not self.plies_deg:
+            raise ConfigError("part.plies_deg = [] is out of range; allowed: at least one ply angle")
 
 
 @dataclass(frozen=True)

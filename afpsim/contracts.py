@@ -28,6 +28,13 @@ BENCH_JSON = "bench.json"
 BENCH_MARKDOWN = "bench.md"
 BENCH_FIGURE = "bench.png"
 
+# ------------------------------------------------------------ plies (DESIGN.md 7)
+COURSES_FILE = "courses.csv"
+TOWS_FILE = "tows.csv"
+COVERAGE_FIGURE = "coverage.png"
+PLY_FILES: tuple[str, ...] = (COURSES_FILE, TOWS_FILE, COVERAGE_FIGURE, REPORT_FILE)
+"""What ``afpsim ply`` writes."""
+
 RUN_FILES: tuple[str, ...] = (
     SCENE_FILE,
     MESH_FILE,
@@ -58,6 +65,8 @@ PART_PHASES: tuple[str, ...] = ("layup", "retract", "transit", "approach", "sett
 DESIRED_PATH_HEADER: tuple[str, ...] = ("s", "x", "y", "z", "qw", "qx", "qy", "qz")
 TRAJECTORY_HEADER: tuple[str, ...] = ("t", *JOINT_NAMES)
 SIMULATED_PATH_HEADER: tuple[str, ...] = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "force")
+COURSES_HEADER: tuple[str, ...] = ("ply", "course", *DESIRED_PATH_HEADER)
+TOWS_HEADER: tuple[str, ...] = ("ply", "course", "tow", "s_start", "s_end")
 
 # ------------------------------------------------------------ MJCF names
 MANDREL_BODY = "mandrel"

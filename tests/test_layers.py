@@ -27,9 +27,9 @@ def module_name(root: Path, path: Path) -> str:
 
 
 def layer_of(module: str) -> str:
-    """``afpsim.planning.manifold`` -> ``planning``; flat modules are ``core``."""
+    """``afpsim.planning.manifold`` and the package ``afpsim.planning`` -> ``planning``; flat modules are ``core``."""
     parts = module.split(".")
-    return parts[1] if len(parts) > 2 and parts[1] in LAYERS else "core"
+    return parts[1] if len(parts) >= 2 and parts[1] in LAYERS else "core"
 
 
 def imports_of(path: Path, module: str, modules: set[str]) -> set[str]:
