@@ -49,13 +49,9 @@ RUN_FILES: tuple[str, ...] = (
 """What ``afpsim run`` writes (DESIGN.md section 5)."""
 
 # ------------------------------------------------------------ part files (DESIGN.md 7)
-COURSES_FILE = "courses.csv"
-TOWS_FILE = "tows.csv"
 PART_PROGRAM_FILE = "part_program.csv"
 EVENTS_FILE = "events.csv"
 PART_FIGURE = "part.png"
-COURSES_HEADER: tuple[str, ...] = ("ply", "course", "s", "x", "y", "z", "qw", "qx", "qy", "qz")
-TOWS_HEADER: tuple[str, ...] = ("ply", "course", "tow", "s_start", "s_end")
 PART_PROGRAM_HEADER: tuple[str, ...] = ("t", *JOINT_NAMES, "ply", "course", "phase", "s")
 EVENTS_HEADER: tuple[str, ...] = ("t", "ply", "course", "tow", "event")
 PART_PHASES: tuple[str, ...] = ("layup", "retract", "transit", "approach", "settle")

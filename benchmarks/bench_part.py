@@ -24,8 +24,8 @@ import numpy as np
 from afpsim.app.executors import executor
 from afpsim.app.part_plan import CourseJob, part_machine, plan_jobs, transit_limits
 from afpsim.config import Config
+from afpsim.layup import build_plies
 from afpsim.mandrel import SDuct
-from afpsim.planning.plies_standin import build_plies
 from afpsim.planning.sequencing import sequence_ply
 from afpsim.planning.transit import PartEnvelope
 

@@ -6,20 +6,20 @@ import numpy as np
 import pytest
 
 from afpsim.app.executors import executor
-from afpsim.app.part_plan import CourseJob, plan_jobs
+from afpsim.app.part_plan import CourseJob, first_courses, plan_jobs
 from afpsim.config import Config, CourseConfig, PartConfig
 from afpsim.errors import ConfigError
-from afpsim.planning.plies_standin import build_plies
+from afpsim.layup import build_plies
 from afpsim.planning.segments import CourseOptions
 
 CFG = Config(
     course=CourseConfig(s0_m=0.5, trim_start_m=0.5, trim_end_m=0.6),
-    part=PartConfig(self_motion_offsets_deg=(0.0, 10.0)),
+    part=PartConfig(plies_deg=(-45.0, 90.0), self_motion_offsets_deg=(0.0, 10.0)),
 )
 
 
 def _jobs() -> list:
-    plies = build_plies(CFG, plies_deg=(-45.0, 90.0), max_courses=2)
+    plies = [first_courses(p, 2) for p in build_plies(CFG)]
     return plan_jobs(CFG, plies)
 
 

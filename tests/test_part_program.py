@@ -8,23 +8,23 @@ import numpy as np
 import pytest
 
 from afpsim.app.executors import executor
-from afpsim.app.part_plan import PartPlan, part_machine, plan_part, transit_limits
+from afpsim.app.part_plan import PartPlan, first_courses, part_machine, plan_part, transit_limits
 from afpsim.config import Config, CourseConfig, PartConfig
 from afpsim.kinematics import T_mandrel_tcp
+from afpsim.layup import build_plies
 from afpsim.mandrel import SDuct
 from afpsim.paths import generate_course
 from afpsim.planning.part_program import LAYUP, PartProgram, build_part_program, desired_poses, tow_events
-from afpsim.planning.plies_standin import build_plies
 
 SHORT = Config(
     course=CourseConfig(s0_m=0.5, trim_start_m=0.5, trim_end_m=0.6),
-    part=PartConfig(executor="serial", self_motion_offsets_deg=(0.0, 15.0)),
+    part=PartConfig(plies_deg=(45.0, 90.0), executor="serial", self_motion_offsets_deg=(0.0, 15.0)),
 )
 
 
 @pytest.fixture(scope="module")
 def small_part() -> tuple[Config, PartPlan, PartProgram]:
-    plies = build_plies(SHORT, plies_deg=(45.0, 90.0), max_courses=2)
+    plies = [first_courses(p, 2) for p in build_plies(SHORT)]
     with executor("serial") as run:
         plan = plan_part(SHORT, plies, run)
     machine = part_machine(SHORT)
@@ -81,9 +81,17 @@ def test_every_row_is_inside_the_joint_ranges_and_rate_limits(small_part: tuple[
 def test_tow_events_fall_where_the_nip_passes_the_cut(small_part: tuple[Config, PartPlan, PartProgram]) -> None:
     _, plan, program = small_part
     ev = tow_events(program, [p.tows for p in plan.plies])
-    n_tows = sum(len(p.tows.tow) for p in plan.plies)
-    seams = sum(len(pick.segments) - 1 for seq in plan.sequences for pick in seq.picks)
-    assert len(ev.laid) == n_tows + seams * SHORT.process.tow_count
+    # every tow segment is laid once per lay-up segment of its course that it overlaps (a seam splits it)
+    expected = 0
+    for seq in plan.sequences:
+        tows = plan.plies[seq.ply].tows
+        for pick in seq.picks:
+            mine = tows.course == pick.course
+            for seg in pick.segments:
+                lo, hi = seg.s_range
+                expected += int(np.count_nonzero(mine & (tows.s_start < hi) & (tows.s_end > lo)))
+    assert expected >= len(tows.tow)
+    assert len(ev.laid) == expected
     assert np.count_nonzero(ev.add) == np.count_nonzero(~ev.add) == len(ev.laid)
     assert np.all(np.diff(ev.t) >= 0.0)
     layup = program.phase == LAYUP

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -13,20 +14,22 @@ from rerun.chunk import RrdReader
 
 from afpsim.app.cli import main
 from afpsim.app.part import EVENTS_HEADER, PROGRAM_HEADER, TOWS_HEADER, run_part
-from afpsim.app.part_plan import PartInfeasibleError
+from afpsim.app.part_plan import PartInfeasibleError, first_courses
 from afpsim.config import Config, CourseConfig, PartConfig
-from afpsim.planning.plies_standin import build_plies
+from afpsim.layup import PlyLayout, TowSegments, build_plies
+from afpsim.mandrel import SDuct
+from afpsim.paths import generate_course
 
 CFG = Config(
     course=CourseConfig(s0_m=0.5, trim_start_m=0.5, trim_end_m=0.6),
-    part=PartConfig(executor="serial", self_motion_offsets_deg=(0.0, 10.0)),
+    part=PartConfig(plies_deg=(45.0, 90.0), executor="serial", self_motion_offsets_deg=(0.0, 10.0)),
 )
 
 
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("part")
-    report = run_part(CFG, out, plies=build_plies(CFG, plies_deg=(45.0, 90.0), max_courses=2))
+    report = run_part(CFG, out, plies=[first_courses(p, 2) for p in build_plies(CFG)])
     return out, report
 
 
@@ -82,10 +85,13 @@ def test_the_recording_holds_every_laid_tow_segment(small_run: tuple[Path, dict]
 def test_a_part_with_infeasible_courses_names_every_one(tmp_path: Path) -> None:
     cfg = Config(part=PartConfig(executor="serial", continuous_mandrel=False, self_motion_offsets_deg=(0.0,),
                                  bidirectional=False))  # fmt: skip
-    # started at phi0 = -85 or +5 deg the +45 deg course's 360 deg of wrap leaves the +-180 deg mandrel
-    plies = build_plies(cfg, plies_deg=(45.0,), max_courses=20)
-    bad = [plies[0].courses[k] for k in (5, 10)]
-    ply = type(plies[0])(0, 45.0, "rotational", tuple(bad), plies[0].tows)
+    # started at phi0 = 0 or 90 deg the +45 deg course's 360 deg of wrap leaves the +-180 deg mandrel (DESIGN.md 7)
+    duct = SDuct.from_config(cfg.mandrel)
+    bad = tuple(
+        generate_course(duct, dataclasses.replace(cfg.course, phi0_deg=phi), cfg.process) for phi in (0.0, 90.0)
+    )
+    n = np.zeros(0, dtype=np.int64)
+    ply = PlyLayout(0, 45.0, "rotational", bad, TowSegments(n, n, n * 0.0, n * 0.0, n > 0, n > 0))
     with pytest.raises(PartInfeasibleError) as info:
         run_part(cfg, tmp_path, plies=[ply], simulate=False)
     assert [(p, c) for p, c, _ in info.value.failures] == [(0, 0), (0, 1)]

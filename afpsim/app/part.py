@@ -19,6 +19,7 @@ import numpy as np
 
 from afpsim.app.executors import executor
 from afpsim.app.part_plan import PartPlan, part_machine, plan_part, transit_limits, with_part_machine
+from afpsim.app.ply import courses_table
 from afpsim.config import Config
 from afpsim.contracts import (
     COURSES_FILE,
@@ -34,25 +35,13 @@ from afpsim.contracts import (
     TOWS_FILE,
     TOWS_HEADER,
 )
-from afpsim.files import OutputDir, write_csv, write_json, write_text
+from afpsim.files import OutputDir, jsonable, write_csv, write_json, write_text
+from afpsim.layup import PlyLayout, analyse_coverage, build_plies
 from afpsim.mandrel import SDuct
 from afpsim.planning.part_program import PHASES, PartProgram, TowEvents, build_part_program, tow_events
-from afpsim.planning.plies_standin import PlyLayout, build_plies
 from afpsim.planning.sequencing import PlySequence
 
 PROGRAM_HEADER = PART_PROGRAM_HEADER
-
-
-def write_courses_csv(path: Path, plies: tuple[PlyLayout, ...]) -> None:
-    """``courses.csv``: every course's tool poses in M."""
-    blocks = [
-        np.column_stack(
-            [np.full(c.n_samples, p.index), np.full(c.n_samples, i), c.arc_length, c.p_mandrel_tcp, c.quat_wxyz]
-        )
-        for p in plies
-        for i, c in enumerate(p.courses)
-    ]
-    write_csv(path, COURSES_HEADER, np.vstack(blocks))
 
 
 def write_program_csv(path: Path, program: PartProgram) -> None:
@@ -94,9 +83,11 @@ def _ply_row(
                 "max_gap_width_mm",
                 "max_overlap_width_mm",
                 "max_angle_deviation_deg",
+                "ply_area_m2",
             )
         },
-        "tow_cuts": cuts,
+        "tow_cuts": layout.get("tow_cuts"),
+        "cut_events": cuts,
         "layup_time_s": seq.layup_time_s,
         "transit_time_s": seq.transit_time_s,
         "total_time_s": seq.total_time_s,
@@ -114,9 +105,13 @@ def _ply_row(
     }
 
 
-def part_report(cfg: Config, plan: PartPlan, ev: TowEvents) -> dict[str, Any]:
-    """The ``part`` section of report.json (DESIGN.md section 7) plus efficiency and deposition rate."""
-    plies = [_ply_row(p, s, n, ev, {}) for p, s, n in zip(plan.plies, plan.sequences, plan.naive, strict=True)]
+def part_report(cfg: Config, plan: PartPlan, ev: TowEvents, coverage: list[dict[str, Any]]) -> dict[str, Any]:
+    """The ``part`` section of report.json (DESIGN.md section 7) plus efficiency and deposition rate.
+
+    ``coverage``: per ply, the layup issue's coverage figures (:class:`afpsim.layup.PlySummary` as JSON).
+    """
+    rows = zip(plan.plies, plan.sequences, plan.naive, coverage, strict=True)
+    plies = [_ply_row(p, s, n, ev, c) for p, s, n, c in rows]
     lay = sum(r["layup_time_s"] for r in plies)
     tra = sum(r["transit_time_s"] for r in plies)
     naive_tra = sum(r["naive_transit_time_s"] for r in plies)
@@ -210,13 +205,16 @@ def run_part(
         machine, SDuct.from_config(cfg.mandrel), plan.sequences, transit_limits(cfg, machine), cfg.scene.timestep_s
     )
     ev = tow_events(program, [p.tows for p in plies_t])
+    t0 = time.perf_counter()
+    coverage = [jsonable(analyse_coverage(cfg, p).summary) for p in plies_t]
+    t_coverage = time.perf_counter() - t0
     report: dict[str, Any] = {
-        "part": part_report(cfg, plan, ev),
+        "part": part_report(cfg, plan, ev, coverage),
         "config": dataclasses.asdict(cfg),
         "versions": versions(),
     }
     with OutputDir(out_dir) as out:
-        write_courses_csv(out.path(COURSES_FILE), plies_t)
+        write_csv(out.path(COURSES_FILE), COURSES_HEADER, courses_table(list(plies_t)))
         write_csv(out.path(TOWS_FILE), TOWS_HEADER, ev.laid)
         write_program_csv(out.path(PART_PROGRAM_FILE), program)
         write_events_csv(out.path(EVENTS_FILE), ev)
@@ -238,7 +236,7 @@ def run_part(
             },
             out.path(PART_FIGURE),
         )
-        report["timings"] = {**plan.timings, "total_s": time.perf_counter() - start}
+        report["timings"] = {**plan.timings, "coverage_s": t_coverage, "total_s": time.perf_counter() - start}
         write_json(out.path(REPORT_FILE), report)
     return report
 

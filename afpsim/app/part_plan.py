@@ -18,10 +18,10 @@ from typing import Any
 
 from afpsim.config import Config
 from afpsim.errors import InfeasiblePathError
+from afpsim.layup import PlyLayout
 from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course
-from afpsim.planning.plies_standin import PlyLayout
 from afpsim.planning.segments import CourseOptions, Option, plan_options
 from afpsim.planning.sequencing import PlySequence, naive_ply, sequence_ply
 from afpsim.planning.transit import PartEnvelope, TransitLimits
@@ -142,6 +142,15 @@ def plan_part(
         naive.append(naive_ply(machine, envelope, limits, ply.index, options, naive_before))
     timings = {"plan_s": t_plan, "sequence_s": time.perf_counter() - t0}
     return PartPlan(tuple(plies), tuple(results), tuple(sequences), tuple(naive), timings)
+
+
+def first_courses(ply: PlyLayout, n: int) -> PlyLayout:
+    """The ply cut down to its first n courses and their tows (a quick look at a part, and the tests)."""
+    keep = ply.tows.course < n
+    tows = dataclasses.replace(
+        ply.tows, **{f.name: getattr(ply.tows, f.name)[keep] for f in dataclasses.fields(ply.tows)}
+    )
+    return dataclasses.replace(ply, courses=ply.courses[:n], tows=tows)
 
 
 def with_part_machine(cfg: Config) -> Config:

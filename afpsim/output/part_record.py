@@ -31,10 +31,10 @@ from numpy.typing import NDArray
 
 from afpsim.config import Config
 from afpsim.files import atomic_path
+from afpsim.layup import PlyLayout
 from afpsim.mandrel import SDuct
-from afpsim.output.record import APPLICATION_ID, SIM_TIME, _body_geometry, _mandrel_mesh, log_bodies
+from afpsim.output.record import APPLICATION_ID, SIM_TIME, _body_geometry, _log_bodies, _mandrel_mesh
 from afpsim.planning.part_program import LAYUP, PartProgram, TowEvents, desired_poses
-from afpsim.planning.plies_standin import PlyLayout
 from afpsim.sim.part import PartSimResult
 
 FloatArray = NDArray[np.float64]
@@ -117,8 +117,7 @@ def write_part_recording(
         if cell is not None:
             rec.log("world/cell", cell, static=True)
         rec.log("world/mandrel/mesh", _mandrel_mesh(mesh_stl), static=True)
-        index = [rr.TimeColumn(SIM_TIME, duration=t[steps]), rr.TimeColumn(COURSE_TIMELINE, sequence=course_seq[steps])]
-        log_bodies(rec, model, result, steps, index)
+        _log_bodies(rec, model, result, steps, course_seq, COURSE_TIMELINE)
         report(0.2)
         w, n_tows = cfg.process.tow_width_m, cfg.process.tow_count
         every = max(1, round(1.0 / (cfg.part.laminate_record_rate_hz * h)))

@@ -25,11 +25,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
 
+from afpsim.layup import TowSegments
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course, tool_poses
 from afpsim.planning.manifold import ClosedFormIK
-from afpsim.planning.plies_standin import TowSegments
 from afpsim.planning.segments import Segment
 from afpsim.planning.sequencing import PlySequence
 from afpsim.planning.transit import (

@@ -19,10 +19,10 @@ from numpy.typing import NDArray
 
 from afpsim.config import Config
 from afpsim.kinematics import quat_wxyz_to_matrix
+from afpsim.layup import PlyLayout
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.planning.part_program import APPROACH, LAYUP, RETRACT, SETTLE, TRANSIT, PartProgram, desired_poses
-from afpsim.planning.plies_standin import PlyLayout
 from afpsim.sim.simulate import FORCE_BAND, LIFTOFF_FRACTION, PHASES, Program, SimResult, simulate_program
 
 FloatArray = NDArray[np.float64]
