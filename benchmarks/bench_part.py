@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from afpsim.app.executors import executor
-from afpsim.app.part_plan import CourseJob, part_machine, plan_jobs, transit_limits
+from afpsim.app.part_plan import CourseJob, first_courses, part_machine, plan_jobs, transit_limits
 from afpsim.config import Config
 from afpsim.layup import build_plies
 from afpsim.mandrel import SDuct
@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
     cfg = Config()
-    plies = build_plies(cfg, max_courses=args.max_courses)
+    plies = [first_courses(p, args.max_courses) for p in build_plies(cfg)]
     jobs = plan_jobs(cfg, plies)
     job = CourseJob(cfg)
     runs: dict[str, dict] = {}
