@@ -241,7 +241,7 @@ def mandrel_turns(q_from: FloatArray, q_to: FloatArray, continuous: bool) -> int
 def _safe_standoff(machine: Machine, q: FloatArray, envelope: PartEnvelope, clearance: float) -> float:
     """Stand-off along -z_T [m] that puts the roller outside the part's swept radius plus the clearance."""
     room = reachable_standoff(machine, q, 2.0)
-    d = np.linspace(0.0, room, 401)
+    d = np.linspace(0.0, room, 101)
     u = standoff_direction(machine, q)
     c = roller_centres(machine, q[None] + d[:, None] * u[None])
     need = envelope.swept_radius + clearance + roller_reach(machine)
@@ -259,10 +259,10 @@ def _raised(
     """
     best: tuple[float, list[FloatArray]] = (-math.inf, corners)
     lo = machine.lower[3]
-    for k in range(41):
+    for k in range(21):
         mid = [c.copy() for c in corners[1:3]]
         for c in mid:
-            c[3] = max(c[3] - 0.05 * k, lo)
+            c[3] = max(c[3] - 0.1 * k, lo)
         trial = [corners[0], *mid, corners[3]]
         gap = min(move_clearance(machine, envelope, p, n, v, a) for p, n in zip(trial[:-1], trial[1:], strict=True))
         if gap > best[0]:
