@@ -141,7 +141,7 @@ def part_report(cfg: Config, plan: PartPlan, ev: TowEvents, coverage: list[dict[
             "workers": cfg.part.workers,
             "plan_s": plan.timings["plan_s"],
             "sequence_s": plan.timings["sequence_s"],
-            "mean_job_s": plan.timings["plan_s"] / max(n_jobs, 1),
+            "wall_per_job_s": plan.timings["plan_s"] / max(n_jobs, 1),
         },
         "clearance_model": "roller only: a sphere round the roller centre vs the analytic S-duct "
         "(head and arm not checked until the collision model lands)",
