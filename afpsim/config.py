@@ -202,6 +202,24 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
+class PostConfig:
+    """Machine programs (``afpsim post``): block placement and the NC profile.
+
+    Blocks are placed so that the controller's motion between them (linear
+    joint interpolation with the profile's blending) keeps the TCP within
+    ``chord_tolerance_m`` of the course and the tool axis within
+    ``angle_tolerance_deg`` of the course's, checked every ``check_spacing_m``
+    of chord. ``profile``: the NC profile TOML (empty: the packaged
+    ``models/nc_profile.toml``).
+    """
+
+    chord_tolerance_m: float = field(default=5.0e-5, metadata=_bounds(1.0e-7, 0.01))
+    angle_tolerance_deg: float = field(default=0.01, metadata=_bounds(1.0e-5, 5.0))
+    check_spacing_m: float = field(default=2.0e-4, metadata=_bounds(1.0e-6, 0.01))
+    profile: str = ""
+
+
+@dataclass(frozen=True)
 class Config:
     """Everything one run needs; the defaults are the embedded demo."""
 
@@ -213,6 +231,7 @@ class Config:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    post: PostConfig = field(default_factory=PostConfig)
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:

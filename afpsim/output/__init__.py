@@ -1,0 +1,1 @@
+"""Output files: recordings, figures, reports and NC programs (written and read back)."""

@@ -1,0 +1,96 @@
+"""How far a tool motion strays from the course: the measure of the post and of the replay.
+
+The reference is the course itself (its sampled poses, DESIGN.md section 5),
+never a plan's forward kinematics: a cubic spline through the course positions
+in arc length, resampled densely as a polyline, and the tool axis z_T
+interpolated along it. A TCP point's deviation is its distance to the nearest
+point of that polyline; its tool-axis deviation is the angle to the course's
+z_T there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+from scipy.spatial import cKDTree
+
+from afpsim.paths import Course
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Deviation:
+    """Where points lie relative to the course (all arrays ``(n,)`` unless said).
+
+    Attributes:
+        distance: To the nearest course point [m].
+        arc_length: Course arc length of that point [m].
+        in_plane: Part of the offset normal to the course's tool axis [m].
+        normal: Part of the offset along the course's tool axis z_T (+ into the part) [m].
+        tool_axis: Angle between the point's z_T and the course's [rad].
+        p_course: That course point in M [m], ``(n, 3)``.
+        R_course: The course's tool frame there, ``(n, 3, 3)``.
+    """
+
+    distance: FloatArray
+    arc_length: FloatArray
+    in_plane: FloatArray
+    normal: FloatArray
+    tool_axis: FloatArray
+    p_course: FloatArray
+    R_course: FloatArray
+
+
+class CourseReference:
+    """The course as a dense polyline with its tool frames, for deviation queries.
+
+    Args:
+        course: The desired course.
+        spacing: Polyline spacing [m]; its sag on the course's curvature is
+            below ``spacing^2 kappa / 8`` (0.01 um at 0.1 mm on a 0.2 m radius).
+    """
+
+    def __init__(self, course: Course, spacing: float = 1.0e-4) -> None:
+        arc = course.arc_length
+        n = max(int(np.ceil((arc[-1] - arc[0]) / spacing)) + 1, 2)
+        self.arc = np.linspace(arc[0], arc[-1], n)
+        self.p = CubicSpline(arc, course.p_mandrel_tcp, axis=0)(self.arc)
+        R = CubicSpline(arc, course.R_mandrel_tcp.reshape(-1, 9), axis=0)(self.arc).reshape(-1, 3, 3)
+        self.R = _orthonormal(R)
+        self._tree = cKDTree(self.p)
+
+    def measure(self, p: FloatArray, R: FloatArray) -> Deviation:
+        """Deviation of TCP positions ``(n, 3)`` [m] with tool frames ``(n, 3, 3)`` from the course."""
+        _, i = self._tree.query(p)
+        best_d = np.full(len(p), np.inf)
+        best_u = np.zeros(len(p))
+        best_a = i.copy()
+        for a in (np.maximum(i - 1, 0), np.minimum(i, len(self.arc) - 2)):
+            seg = self.p[a + 1] - self.p[a]
+            u = np.clip(np.einsum("ij,ij->i", p - self.p[a], seg) / np.einsum("ij,ij->i", seg, seg), 0.0, 1.0)
+            d = np.linalg.norm(p - (self.p[a] + u[:, None] * seg), axis=1)
+            better = d < best_d
+            best_d, best_u = np.where(better, d, best_d), np.where(better, u, best_u)
+            best_a = np.where(better, a, best_a)
+        w = best_u[:, None, None]
+        R_c = _orthonormal((1.0 - w) * self.R[best_a] + w * self.R[best_a + 1])
+        p_c = self.p[best_a] + best_u[:, None] * (self.p[best_a + 1] - self.p[best_a])
+        z_c = R_c[:, :, 2]
+        off = p - p_c
+        normal = np.einsum("ij,ij->i", off, z_c)
+        in_plane = np.linalg.norm(off - normal[:, None] * z_c, axis=1)
+        z = R[:, :, 2]
+        axis = np.arctan2(np.linalg.norm(np.cross(z, z_c), axis=1), np.einsum("ij,ij->i", z, z_c))
+        arc = self.arc[best_a] + best_u * (self.arc[best_a + 1] - self.arc[best_a])
+        return Deviation(best_d, arc, in_plane, normal, axis, p_c, R_c)
+
+
+def _orthonormal(R: FloatArray) -> FloatArray:
+    """The nearest rotations to ``(n, 3, 3)`` matrices (polar factor by SVD)."""
+    U, _, Vt = np.linalg.svd(R)
+    out: FloatArray = U @ Vt
+    return out

@@ -1,0 +1,175 @@
+"""``afpsim run --program FILE.nc``: the program as the controller runs it, checked before it is simulated.
+
+The program is parsed in the profile's dialect (:mod:`afpsim.output.nc_read`)
+and run through the controller model (:mod:`afpsim.output.controller`). Before
+anything is simulated:
+
+- the controller's velocities and accelerations over the whole program must
+  be inside the machine's limits (else :class:`InfeasiblePathError`, exit 3,
+  naming the line);
+- the lay-up motion must stay within ``post.chord_tolerance_m`` and
+  ``post.angle_tolerance_deg`` of the configured course (else
+  :class:`NCProgramError`, exit 2, naming the line): a program for another
+  course is refused, not simulated.
+
+The simulation gets the lay-up section (rest to rest) as its course phase and
+the program's approach stand-off and time and its settle dwell as its
+approach and settle; :func:`measure_against_course` then measures the
+simulated nip against the course's desired poses, never against the
+program's forward kinematics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from afpsim.config import Config
+from afpsim.errors import InfeasiblePathError
+from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
+from afpsim.machine import JOINT_NAMES, Machine
+from afpsim.nc_profile import NCProfile, load_nc_profile
+from afpsim.output.blocks import motion_deviation
+from afpsim.output.chord import CourseReference
+from afpsim.output.controller import BlendedMotion
+from afpsim.output.nc_read import NCProgram, NCProgramError, read_program
+from afpsim.paths import Course
+from afpsim.simulate import COURSE, SimResult
+
+
+@dataclass(frozen=True)
+class Replay:
+    """A program ready to simulate.
+
+    Attributes:
+        program: The program read back.
+        motion: The controller's lay-up motion, rest to rest (the simulation's course phase).
+        config: The configuration with the program's approach and settle in ``sim``.
+        report: Facts for ``report.json`` (``plan`` section).
+    """
+
+    program: NCProgram
+    motion: BlendedMotion
+    config: Config
+    report: dict[str, Any]
+
+
+def _limits(program: NCProgram, machine: Machine, profile: NCProfile) -> dict[str, dict[str, float]]:
+    whole = program.motion(machine, profile.blend_fraction)
+    acc = np.abs(whole.blend_acceleration) / machine.acceleration_limits
+    vel = np.abs(np.diff(whole.Q, axis=0) / np.diff(whole.T)[:, None]) / machine.velocity_limits
+    for ratio, what, point in ((vel, "moves", 1), (acc, "accelerates", 0)):
+        k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        if ratio[k, j] > 1.0 + 1e-9:
+            limit = (machine.velocity_limits if what == "moves" else machine.acceleration_limits)[j]
+            line = int(program.lines[min(k + point, len(program.lines) - 1)])
+            raise InfeasiblePathError(
+                f"program {program.source}: line {line}: the controller {what} '{JOINT_NAMES[j]}' at "
+                f"{ratio[k, j] * limit:.4g}; allowed: <= {limit:g} (machine limit)"
+            )
+    return {
+        "peak_velocity_ratio": dict(zip(JOINT_NAMES, map(float, vel.max(axis=0)), strict=True)),
+        "peak_acceleration_ratio": dict(zip(JOINT_NAMES, map(float, acc.max(axis=0)), strict=True)),
+    }
+
+
+def _layup_span(program: NCProgram) -> tuple[int, int]:
+    idx = program.points("layup")
+    if idx.size == 0:
+        raise NCProgramError(program.source, 1, "no 'SECTION LAYUP' comment; allowed: a program from afpsim post")
+    if np.any(np.diff(idx) != 1):
+        raise NCProgramError(
+            program.source, int(program.lines[idx[0]]), "more than one lay-up section; replay parts with afpsim part"
+        )
+    return int(idx[0]) - 1, int(idx[-1])
+
+
+def _approach(program: NCProgram, machine: Machine, first: int) -> tuple[float, float, float]:
+    """Stand-off [m], approach time [s] and settle dwell [s] of the program's approach section."""
+    approach = [k for k in program.points("approach") if k <= first]
+    moves = [k for k in approach if np.any(program.Q[k] != program.Q[k - 1])] if approach else []
+    if len(moves) != 1:
+        raise NCProgramError(
+            program.source, int(program.lines[first]), "the approach must be one G1 block; allowed: afpsim post's"
+        )
+    k = moves[0]
+    p = T_mandrel_tcp(machine, program.Q[[k - 1, k]])[:, :3, 3]
+    settle = float(program.T[first] - program.T[k])
+    return float(np.linalg.norm(p[1] - p[0])), float(program.T[k] - program.T[k - 1]), settle
+
+
+def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Course) -> Replay:
+    """Read, run and check a program (see the module docstring).
+
+    Raises:
+        NCProgramError: a program the dialect does not allow, or one that leaves the course.
+        InfeasiblePathError: the controller would exceed a machine limit.
+    """
+    profile = load_nc_profile(cfg.post.profile or None)
+    program = read_program(path, profile, machine, max_tows=cfg.process.tow_count)
+    limits = _limits(program, machine, profile)
+    first, last = _layup_span(program)
+    motion = program.motion(machine, profile.blend_fraction, first, last)
+    ref = CourseReference(course)
+    t, dist, angle = motion_deviation(ref, machine, motion, cfg.post.check_spacing_m)
+    post = cfg.post
+    worst = int(np.argmax(np.maximum(dist / post.chord_tolerance_m, angle / math.radians(post.angle_tolerance_deg))))
+    if dist[worst] > post.chord_tolerance_m or angle[worst] > math.radians(post.angle_tolerance_deg):
+        k = first + int(np.clip(np.searchsorted(motion.t_waypoints, t[worst]), 1, last - first))
+        raise NCProgramError(
+            program.source,
+            int(program.lines[k]),
+            f"the programmed motion leaves the course by {dist[worst] * 1e3:.4f} mm / "
+            f"{math.degrees(angle[worst]):.4f} deg; allowed: <= {post.chord_tolerance_m * 1e3:g} mm / "
+            f"{post.angle_tolerance_deg:g} deg (post.chord_tolerance_m, post.angle_tolerance_deg)",
+        )
+    standoff, approach_time, settle = _approach(program, machine, first)
+    sim = dataclasses.replace(cfg.sim, approach_m=standoff, approach_time_s=approach_time, settle_time_s=settle)
+    tows = {e.tow for e in program.events if e.kind == "tow_add" and e.t <= program.T[first]}
+    report = {
+        "method": "NC program",
+        "source": program.source,
+        "profile": program.profile,
+        "motion_blocks": program.motion_blocks,
+        "layup_blocks": last - first,
+        "layup_time_s": motion.duration,
+        "programmed_layup_time_s": float(program.T[last] - program.T[first]),
+        "controller": f"linear joint interpolation, {profile.blending} blends of {profile.blend_fraction:g} x the "
+        "shorter block",
+        "max_chord_deviation_mm": float(dist.max() * 1e3),
+        "max_chord_tool_axis_deg": float(np.degrees(angle.max())),
+        "tows_added": sorted(tows),
+        **limits,
+    }
+    return Replay(program, motion, dataclasses.replace(cfg, sim=sim), report)
+
+
+def measure_against_course(result: SimResult, ref: CourseReference) -> SimResult:
+    """The simulation's course-phase errors measured against the course's desired poses.
+
+    In-plane error, tool-axis and orientation errors and the desired pose of
+    every course-phase step are replaced by those at the nearest point of the
+    course; the other phases keep the reference's.
+    """
+    c = result.phase == COURSE
+    R_sim = quat_wxyz_to_matrix(result.quat_mandrel_tcp[c])
+    dev = ref.measure(result.p_mandrel_tcp[c], R_sim)
+    p_des, R_des = result.p_desired.copy(), result.R_desired.copy()
+    p_des[c] = dev.p_course
+    R_des[c] = dev.R_course
+    fields = {
+        "p_desired": p_des,
+        "R_desired": R_des,
+        "in_plane_error": np.where(c, 0.0, result.in_plane_error),
+        "tool_axis_error": np.where(c, 0.0, result.tool_axis_error),
+        "orientation_error": np.where(c, 0.0, result.orientation_error),
+    }
+    fields["in_plane_error"][c] = dev.in_plane
+    fields["tool_axis_error"][c] = dev.tool_axis
+    fields["orientation_error"][c] = rotation_angle(R_sim, dev.R_course)
+    return dataclasses.replace(result, **fields)
