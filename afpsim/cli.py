@@ -91,8 +91,26 @@ def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
     if args.plan:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, plan_file=args.plan))
 
-    report = run_pipeline(cfg, args.out, ik=args.ik, quiet=args.quiet or not sys.stderr.isatty(), spawn=args.spawn)
+    if args.plan and args.program:
+        raise ConfigError("--plan and --program are not allowed together; allowed: one of them")
+    report = run_pipeline(
+        cfg, args.out, ik=args.ik, quiet=args.quiet or not sys.stderr.isatty(), spawn=args.spawn, program=args.program
+    )
     _say(args, summary_table(report))
+    return 0
+
+
+def _cmd_post(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.post import PROGRAM_FILE, write_post_outputs
+
+    report = write_post_outputs(cfg, args.out, plan_file=args.plan)
+    prog, ad, fixed = report["program"], report["adaptive"], report["fixed_interval"]
+    _say(
+        args,
+        f"wrote {Path(args.out) / PROGRAM_FILE}: {prog['layup_blocks']} lay-up blocks ({fixed['blocks']} at a fixed "
+        f"interval), {prog['bytes']} bytes; worst chord {ad['worst_chord_mm']:.4f} mm, "
+        f"{ad['worst_chord_tool_axis_deg']:.4f} deg",
+    )
     return 0
 
 
@@ -111,6 +129,7 @@ _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, boo
     "manifold": (_cmd_manifold, "draw the self-motion manifold of one course sample (Fig. 4)", True),
     "plan": (_cmd_plan, "plan the course through the self-motion manifold (joint_trajectory.csv, report.json)", True),
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
+    "post": (_cmd_post, "write the course as an NC program through the machine profile (course.nc, post.json)", True),
     "bench": (_cmd_bench, "compare the manifold planner with mink differential IK (bench.json/.md/.png)", True),
 }
 
@@ -134,6 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(
                 "--plan", metavar="FILE", help="simulate this joint_trajectory.csv instead of planning (sim.plan_file)"
             )
+        if name == "run":
+            p.add_argument("--program", metavar="FILE", help="replay this NC program (afpsim post) instead of planning")
+        if name == "post":
+            p.add_argument("--plan", metavar="FILE", help="post this joint_trajectory.csv instead of planning")
         if name == "bench":
             p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser

@@ -132,6 +132,14 @@ def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan |
     return f"self-motion manifold of the tightest pose (sample {tight}) with the plan's joints (no manifold route)"
 
 
+def _replay(cfg: Config, machine: Machine, program: str) -> Any:
+    """Read, run and check an NC program before anything is written (afpsim.output.replay)."""
+    from afpsim.output.replay import replay_program
+    from afpsim.paths import course_for
+
+    return replay_program(program, cfg, machine, course_for(cfg))
+
+
 def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, Any]]:
     """The issue's targets on the default course, each with its value and whether it is met."""
     rows = {
@@ -151,7 +159,13 @@ def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, An
 
 
 def run_pipeline(
-    cfg: Config, out_dir: str | Path, *, ik: str = "manifold", quiet: bool = True, spawn: bool = False
+    cfg: Config,
+    out_dir: str | Path,
+    *,
+    ik: str = "manifold",
+    quiet: bool = True,
+    spawn: bool = False,
+    program: str | None = None,
 ) -> dict[str, Any]:
     """Plan, simulate and record one course; write every output file and ``report.json``.
 
@@ -162,6 +176,8 @@ def run_pipeline(
         ik: Planner, ``'manifold'`` or ``'mink'`` (ignored with a plan file).
         quiet: No progress bars (they show only on a terminal anyway).
         spawn: Open the rerun viewer on the recording afterwards, when one can be shown.
+        program: An NC program (``afpsim post``) to replay instead of planning
+            (:mod:`afpsim.output.replay`); its errors are measured against the course.
 
     Returns:
         The report written to ``report.json``.
@@ -184,6 +200,9 @@ def run_pipeline(
     progress = Progress(not quiet)
     machine = machine_for(cfg)
     plan_file = read_plan_file(cfg.sim.plan_file, machine) if cfg.sim.plan_file else None
+    replay = _replay(cfg, machine, program) if program else None
+    if replay is not None:
+        cfg = replay.config
     report: dict[str, Any] = {"config": dataclasses.asdict(cfg), "versions": versions()}
     with OutputDir(out_dir) as out:
         t0 = time.perf_counter()
@@ -220,8 +239,14 @@ def run_pipeline(
 
         t0 = time.perf_counter()
         plan: Plan | None = None
-        if plan_file is not None:
-            trajectory: Any = plan_file
+        if replay is not None:
+            trajectory: Any = replay.motion
+            t_ctl = np.arange(0.0, trajectory.duration, 1.0 / cfg.plan.control_rate_hz)
+            q_ctl = trajectory.sample(t_ctl)[0]
+            write_csv(out.path("joint_trajectory.csv"), TRAJECTORY_HEADER, np.column_stack([t_ctl, q_ctl]))
+            report["plan"] = replay.report
+        elif plan_file is not None:
+            trajectory = plan_file
             write_csv(out.path("joint_trajectory.csv"), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
             report["plan"] = {"method": "plan file", "source": plan_file.source, "layup_time_s": plan_file.duration}
         else:
@@ -234,6 +259,11 @@ def run_pipeline(
         t0 = time.perf_counter()
         with progress.stage("simulate") as update:
             result = simulate(model, machine, trajectory, cfg, duct=assets.duct, progress=update)
+        if replay is not None:
+            from afpsim.output.chord import CourseReference
+            from afpsim.output.replay import measure_against_course
+
+            result = measure_against_course(result, CourseReference(course))
         write_simulated_path_csv(out.path("simulated_path.csv"), result)
         metrics = sim_metrics(result)
         metrics["timestep_s"] = float(model.opt.timestep)
@@ -260,7 +290,7 @@ def run_pipeline(
         with progress.stage("figures") as update:
             plot_paths(assets.duct, result, out.path("paths.png"))
             update(0.5)
-            q_file = plan_file.q if plan_file is not None else None
+            q_file = plan_file.q if plan_file is not None else replay.motion.Q if replay is not None else None
             manifold_note = _manifold_figure(cfg, machine, course, plan, q_file, out.path("manifold.png"))
         report["figures"] = {
             "paths.png": "desired and simulated path on the mandrel, side by side and overlaid, error coloured; "

@@ -92,9 +92,7 @@ class NCProgram:
         """Indices of the block points ending blocks of one phase, ``(m,)``."""
         return np.flatnonzero(np.array(self.phase) == phase)
 
-    def motion(
-        self, machine: Machine, blend_fraction: float, first: int = 0, last: int | None = None
-    ) -> BlendedMotion:
+    def motion(self, machine: Machine, blend_fraction: float, first: int = 0, last: int | None = None) -> BlendedMotion:
         """The controller's motion through block points ``first..last`` (from rest to rest)."""
         stop = len(self.T) if last is None else last + 1
         return BlendedMotion(self.T[first:stop], self.Q[first:stop], machine.acceleration_limits, blend_fraction)
