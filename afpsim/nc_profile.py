@@ -20,8 +20,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim._toml import tomllib
+from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import MachineFileError
-from afpsim.machine import JOINT_NAMES, Machine, models_dir
+from afpsim.machine import Machine, models_dir
 
 PROFILE_FILE = "nc_profile.toml"
 FEED_MODES = ("G93",)

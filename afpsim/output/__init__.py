@@ -1,1 +1,1 @@
-"""Output files: recordings, figures, reports and NC programs (written and read back)."""
+"""Outputs: figures, the rerun recording and NC programs (written and read back), from arrays and results."""

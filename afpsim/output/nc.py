@@ -24,10 +24,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim import __version__
+from afpsim._version import __version__
 from afpsim.config import Config
+from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import ConfigError
-from afpsim.machine import JOINT_NAMES, Machine
+from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile
 
 FloatArray = NDArray[np.float64]
@@ -189,7 +190,7 @@ def course_sections(
         are those :func:`afpsim.simulate.build_program` uses, so the replay's
         approach and retract are the programmed ones.
     """
-    from afpsim.simulate import reachable_standoff, standoff_direction
+    from afpsim.sim.simulate import reachable_standoff, standoff_direction
 
     sim = cfg.sim
     if not sim.approach_time_s > 0.0:

@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import ConfigError
-from afpsim.machine import JOINT_NAMES, Machine
+from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile
 from afpsim.output.controller import BlendedMotion
 
@@ -156,14 +157,14 @@ class _Reader:
         if self.ended:
             raise self.fail(n, "a block after the program end; allowed: nothing after M30 / M2")
         g = [int(v) for k, v, _ in words if k == "G"]
-        m = [f"M{int(v)}" for k, v, _ in words if k == "M"]
+        m_words = [f"M{int(v)}" for k, v, _ in words if k == "M"]
         for k, v, text in words:
             if k == "G" and (v != int(v) or int(v) not in G_CODES):
                 raise self.fail(n, f"unknown word {text!r}; allowed G codes: {', '.join(f'G{c}' for c in G_CODES)}")
             if k == "M" and f"M{int(v)}" not in (*self.m_codes, *END_CODES):
                 raise self.fail(n, f"unknown word {text!r}; allowed M codes: {', '.join([*self.m_codes, *END_CODES])}")
         c = self.profile.codes
-        param_ok = (c.dwell_word if 4 in g else None, c.tow_word if {c.tow_add, c.tow_cut} & set(m) else None)
+        param_ok = (c.dwell_word if 4 in g else None, c.tow_word if {c.tow_add, c.tow_cut} & set(m_words) else None)
         for k, _, text in words:
             if k not in ("G", "M", "N", "F", *self.address) and k not in param_ok:
                 raise self.fail(n, f"unknown word {text!r}; allowed: N G M F {' '.join(self.address)}")
@@ -180,8 +181,8 @@ class _Reader:
             self.move(n, axes, feed)
         if 4 in g:
             self.dwell(n, words)
-        for code in m:
-            self.function(n, code, words)
+        for m_code in m_words:
+            self.function(n, m_code, words)
 
     def move(self, n: int, axes: list[tuple[str, float, str]], feed: list[float]) -> None:
         if not self.metric:

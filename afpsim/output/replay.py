@@ -30,16 +30,17 @@ from typing import Any
 import numpy as np
 
 from afpsim.config import Config
+from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import InfeasiblePathError
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
-from afpsim.machine import JOINT_NAMES, Machine
+from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile, load_nc_profile
 from afpsim.output.blocks import motion_deviation
 from afpsim.output.chord import CourseReference
 from afpsim.output.controller import BlendedMotion
 from afpsim.output.nc_read import NCProgram, NCProgramError, read_program
 from afpsim.paths import Course
-from afpsim.simulate import COURSE, SimResult
+from afpsim.sim.simulate import COURSE, SimResult
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ def _limits(program: NCProgram, machine: Machine, profile: NCProfile) -> dict[st
     acc = np.abs(whole.blend_acceleration) / machine.acceleration_limits
     vel = np.abs(np.diff(whole.Q, axis=0) / np.diff(whole.T)[:, None]) / machine.velocity_limits
     for ratio, what, point in ((vel, "moves", 1), (acc, "accelerates", 0)):
-        k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        k, j = (int(i) for i in np.unravel_index(int(np.argmax(ratio)), ratio.shape))
         if ratio[k, j] > 1.0 + 1e-9:
             limit = (machine.velocity_limits if what == "moves" else machine.acceleration_limits)[j]
             line = int(program.lines[min(k + point, len(program.lines) - 1)])
@@ -162,14 +163,17 @@ def measure_against_course(result: SimResult, ref: CourseReference) -> SimResult
     p_des, R_des = result.p_desired.copy(), result.R_desired.copy()
     p_des[c] = dev.p_course
     R_des[c] = dev.R_course
-    fields = {
-        "p_desired": p_des,
-        "R_desired": R_des,
-        "in_plane_error": np.where(c, 0.0, result.in_plane_error),
-        "tool_axis_error": np.where(c, 0.0, result.tool_axis_error),
-        "orientation_error": np.where(c, 0.0, result.orientation_error),
-    }
-    fields["in_plane_error"][c] = dev.in_plane
-    fields["tool_axis_error"][c] = dev.tool_axis
-    fields["orientation_error"][c] = rotation_angle(R_sim, dev.R_course)
-    return dataclasses.replace(result, **fields)
+    in_plane, tool_axis, orientation = (
+        result.in_plane_error.copy(),
+        result.tool_axis_error.copy(),
+        result.orientation_error.copy(),
+    )
+    in_plane[c], tool_axis[c], orientation[c] = dev.in_plane, dev.tool_axis, rotation_angle(R_sim, dev.R_course)
+    return dataclasses.replace(
+        result,
+        p_desired=p_des,
+        R_desired=R_des,
+        in_plane_error=in_plane,
+        tool_axis_error=tool_axis,
+        orientation_error=orientation,
+    )

@@ -27,9 +27,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim.config import Config
+from afpsim.contracts import JOINT_NAMES, POST_REPORT_FILE, PROGRAM_FILE
 from afpsim.errors import AfpsimError
-from afpsim.io import OutputDir, write_json, write_text
-from afpsim.machine import JOINT_NAMES, Machine, machine_for
+from afpsim.files import OutputDir, write_json, write_text
+from afpsim.machine import Machine, machine_for
 from afpsim.nc_profile import NCProfile, load_nc_profile
 from afpsim.output.blocks import (
     Tolerance,
@@ -43,11 +44,9 @@ from afpsim.output.chord import CourseReference
 from afpsim.output.nc import course_sections, feed_resolution, format_program, round_joints
 from afpsim.output.nc_read import parse_program
 from afpsim.paths import Course, course_for, course_summary
-from afpsim.simulate import JointTrajectory
+from afpsim.sim.simulate import JointTrajectory
 
 FloatArray = NDArray[np.float64]
-PROGRAM_FILE = "course.nc"
-POST_REPORT = "post.json"
 
 
 @dataclass(frozen=True)
@@ -168,8 +167,8 @@ def _round_trip(
 
 def write_post_outputs(cfg: Config, out_dir: str | Path, plan_file: str | None = None) -> dict[str, Any]:
     """``afpsim post``: plan (or read ``plan_file``) and write ``course.nc`` and ``post.json``."""
-    from afpsim.plan import plan_course
-    from afpsim.simulate import read_plan_file
+    from afpsim.planning.planner import plan_course
+    from afpsim.sim.simulate import read_plan_file
 
     machine = machine_for(cfg)
     profile = load_nc_profile(cfg.post.profile or None)
@@ -192,5 +191,5 @@ def write_post_outputs(cfg: Config, out_dir: str | Path, plan_file: str | None =
     }
     with OutputDir(out_dir) as out:
         write_text(out.path(PROGRAM_FILE), result.text)
-        write_json(out.path(POST_REPORT), report)
+        write_json(out.path(POST_REPORT_FILE), report)
     return report
