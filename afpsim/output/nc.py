@@ -132,8 +132,8 @@ class _Text:
 
 
 def _clean(text: str) -> str:
-    """Comment text without parentheses (they would end the comment)."""
-    return text.replace("(", "[").replace(")", "]").upper()
+    """Comment text without parentheses (they would end the comment) or ';' (a comment to the line's end)."""
+    return text.replace("(", "[").replace(")", "]").replace(";", ",").upper()
 
 
 def format_program(
