@@ -166,7 +166,7 @@ def place_blocks(
     t: FloatArray,
     q: FloatArray,
     tol: Tolerance,
-    slope: float = 0.05,
+    slope: float = 0.02,
     max_rounds: int = 30,
 ) -> tuple[FloatArray, IntArray]:
     """Block times of the lay-up: chord-limited, with smoothly varying durations, checked through the controller.

@@ -140,8 +140,8 @@ def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Cour
         "layup_blocks": last - first,
         "layup_time_s": motion.duration,
         "programmed_layup_time_s": float(program.T[last] - program.T[first]),
-        "controller": f"linear joint interpolation, {profile.blending} blends of {profile.blend_fraction:g} x the "
-        "shorter block",
+        "controller": f"linear joint interpolation, {profile.blending} blends at the acceleration limits, at most "
+        f"{profile.blend_fraction:g} x the shorter block",
         "max_chord_deviation_mm": float(dist.max() * 1e3),
         "max_chord_tool_axis_deg": float(np.degrees(angle.max())),
         "tows_added": sorted(tows),
