@@ -215,6 +215,16 @@ def default_machine_path() -> Path:
     return models_dir() / "machine.toml"
 
 
+def read_toml(path: Path, what: str) -> dict[str, Any]:
+    """A TOML file under ``models/`` (or a user's copy) as a dict; one-line :class:`MachineFileError` otherwise."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise MachineFileError(f"{what} {path}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise MachineFileError(f"{what} {path}: not valid TOML ({exc})") from None
+
+
 def _number(where: str, table: dict[str, Any], key: str, *, positive: bool = False, nonneg: bool = False) -> float:
     if key not in table:
         raise MachineFileError(f"{where}: missing key '{key}'")
@@ -288,12 +298,7 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
         MachineFileError: one-line message naming the key and the allowed values.
     """
     p = Path(path) if path else default_machine_path()
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MachineFileError(f"machine file {p}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise MachineFileError(f"machine file {p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "machine file")
     _check_keys("machine", data, _TOP_KEYS)
     joints_t = data.get("joint")
     if not isinstance(joints_t, list) or len(joints_t) != len(JOINT_NAMES):

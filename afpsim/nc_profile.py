@@ -19,10 +19,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim._toml import tomllib
 from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import MachineFileError
-from afpsim.machine import Machine, models_dir
+from afpsim.machine import Machine, models_dir, read_toml
 
 PROFILE_FILE = "nc_profile.toml"
 FEED_MODES = ("G93",)
@@ -207,12 +206,7 @@ def load_nc_profile(path: str | Path | None = None) -> NCProfile:
         MachineFileError: one line naming the key, the value and what is allowed.
     """
     p = Path(path) if path else default_profile_path()
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MachineFileError(f"nc profile {p}: cannot read ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise MachineFileError(f"nc profile {p}: not valid TOML ({exc})") from None
+    data = read_toml(p, "nc profile")
     _unknown("profile", data, _TOP_KEYS)
     for key in ("name", "version"):
         v = data.get(key)

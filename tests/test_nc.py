@@ -62,8 +62,17 @@ def test_profile_maps_every_joint_to_an_iso_address(profile: NCProfile) -> None:
 
 
 def test_profile_is_packaged_beside_the_machine_file() -> None:
-    assert default_profile_path().parent == Path(default_profile_path()).parent
-    assert (default_profile_path().parent / "machine.toml").is_file()
+    from fnmatch import fnmatch
+
+    from afpsim._toml import tomllib
+    from afpsim.machine import default_machine_path
+
+    assert default_profile_path().parent == default_machine_path().parent
+    pyproject = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())
+    tool = pyproject["tool"]["setuptools"]
+    assert tool["package-dir"]["afpsim.models"] == "models"  # the wheel ships models/ as afpsim.models ...
+    assert any(fnmatch("nc_profile.toml", pat) for pat in tool["package-data"]["afpsim.models"])  # ... with it
+    assert load_nc_profile(default_profile_path()).source == str(default_profile_path())
 
 
 @pytest.mark.parametrize(
@@ -285,6 +294,24 @@ def test_post_writes_the_program_and_its_report(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([PROGRAM_FILE, POST_REPORT_FILE])
     assert "lay-up blocks" in r.stdout
+
+
+def test_post_takes_a_plan_file(tmp_path: Path, cfg: Config, machine: Machine, course: Course) -> None:
+    from afpsim.app.post import write_post_outputs
+    from afpsim.planning.planner import write_trajectory_csv
+
+    plan_csv = tmp_path / "joint_trajectory.csv"
+    write_trajectory_csv(plan_csv, plan_course(cfg, machine, course).trajectory, cfg.plan.control_rate_hz)
+    report = write_post_outputs(cfg, tmp_path / "out", plan_file=str(plan_csv))
+    assert report["plan"]["source"] == str(plan_csv)
+    assert report["adaptive"]["worst_chord_mm"] <= 0.05
+    assert report["adaptive"]["blocks"] < report["fixed_interval"]["blocks"]
+    assert (tmp_path / "out" / PROGRAM_FILE).is_file()
+
+
+def test_run_refuses_plan_and_program_together(tmp_path: Path) -> None:
+    r = afpsim("run", "--plan", "a.csv", "--program", "b.nc", "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "not allowed together" in r.stderr
 
 
 # ----------------------------------------------------------------- replay

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from afpsim.config import Config
 from afpsim.contracts import JOINT_NAMES, POST_REPORT_FILE, PROGRAM_FILE
-from afpsim.errors import AfpsimError
+from afpsim.errors import AfpsimError, InfeasiblePathError
 from afpsim.files import OutputDir, write_json, write_text
 from afpsim.machine import Machine, machine_for
 from afpsim.nc_profile import NCProfile, load_nc_profile
@@ -97,6 +97,12 @@ def post_course(
     _, dist, angle = motion_deviation(ref, machine, motion, 0.5 * p.check_spacing_m)
     lin_d, lin_a = _linear_worst(ref, machine, round_joints(profile, machine, Q), 0.5 * p.check_spacing_m)
     acc = motion.peak_acceleration() / machine.acceleration_limits
+    if dist.max() > tol.distance or angle.max() > tol.angle or acc.max() > 1.0 + 1e-9:
+        raise InfeasiblePathError(
+            f"afpsim post: no block placement within post.chord_tolerance_m = {p.chord_tolerance_m:g} and the "
+            f"acceleration limits (worst {dist.max() * 1e3:.4f} mm, {np.degrees(angle.max()):.4f} deg, "
+            f"{acc.max():.3f} x a joint's limit); allowed: a larger post.chord_tolerance_m"
+        )
     header = [
         f"COURSE {course.course.kind} ALPHA {course.course.alpha_deg:g} DEG S0 {course.course.s0_m:g} M "
         f"PHI0 {course.course.phi0_deg:g} DEG LENGTH {course.length_m:.4f} M, {cfg.process.tow_count} TOWS",

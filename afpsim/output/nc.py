@@ -155,9 +155,8 @@ def format_program(
         f"{a}={'-' if s < 0 else ''}{n}" for a, s, n in zip(profile.addresses, profile.signs, JOINT_NAMES, strict=True)
     )
     text.comment(f"AXES {axes}; MM AND DEG; {profile.feed_mode} INVERSE TIME, F = 1/MIN")
-    text.comment(
-        f"BLENDING {profile.blending} AT THE ACCELERATION LIMITS, AT MOST {profile.blend_fraction:g} X THE SHORTER BLOCK"
-    )
+    cap = f"AT MOST {profile.blend_fraction:g} X THE SHORTER BLOCK"
+    text.comment(f"BLENDING {profile.blending} AT THE ACCELERATION LIMITS, {cap}")
     for line in header:
         text.comment(line)
     for block in profile.program_start:
