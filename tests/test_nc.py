@@ -24,6 +24,7 @@ from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile, default_profile_path, load_nc_profile
 from afpsim.output.controller import BlendedMotion
 from afpsim.output.nc_read import NCProgram, NCProgramError, parse_program
+from afpsim.output.replay import replay_program
 from afpsim.paths import Course, course_for
 from afpsim.planning.planner import plan_course
 
@@ -264,8 +265,6 @@ def test_cli_bad_program_exits_2_with_the_line(tmp_path: Path, posted: PostResul
 
 
 def test_program_for_another_course_is_refused(tmp_path: Path, posted: PostResult, machine: Machine) -> None:
-    from afpsim.output.replay import replay_program
-
     path = tmp_path / PROGRAM_FILE
     path.write_text(posted.text)
     other = dataclasses.replace(Config(), course=dataclasses.replace(Config().course, phi0_deg=-174.0))
@@ -274,8 +273,6 @@ def test_program_for_another_course_is_refused(tmp_path: Path, posted: PostResul
 
 
 def test_too_fast_program_is_refused(tmp_path: Path, posted: PostResult, machine: Machine, course: Course) -> None:
-    from afpsim.output.replay import replay_program
-
     lines = []
     for line in posted.text.splitlines():
         if " G1 A" in line and " F" in line:
@@ -284,8 +281,35 @@ def test_too_fast_program_is_refused(tmp_path: Path, posted: PostResult, machine
         lines.append(line)
     path = tmp_path / PROGRAM_FILE
     path.write_text("\n".join(lines) + "\n")
-    with pytest.raises(InfeasiblePathError, match="machine limit"):
+    with pytest.raises(InfeasiblePathError, match=r"the controller moves '.*' at .*; allowed: <= .* \(machine limit\)"):
         replay_program(path, Config(), machine, course)
+
+
+def test_uneven_block_times_exceed_the_acceleration_limit(
+    tmp_path: Path, posted: PostResult, machine: Machine, course: Course
+) -> None:
+    """One lay-up block 40 % faster: its neighbours' blends no longer fit, and the replay names that block."""
+    lines = posted.text.splitlines()
+    k = next(i for i, line in enumerate(lines) if line.startswith("N800 G1"))
+    head, feed = lines[k].rsplit(" F", 1)
+    lines[k] = f"{head} F{float(feed) * 1.4:.3f}"
+    path = tmp_path / PROGRAM_FILE
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InfeasiblePathError, match=r"line (\d+): the controller accelerates") as exc:
+        replay_program(path, Config(), machine, course)
+    assert abs(int(str(exc.value).split("line ")[1].split(":")[0]) - (k + 1)) <= 1
+
+
+def test_block_numbers_are_optional(posted: PostResult, cfg: Config, machine: Machine, profile: NCProfile) -> None:
+    from afpsim.output.nc import course_sections, format_program
+
+    plain = dataclasses.replace(profile, block_numbers=False)
+    start, sections = course_sections(cfg, machine, posted.T, posted.Q)
+    text, _ = format_program(plain, machine, start, sections, [], "no numbers")
+    assert not any(line.startswith("N") for line in text.splitlines())
+    program = parse_program(text, plain, machine)
+    first, last = _layup(program)
+    assert np.allclose(program.Q[first : last + 1], parse_program(posted.text, profile, machine).Q[first : last + 1])
 
 
 # ------------------------------------------------------------------ the CLI
