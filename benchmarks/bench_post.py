@@ -32,8 +32,8 @@ from afpsim.app.post import post_course
 from afpsim.config import Config
 from afpsim.machine import machine_for
 from afpsim.nc_profile import load_nc_profile
-from afpsim.output.blocks import Tolerance, place_fixed
 from afpsim.output.chord import CourseReference
+from afpsim.output.nc_blocks import Tolerance, place_fixed
 from afpsim.paths import course_for
 from afpsim.planning.planner import plan_course
 

@@ -1,7 +1,7 @@
 """``afpsim post --out DIR``: the configured course (or a plan file) as ``course.nc`` and ``post.json``.
 
 Plans the course (or reads ``--plan FILE``), places the lay-up blocks
-(:mod:`afpsim.output.blocks`), writes the program through the NC profile
+(:mod:`afpsim.output.nc_blocks`), writes the program through the NC profile
 (:mod:`afpsim.output.nc`), reads it back with the dialect's reader and checks
 the round trip (block points equal the plan's to the written resolution, block
 times to the feed resolution) before anything is published. ``post.json``
@@ -32,7 +32,9 @@ from afpsim.errors import AfpsimError, InfeasiblePathError
 from afpsim.files import OutputDir, write_json, write_text
 from afpsim.machine import Machine, machine_for
 from afpsim.nc_profile import NCProfile, load_nc_profile
-from afpsim.output.blocks import (
+from afpsim.output.chord import CourseReference
+from afpsim.output.nc import course_sections, feed_resolution, format_program, round_joints
+from afpsim.output.nc_blocks import (
     Tolerance,
     chord_deviation,
     motion_deviation,
@@ -40,8 +42,6 @@ from afpsim.output.blocks import (
     place_fixed,
     written_motion,
 )
-from afpsim.output.chord import CourseReference
-from afpsim.output.nc import course_sections, feed_resolution, format_program, round_joints
 from afpsim.output.nc_read import parse_program
 from afpsim.paths import Course, course_for, course_summary
 from afpsim.sim.simulate import JointTrajectory

@@ -9,7 +9,7 @@ time in minutes), block numbers. One course is
 axis), compaction on, dwell (settle), tow add per tow, the lay-up blocks,
 tow cut per tow, compaction off, retract, end blocks``.
 
-The lay-up blocks are placed adaptively (:mod:`afpsim.output.blocks`): as few
+The lay-up blocks are placed adaptively (:mod:`afpsim.output.nc_blocks`): as few
 plan waypoints as keep the controller's motion between them within the chord
 tolerance of the course. A part program is the same items repeated per
 course with transit sections between them and tow events at their own block

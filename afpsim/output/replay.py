@@ -35,9 +35,9 @@ from afpsim.errors import InfeasiblePathError
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
 from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile, load_nc_profile
-from afpsim.output.blocks import motion_deviation
 from afpsim.output.chord import CourseReference
 from afpsim.output.controller import BlendedMotion
+from afpsim.output.nc_blocks import motion_deviation
 from afpsim.output.nc_read import NCProgram, NCProgramError, read_program
 from afpsim.paths import Course
 from afpsim.sim.simulate import COURSE, SimResult

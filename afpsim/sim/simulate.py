@@ -51,11 +51,13 @@ from afpsim.contracts import (
     ROLLER_CARRIER_BODY,
     SIMULATED_PATH_HEADER,
     TCP_POS_SENSOR,
+    TCP_QUAT_SENSOR,
     TCP_SITE,
     TRAJECTORY_HEADER,
 )
 from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.files import write_csv
+from afpsim.intervals import true_runs
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
@@ -491,7 +493,7 @@ def simulate(
 
     adr = {model.sensor(i).name: int(model.sensor_adr[i]) for i in range(model.nsensor)}
     p_sim = sensors[:, adr[TCP_POS_SENSOR] : adr[TCP_POS_SENSOR] + 3]
-    quat_sim = sensors[:, adr["tcp_quat"] : adr["tcp_quat"] + 4]
+    quat_sim = sensors[:, adr[TCP_QUAT_SENSOR] : adr[TCP_QUAT_SENSOR] + 4]
     found = sensors[:, adr[NIP_CONTACT_SENSOR]] > 0.0
     force = np.linalg.norm(sensors[:, adr[NIP_CONTACT_SENSOR] + 1 : adr[NIP_CONTACT_SENSOR] + 4], axis=1)
     T_des = T_mandrel_tcp(machine, program.q)
@@ -528,10 +530,7 @@ def simulate(
 
 # ------------------------------------------------------------------- metrics
 def _intervals(mask: NDArray[np.bool_], t: FloatArray) -> list[tuple[float, float]]:
-    flags = np.concatenate([[0], mask.astype(np.int8), [0]])
-    starts = np.flatnonzero(np.diff(flags) == 1)
-    ends = np.flatnonzero(np.diff(flags) == -1) - 1
-    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends, strict=True)]
+    return [(float(t[a]), float(t[b])) for a, b in true_runs(mask)]
 
 
 def sim_metrics(result: SimResult) -> dict[str, Any]:
