@@ -19,6 +19,10 @@ from typing import Any
 
 from afpsim._toml import tomllib
 from afpsim.errors import ConfigError
+from afpsim.files import read_text_file
+
+MAX_INPUT_BYTES = 1_000_000
+"""Largest configuration or machine file read [bytes]; a TOML input is a few kB."""
 
 
 def _bounds(
@@ -177,7 +181,11 @@ class SimConfig:
     ``approach_time_s``; ``settle_time_s`` holds at the first pose in contact.
     ``record_rate_hz`` is the rate of the body poses and paths in the rerun
     recording. ``plan_file``: a joint_trajectory.csv to simulate instead of
-    planning the course (empty: plan it).
+    planning the course (empty: plan it); it is verified first
+    (:mod:`afpsim.sim.verify`): every course pose within
+    ``plan_position_tolerance_m`` and ``plan_angle_tolerance_deg`` of the
+    plan, in order, and the finite-difference joint rates within the
+    machine's limits plus the share ``plan_limit_tolerance``.
     """
 
     compaction_stroke_m: float = field(default=0.02, metadata=_bounds(0.0, 0.2, lo_open=True))
@@ -192,6 +200,9 @@ class SimConfig:
     contact_margin_m: float = field(default=5.0e-4, metadata=_bounds(0.0, 0.01))
     record_rate_hz: float = field(default=50.0, metadata=_bounds(1.0, 1000.0))
     plan_file: str = ""
+    plan_position_tolerance_m: float = field(default=1.0e-5, metadata=_bounds(0.0, 0.01, lo_open=True))
+    plan_angle_tolerance_deg: float = field(default=0.01, metadata=_bounds(0.0, 10.0, lo_open=True))
+    plan_limit_tolerance: float = field(default=0.05, metadata=_bounds(0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -301,10 +312,7 @@ def load_config(path: str | Path | None) -> Config:
     if path is None:
         return Config()
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"--config {p}: cannot read ({exc.strerror})") from None
+    text = read_text_file(p, "--config", MAX_INPUT_BYTES)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

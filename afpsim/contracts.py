@@ -59,3 +59,14 @@ TCP_POS_SENSOR = "tcp_pos"
 TCP_QUAT_SENSOR = "tcp_quat"
 NIP_CONTACT_SENSOR = "nip_contact"
 SLAB_PREFIX = "mandrel_slab_"
+
+AFPSIM_FILES: tuple[str, ...] = (
+    *RUN_FILES,
+    COURSE_FIGURE,
+    MANIFOLD_JSON,
+    BENCH_JSON,
+    BENCH_MARKDOWN,
+    BENCH_FIGURE,
+)
+"""Every name an afpsim command writes into ``--out``: a publish removes these when they are
+left from an earlier run and the command does not write them (add new output names here)."""

@@ -18,10 +18,14 @@ from numpy.typing import NDArray
 
 from afpsim._toml import tomllib
 from afpsim.contracts import JOINT_NAMES
-from afpsim.errors import MachineFileError
+from afpsim.errors import InputPathError, MachineFileError
+from afpsim.files import read_text_file
 
 if TYPE_CHECKING:
     from afpsim.config import Config
+
+MAX_INPUT_BYTES = 1_000_000
+"""Largest machine file read [bytes]."""
 
 """Joint names in chain order: MJCF joint names, CSV columns and report keys."""
 
@@ -280,9 +284,9 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
     """
     p = Path(path) if path else default_machine_path()
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MachineFileError(f"machine file {p}: cannot read ({exc.strerror})") from None
+        data = tomllib.loads(read_text_file(p, "machine file", MAX_INPUT_BYTES))
+    except InputPathError as exc:
+        raise MachineFileError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise MachineFileError(f"machine file {p}: not valid TOML ({exc})") from None
     _check_keys("machine", data, _TOP_KEYS)

@@ -38,6 +38,8 @@ from afpsim.errors import ConfigError
 FloatArray = NDArray[np.float64]
 
 _E_Y = np.array([0.0, 1.0, 0.0])
+MAX_MESH_FACES = 200_000
+"""Most faces of the mandrel mesh: MuJoCo's STL decoder refuses more (and the mesh and recording grow with it)."""
 
 
 class SurfaceDerivatives(NamedTuple):
@@ -346,9 +348,31 @@ class SDuct:
                 f"{chordal_error_m:g} m (estimated {self._quad_error_bound(ns, na):.3g} m); "
                 f"allowed: n_sections >= {auto_s} with n_around >= {auto_p}, or 0 for automatic"
             )
+        faces = mesh_face_count(ns, na)
+        if faces > MAX_MESH_FACES:
+            counts = f"{ns} sections x {na} around"
+            if n_sections or n_around:
+                allowed = f"fewer mandrel.n_sections / mandrel.n_around ({counts} now)"
+            else:
+                allowed = f"mandrel.chordal_error_m >= {1.005 * self.finest_chordal_error():.3g} m ({counts} now)"
+            raise ConfigError(
+                f"mandrel.chordal_error_m = {chordal_error_m:g} m needs {faces} mesh faces; allowed: at most "
+                f"{MAX_MESH_FACES} (MuJoCo's STL limit): {allowed}"
+            )
         s = np.linspace(0.0, self.length_m, ns)
         phi = np.linspace(-math.pi, math.pi, na, endpoint=False)
         return s, phi
+
+    def finest_chordal_error(self) -> float:
+        """The smallest chordal error [m] whose automatic mesh has at most :data:`MAX_MESH_FACES` faces."""
+        lo, hi = 1.0e-9, 1.0e-2  # log-bisection on the face count, which falls as the error grows
+        for _ in range(60):
+            mid = math.sqrt(lo * hi)
+            if mesh_face_count(*self.mesh_counts(mid)) > MAX_MESH_FACES:
+                lo = mid
+            else:
+                hi = mid
+        return hi
 
     def mesh(self, chordal_error_m: float, n_sections: int = 0, n_around: int = 0) -> trimesh.Trimesh:
         """Watertight, outward-wound triangle mesh of the capped duct in M [m].
@@ -398,6 +422,11 @@ class SDuct:
         tri2_s = np.stack([s0, s1, s0], -1).reshape(-1, 3)
         tri2_p = np.stack([p0, p1, p1], -1).reshape(-1, 3)
         return np.vstack([tri1_s, tri2_s]), np.vstack([tri1_p, tri2_p])
+
+
+def mesh_face_count(n_sections: int, n_around: int) -> int:
+    """Faces of the capped mesh on an ``n_sections x n_around`` grid: the wall's two per cell and the two cap fans."""
+    return 2 * (n_sections - 1) * n_around + 2 * n_around
 
 
 @lru_cache(maxsize=32)

@@ -51,8 +51,14 @@ from afpsim.mandrel import SDuct, SurfaceDerivatives
 FloatArray = NDArray[np.float64]
 
 KINDS = ("constant_angle", "geodesic")
-MAX_SAMPLES = 1_000_000
-"""Most samples one course may have (a guard against near-hoops without ``turns``)."""
+MAX_SAMPLES = 100_000
+"""Most samples one course may have: 200 m of course at the default 2 mm spacing (a 100-turn hoop is 72 000).
+
+Generating a course costs about 2 kB and 15 us per sample (measured on the
+default duct), planning it far more; the count is known from the course's
+length before any sample is made, so a finer spacing is refused at once."""
+_BYTES_PER_SAMPLE = 2.0e3
+_SECONDS_PER_SAMPLE = 1.5e-5
 
 _RTOL = 1e-12
 _ATOL = 1e-12
@@ -269,7 +275,7 @@ def _integrate(
         events.append(wound)
         reasons.append("turns")
 
-    horizon = min(_length_bound(duct, course, s_lo, s_hi), course.spacing_m * (MAX_SAMPLES + 1))
+    horizon = _length_bound(duct, course, s_lo, s_hi)
     sol = solve_ivp(
         rhs,
         (0.0, horizon),
@@ -284,9 +290,8 @@ def _integrate(
         raise InfeasiblePathError(f"course.kind = {course.kind!r}: the course ODE failed ({sol.message})")
     if sol.status == 0:
         raise ConfigError(
-            f"course.spacing_m = {course.spacing_m:g} / course.turns = {course.turns:g}: the course does not end "
-            f"within {horizon:.4g} m (more than {MAX_SAMPLES} samples or a runaway winding); "
-            "allowed: a larger spacing or turns > 0"
+            f"course.turns = {course.turns:g}: the course does not end within {horizon:.4g} m (a runaway winding); "
+            "allowed: turns > 0, or a start and angle that reach a trim limit"
         )
     hit = next(i for i, t in enumerate(sol.t_events) if len(t))
     return sol.sol, float(sol.t[-1]), reasons[hit]
@@ -412,8 +417,10 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
     n = math.floor(length / spacing + 1e-9) + 1
     if n > MAX_SAMPLES:
         raise ConfigError(
-            f"course.spacing_m = {spacing:g} gives {n} samples over the {length:.4g} m course; "
-            f"allowed: at most {MAX_SAMPLES} samples"
+            f"course.spacing_m = {spacing:g} gives {n} samples over the {length:.4g} m course "
+            f"(estimated {n * _BYTES_PER_SAMPLE / 1e9:.2g} GB and {n * _SECONDS_PER_SAMPLE:.2g} s for the course "
+            f"alone, planning far more); allowed: course.spacing_m >= {1.0005 * length / (MAX_SAMPLES - 1):.4g} "
+            f"(at most {MAX_SAMPLES} samples)"
         )
     arc = np.arange(n, dtype=np.float64) * np.float64(spacing)
     state = dense(np.minimum(arc, length))

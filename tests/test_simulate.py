@@ -215,7 +215,7 @@ BAD_PLAN_FILES = {
     "missing column": "line 6 has 7 columns",
     "nan": "line 6, column 'y' = nan",
     "joint out of range": "joint 'wrist1'",
-    "time not increasing": "time does not increase at line 7",
+    "time not increasing": "line 7, t after",
     "not a number": "line 6 is not all numbers",
     "too short": "at least 4",
 }

@@ -1,16 +1,24 @@
 """The ``afpsim`` command line.
 
 Exit codes: 0 success, 2 bad input (one line on stderr naming the key and the
-allowed values), 3 infeasible plan, 130 interrupted. Output files are staged
-and renamed into place only when a command succeeds.
+allowed values, or the path and the reason for a file or folder that cannot
+be read or written), 3 infeasible plan, 130 / 143 interrupted by SIGINT /
+SIGTERM. Output files are staged and published only when a command succeeds
+(:class:`afpsim.files.OutputDir`). The signal handlers go in before any heavy
+import, and the heavy modules are imported with the signals deferred: some
+third-party imports swallow a KeyboardInterrupt and break later.
+Warnings print as one line ``afpsim: warning: ...``, also under ``--quiet``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
+import re
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -18,10 +26,32 @@ from typing import Any, NoReturn
 from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError, UnreachableError
+from afpsim.files import Interrupted, install_signal_handlers, restore_signal_handlers, signals_deferred
 
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+_HEAVY_MODULES = (
+    "numpy",
+    "scipy.interpolate",
+    "scipy.integrate",
+    "scipy.spatial",
+    "mujoco",
+    "trimesh",
+    "rerun",
+    "afpsim.scene",
+    "afpsim.output.figures",
+    "afpsim.output.record",
+    "afpsim.planning.planner",
+    "afpsim.sim.simulate",
+    "afpsim.app.commands",
+    "afpsim.app.run",
+)
+"""What every command but ``config`` imports up front, with the signals deferred."""
+_OPTIONAL_MODULES = ("mink", "afpsim.planning.baseline", "afpsim.app.bench")
+""":mod:`mink` is optional (``--ik mink``, ``afpsim bench``): its absence is reported when it is used."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -139,8 +169,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _import_heavy_modules() -> None:
+    with signals_deferred():
+        for name in _HEAVY_MODULES:
+            importlib.import_module(name)
+        for name in _OPTIONAL_MODULES:
+            try:
+                importlib.import_module(name)
+            except ImportError:
+                pass
+
+
+def _show_warning(message: Warning | str, category: type[Warning], *_args: Any, **_kwargs: Any) -> None:
+    """``warnings.showwarning`` of the command line: one plain line, no source line."""
+    print(
+        f"afpsim: warning: {_plain(str(message).splitlines()[0] if str(message) else category.__name__)}",
+        file=sys.stderr,
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``afpsim`` console script; returns the exit code."""
+    previous = install_signal_handlers()
+    old_showwarning = warnings.showwarning
+    warnings.showwarning = _show_warning
+    try:
+        return _main(argv)
+    except Interrupted as exc:
+        where = "--out holds the finished output" if exc.published else "no output was changed"
+        print(f"afpsim: interrupted by {exc.args[0]}; {where}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("afpsim: interrupted by SIGINT; no output was changed", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        warnings.showwarning = old_showwarning
+        restore_signal_handlers(previous)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
@@ -149,6 +216,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler = _COMMANDS[args.command][0]
     try:
         cfg = load_config(args.config)
+        if args.command != "config":
+            _import_heavy_modules()
         start = time.perf_counter()
         code = handler(args, cfg)
         if args.command != "config":
@@ -160,14 +229,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(exc, EXIT_INFEASIBLE)
     except AfpsimError as exc:
         return _fail(exc, EXIT_BAD_INPUT)
-    except KeyboardInterrupt:
-        print("afpsim: interrupted; no half-written file was left", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except OSError as exc:
+        # a file or folder the command reads or writes: the path and the reason, never a traceback
+        path = exc.filename if exc.filename is not None else "a file"
+        return _fail(f"{path}: {exc.strerror or type(exc).__name__}", EXIT_BAD_INPUT)
+    except UnicodeDecodeError as exc:
+        return _fail(f"an input file is not UTF-8 text ({exc.reason} at byte {exc.start})", EXIT_BAD_INPUT)
 
 
-def _fail(exc: Exception, code: int) -> int:
-    message: Any = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    print(f"afpsim: error: {message}", file=sys.stderr)
+_NUMPY_SCALAR = re.compile(r"np\.(?:float|int|uint|bool)_?\d*\(([^()]*)\)")
+
+
+def _plain(text: str) -> str:
+    """Numbers as a reader writes them: ``np.float64(5.0)`` becomes ``5.0``."""
+    return _NUMPY_SCALAR.sub(r"\1", text)
+
+
+def _fail(exc: Exception | str, code: int) -> int:
+    text = str(exc)
+    message: Any = text.splitlines()[0] if text else type(exc).__name__
+    print(f"afpsim: error: {_plain(message)}", file=sys.stderr)
     return code
 
 

@@ -12,6 +12,7 @@ read and checked before anything is written.
 from __future__ import annotations
 
 import dataclasses
+import math
 import platform
 import sys
 import time
@@ -39,8 +40,10 @@ from afpsim.contracts import (
 from afpsim.errors import ConfigError
 from afpsim.files import OutputDir, write_csv, write_json
 from afpsim.machine import Machine, machine_for
-from afpsim.paths import Course
+from afpsim.mandrel import SDuct
+from afpsim.paths import Course, generate_course
 from afpsim.planning.planner import Plan
+from afpsim.sim.verify import PlanTolerance
 
 IK_METHODS = ("manifold", "mink")
 
@@ -93,6 +96,25 @@ def _mink_plan(cfg: Config, machine: Machine, course: Course) -> Plan:
     except ImportError as exc:
         raise ConfigError(f"--ik mink is not available: {exc}") from None
     return plan_course_mink(cfg, machine, course)
+
+
+def plan_tolerance(cfg: Config) -> PlanTolerance:
+    """The tolerances a plan file is verified with (``sim.plan_*_tolerance*``, the control rate)."""
+    return PlanTolerance(
+        position_m=cfg.sim.plan_position_tolerance_m,
+        angle_rad=math.radians(cfg.sim.plan_angle_tolerance_deg),
+        limit_share=cfg.sim.plan_limit_tolerance,
+        rate_hz=cfg.plan.control_rate_hz,
+    )
+
+
+def _check_mink_inputs(cfg: Config, machine: Machine) -> None:
+    """``baseline.home`` against the machine, before the scene and the course are built."""
+    try:
+        from afpsim.planning.baseline import _check_home
+    except ImportError:
+        return  # reported by _mink_plan, which needs mink itself
+    _check_home(cfg.baseline, machine)
 
 
 def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan | None, q_file: Any, path: Path) -> str:
@@ -171,10 +193,12 @@ def run_pipeline(
     """
     from afpsim.output.figures import plot_paths
     from afpsim.output.record import open_viewer, write_recording
-    from afpsim.paths import course_summary, generate_course, write_desired_path_csv
+    from afpsim.paths import course_summary, write_desired_path_csv
     from afpsim.planning.planner import plan_course, write_trajectory_csv
     from afpsim.scene import slab_deviation, stage_scene
+    from afpsim.sim.course_errors import measure_against_course
     from afpsim.sim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
+    from afpsim.sim.verify import verify_trajectory
 
     if ik not in IK_METHODS:
         raise ConfigError(f"--ik {ik!r} is not allowed; allowed: {', '.join(map(repr, IK_METHODS))}")
@@ -182,7 +206,15 @@ def run_pipeline(
     timings: dict[str, float] = {}
     progress = Progress(not quiet)
     machine = machine_for(cfg)
+    # everything a user can get wrong is checked before the first file or the first long stage
+    if ik == "mink" and not cfg.sim.plan_file:
+        _check_mink_inputs(cfg, machine)
+    t0 = time.perf_counter()
+    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    timings["path_s"] = time.perf_counter() - t0
     plan_file = read_plan_file(cfg.sim.plan_file, machine) if cfg.sim.plan_file else None
+    if plan_file is not None:
+        verify_trajectory(plan_file.t, plan_file.q, course, machine, plan_tolerance(cfg), source=plan_file.source)
     report: dict[str, Any] = {"config": dataclasses.asdict(cfg), "versions": versions()}
     with OutputDir(out_dir) as out:
         t0 = time.perf_counter()
@@ -211,11 +243,8 @@ def run_pipeline(
         }
         timings["scene_s"] = time.perf_counter() - t0
 
-        t0 = time.perf_counter()
-        course = generate_course(assets.duct, cfg.course, cfg.process)
         write_desired_path_csv(out.path(DESIRED_PATH_FILE), course)
         report["course"] = course_summary(course)
-        timings["path_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         plan: Plan | None = None
@@ -233,6 +262,7 @@ def run_pipeline(
         t0 = time.perf_counter()
         with progress.stage("simulate") as update:
             result = simulate(model, machine, trajectory, cfg, duct=assets.duct, progress=update)
+        result = measure_against_course(result, course)
         write_simulated_path_csv(out.path(SIMULATED_PATH_FILE), result)
         metrics = sim_metrics(result)
         metrics["timestep_s"] = float(model.opt.timestep)

@@ -55,7 +55,7 @@ from afpsim.contracts import (
     TRAJECTORY_HEADER,
 )
 from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.files import write_csv
+from afpsim.files import read_text_file, write_csv
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
@@ -69,6 +69,8 @@ FORCE_BAND = 0.10
 """Compaction force tolerance, a fraction of the set point (the issue's +-10 %)."""
 LIFTOFF_FRACTION = 0.01
 """A contact force below this share of the set point counts as lift-off."""
+MAX_PLAN_FILE_BYTES = 256_000_000
+"""Largest plan file read [bytes]: about 2 million rows, over half an hour of lay-up at 1 kHz."""
 
 
 class JointTrajectory(Protocol):
@@ -118,59 +120,45 @@ class PlanFile:
 
 
 def read_plan_file(path: str | Path, machine: Machine) -> PlanFile:
-    """Read and validate a ``joint_trajectory.csv`` (header ``t,mandrel,x,y,z,wrist1,wrist2,wrist3``).
+    """Read a ``joint_trajectory.csv`` (header ``t,mandrel,x,...,wrist3``) and check it against the machine.
+
+    The course is checked separately (:func:`afpsim.sim.verify.verify_trajectory`).
 
     Raises:
         ConfigError: one line naming the file and what is wrong with it (header,
-            row, column, value and the allowed range): unreadable, wrong
-            columns, a non-number or a non-finite value, fewer than 4 rows,
-            time not strictly increasing, or a joint outside its range.
+            row, column, value and the allowed range): unreadable or not UTF-8,
+            larger than :data:`MAX_PLAN_FILE_BYTES`, wrong columns, a
+            non-number (:class:`afpsim.errors.PlanFileError` for the rest:
+            a non-finite value, fewer than 4 rows, time not strictly
+            increasing, a joint outside its range, a velocity or acceleration
+            over the machine's limits).
     """
+    from afpsim.sim.verify import check_trajectory_values
+
     p = Path(path)
     where = f"plan file {p}"
-    try:
-        lines = p.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
+    lines = read_text_file(p, "plan file", MAX_PLAN_FILE_BYTES).splitlines()
     expected = ",".join(TRAJECTORY_HEADER)
     header = lines[0].strip() if lines else ""
     if header != expected:
         raise ConfigError(f"{where}: header {header[:80]!r} is not allowed; allowed: {expected!r}")
+    body = lines[1:]
+    while body and not body[-1].strip():
+        body.pop()
     rows: list[list[float]] = []
-    for i, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
+    for i, line in enumerate(body, start=2):
         cells = line.split(",")
+        if not line.strip():
+            raise ConfigError(f"{where}: line {i} is empty; allowed: one row per line")
         if len(cells) != len(TRAJECTORY_HEADER):
             raise ConfigError(f"{where}: line {i} has {len(cells)} columns; allowed: {len(TRAJECTORY_HEADER)}")
         try:
-            values = [float(c) for c in cells]
+            rows.append([float(c) for c in cells])
         except ValueError:
             raise ConfigError(f"{where}: line {i} is not all numbers ({line[:80]!r})") from None
-        for name, v in zip(TRAJECTORY_HEADER, values, strict=True):
-            if not math.isfinite(v):
-                raise ConfigError(f"{where}: line {i}, column {name!r} = {v!r}; allowed: a finite number")
-        rows.append(values)
-    if len(rows) < 4:
-        raise ConfigError(f"{where}: {len(rows)} data rows; allowed: at least 4")
-    data = np.array(rows)
-    t, q = data[:, 0], data[:, 1:]
-    steps = np.diff(t)
-    if np.any(steps <= 0.0):
-        i = int(np.argmax(steps <= 0.0))
-        raise ConfigError(
-            f"{where}: time does not increase at line {i + 3} (t = {t[i + 1]!r} after {t[i]!r}); "
-            "allowed: strictly increasing t"
-        )
-    lo, hi = machine.lower, machine.upper
-    bad = (q < lo) | (q > hi)
-    if bad.any():
-        i, j = (int(v) for v in np.argwhere(bad)[0])
-        raise ConfigError(
-            f"{where}: line {i + 2}, joint {JOINT_NAMES[j]!r} = {q[i, j]!r} is out of range; "
-            f"allowed: {lo[j]:g} <= value <= {hi[j]:g}"
-        )
-    return PlanFile(t - t[0], q, str(p))
+    data = np.array(rows).reshape(-1, len(TRAJECTORY_HEADER))
+    check_trajectory_values(data[:, 0], data[:, 1:], machine, source=str(p))
+    return PlanFile(data[:, 0] - data[0, 0], data[:, 1:], str(p))
 
 
 # --------------------------------------------------------------- the program
