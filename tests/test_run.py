@@ -169,7 +169,7 @@ def test_interrupt_during_recording_leaves_nothing(tmp_path: Path, monkeypatch: 
     out = tmp_path / "out"
     with pytest.raises(KeyboardInterrupt):
         run_pipeline(Config(course=SHORT), out)
-    assert list(out.iterdir()) == []
+    assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
 def test_ctrl_c_exits_130_and_leaves_no_file(tmp_path: Path) -> None:
@@ -184,7 +184,7 @@ def test_ctrl_c_exits_130_and_leaves_no_file(tmp_path: Path) -> None:
     deadline = time.monotonic() + 120.0
     # interrupt once the run is writing its staged files
     while time.monotonic() < deadline and proc.poll() is None:
-        stage = list(out.glob(".afpsim-*")) if out.exists() else []
+        stage = list(tmp_path.glob(".afpsim-*"))  # a new --out is staged beside it
         if stage and any(stage[0].iterdir()):
             break
         time.sleep(0.02)
@@ -193,7 +193,7 @@ def test_ctrl_c_exits_130_and_leaves_no_file(tmp_path: Path) -> None:
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
-    assert list(out.iterdir()) == []
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["short.toml"]
 
 
 class _Terminal(io.StringIO):
