@@ -319,4 +319,3 @@ def test_7_hoop_claim_in_docs_matches_the_planner(tmp_path: Path, capsys: pytest
     text = " ".join((REPO / "docs" / "bench.md").read_text().split())
     assert "hoops 360 deg: they need the continuous" not in text
     assert "s0 = 0.05 or 0.2 m, phi0 = -175 deg plans without the option" in text
-

@@ -231,6 +231,11 @@ class ClosedFormIK:
         steps = np.zeros((3, 7))
         steps[np.arange(3), np.arange(1, 4)] = 1.0
         cols = T_base_frames(machine, steps)[:, 5, :3, 3] - self._p0_wc
+        if not np.linalg.matrix_rank(cols, tol=1e-9) == 3:
+            raise MachineFileError(
+                f"machine file {machine.source}: the axes of joints x, y, z are not independent "
+                "(alpha_prev_deg / theta_deg of joints 2-4); allowed: three independent linear axes as in Table 1"
+            )
         self._A_inv = np.linalg.inv(cols.T)
         self._R_tool_flange = machine.tool.R_flange_tool.T
         self._length = machine.tool.length
