@@ -220,7 +220,9 @@ def find_simulator() -> tuple[Simulator | None, str]:
         return None, "skipped: afpsim.sim.simulate has no simulate() and sim_metrics()"
 
     def run(cfg: Config, machine: Machine, model: Any, plan: Plan) -> dict[str, Any]:
-        m = metrics(sim(model, machine, plan.trajectory, cfg))
+        from afpsim.sim.course_errors import measure_against_course  # errors against the course (DESIGN.md 5)
+
+        m = metrics(measure_against_course(sim(model, machine, plan.trajectory, cfg), plan.course))
         return {
             "sim_max_in_plane_err_mm": m.get("max_in_plane_err_mm"),
             "sim_rms_in_plane_err_mm": m.get("rms_in_plane_err_mm"),

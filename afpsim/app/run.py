@@ -5,8 +5,12 @@ deviation) -> desired course -> plan (manifold planner, mink baseline, or a
 ``joint_trajectory.csv`` named by ``sim.plan_file``) -> MuJoCo simulation ->
 rerun recording -> figures -> ``report.json``. Every file of DESIGN.md
 section 5 is staged in one output folder and published only when every stage
-succeeded, so a failure or Ctrl-C adds nothing to the folder. A plan file is
-read and checked before anything is written.
+succeeded, so a failure or Ctrl-C adds nothing to the folder. Everything a
+user can get wrong is checked before the first file or long stage: a plan
+file is read and verified against the machine and the configured course
+(:mod:`afpsim.sim.verify`), ``baseline.home`` for ``--ik mink``. The
+simulated errors are measured against the course's desired poses
+(:mod:`afpsim.sim.course_errors`), whichever planner made the plan.
 """
 
 from __future__ import annotations
