@@ -16,7 +16,9 @@ imports it to install its signal handlers before any heavy import.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import os
 import shutil
 import signal
@@ -175,9 +177,32 @@ def write_text(path: str | Path, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def jsonable(value: Any) -> Any:
+    """``value`` as JSON data: dataclasses as objects (field order), numpy scalars and arrays
+    as numbers and lists, tuples as lists, non-finite floats as null.
+
+    The one place afpsim turns its typed results into JSON.
+    """
+    import numpy as np  # here, not at the top: the command line imports this module before any heavy import
+
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def write_json(path: str | Path, data: Any) -> None:
-    """Write JSON atomically (indented, keys in insertion order)."""
-    write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+    """Write JSON atomically (indented, keys in insertion order); dataclasses through :func:`jsonable`."""
+    write_text(path, json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
 def write_csv(path: str | Path, header: Sequence[str], columns: ArrayLike) -> None:

@@ -43,8 +43,8 @@ def test_an_offset_plan_names_row_quantity_value_and_allowed(plan: Plan) -> None
     with pytest.raises(PlanFileError) as info:
         verify_trajectory(t, q, plan.course, machine, source="p.csv")
     err = info.value
-    assert err.row == 2 and err.value == pytest.approx(0.02, rel=1e-3) and "0.01 mm" in err.allowed
-    assert "course pose 0" in err.quantity
+    assert err.line == 2 and err.value == pytest.approx(0.02, rel=1e-3) and "0.01 mm" in err.allowed
+    assert "course pose 0" in err.key and err.path == "p.csv"
     # a caller with its own tolerance (a machine program rounded to 0.001 mm, say) lets it through
     verify_trajectory(t, q, plan.course, machine, PlanTolerance(position_m=5.0e-5, angle_rad=math.radians(0.01)))
 
@@ -55,7 +55,7 @@ def test_a_plan_that_lays_the_course_out_of_order_is_refused(plan: Plan) -> None
     swapped = np.concatenate([q[:a], q[b:c], q[a:b], q[c:]])  # sections A C B D of the course
     with pytest.raises(PlanFileError) as info:
         verify_trajectory(t, swapped, plan.course, load_machine(), PlanTolerance(limit_share=1e9))
-    assert "nearest approach to course pose" in info.value.quantity and info.value.value > 0.01
+    assert "nearest approach to course pose" in info.value.key and info.value.value > 0.01
     assert "in order" in info.value.allowed
 
 

@@ -2,8 +2,8 @@
 
 A plan that did not come from this run's planner (``afpsim run --plan FILE``,
 or a machine program read back) is checked in this order, and the first
-mismatch raises :class:`afpsim.errors.PlanFileError` naming the row, the
-quantity, its value and the allowed value:
+mismatch raises :class:`afpsim.errors.PlanFileError` naming the row
+(``line``), the quantity (``key``), its value and the allowed value:
 
 1. shape: ``(n,)`` times and ``(n, 7)`` joints, at least 4 rows;
 2. every value finite; time strictly increasing;
@@ -64,25 +64,36 @@ class PlanTolerance:
     rate_hz: float = 1000.0
 
 
+def _refuse(source: str, row: int | None, quantity: str, value: float | None, allowed: str) -> PlanFileError:
+    """The error of one mismatch: ``line`` the 1-based row (0: not one row), ``key`` the quantity."""
+    shown = "" if value is None else f" = {value:.6g}"
+    err = PlanFileError(
+        f"plan file {source}", f"{quantity}{shown}; allowed: {allowed}", line=row or 0, key=quantity,
+        value=value, allowed=allowed,
+    )  # fmt: skip
+    err.path = source
+    return err
+
+
 def _row(index: int, first_row: int) -> int:
     return int(index) + first_row
 
 
 def _check_values(t: FloatArray, q: FloatArray, source: str, first_row: int) -> None:
     if t.ndim != 1 or q.shape != (t.size, len(JOINT_NAMES)):
-        raise PlanFileError(source, None, f"shape t {t.shape}, q {q.shape}", None, f"(n,) and (n, {len(JOINT_NAMES)})")
+        raise _refuse(source, None, f"shape t {t.shape}, q {q.shape}", None, f"(n,) and (n, {len(JOINT_NAMES)})")
     if t.size < MIN_ROWS:
-        raise PlanFileError(source, None, "data rows", float(t.size), f"at least {MIN_ROWS}")
+        raise _refuse(source, None, "data rows", float(t.size), f"at least {MIN_ROWS}")
     data = np.column_stack([t, q])
     bad = ~np.isfinite(data)
     if bad.any():
         i, j = (int(v) for v in np.argwhere(bad)[0])
         name = "t" if j == 0 else JOINT_NAMES[j - 1]
-        raise PlanFileError(source, _row(i, first_row), f"column {name!r}", float(data[i, j]), "a finite number")
+        raise _refuse(source, _row(i, first_row), f"column {name!r}", float(data[i, j]), "a finite number")
     steps = np.diff(t)
     if np.any(steps <= 0.0):
         i = int(np.argmax(steps <= 0.0)) + 1
-        raise PlanFileError(
+        raise _refuse(
             source, _row(i, first_row), f"t after {float(t[i - 1]):.9g} s", float(t[i]), "strictly increasing t"
         )
 
@@ -92,7 +103,7 @@ def _check_limits(t: FloatArray, q: FloatArray, machine: Machine, share: float, 
     bad = (q < lo) | (q > hi)
     if bad.any():
         i, j = (int(v) for v in np.argwhere(bad)[0])
-        raise PlanFileError(
+        raise _refuse(
             source, _row(i, first_row), f"joint {JOINT_NAMES[j]!r}", float(q[i, j]), f"{lo[j]:g} <= value <= {hi[j]:g}"
         )
     units = ["rad" if joint.revolute else "m" for joint in machine.joints]
@@ -106,7 +117,7 @@ def _check_limits(t: FloatArray, q: FloatArray, machine: Machine, share: float, 
         over = np.abs(rate) > allowed
         if over.any():
             i, j = (int(k) for k in np.argwhere(over)[0])
-            raise PlanFileError(
+            raise _refuse(
                 source,
                 _row(i + offset, first_row),
                 f"{name} of {JOINT_NAMES[j]!r} [{units[j]}{unit}] (finite differences of the rows)",
@@ -208,7 +219,7 @@ def _check_course(
     for k, sample, which in ((0, 0, "first"), (course.n_samples - 1, tt.size - 1, "last")):
         d = float(np.linalg.norm(p_plan[sample] - p_course[k]))
         if d > tolerance.position_m:
-            raise PlanFileError(
+            raise _refuse(
                 source,
                 row_at(sample),
                 f"distance of the {which} row's tool position from {pose(k)} [mm]",
@@ -217,7 +228,7 @@ def _check_course(
             )
     segment, u, failed, distance = match_course(p_plan, p_course, tolerance.position_m)
     if failed >= 0:
-        raise PlanFileError(
+        raise _refuse(
             source,
             row_at(int(segment[failed])),
             f"nearest approach to {pose(failed)} after the pose before it [mm]",
@@ -229,7 +240,7 @@ def _check_course(
     worst = np.flatnonzero(angle > tolerance.angle_rad)
     if worst.size:
         k = int(worst[0])
-        raise PlanFileError(
+        raise _refuse(
             source,
             row_at(int(segment[k])),
             f"tool orientation error at {pose(k)} [deg]",
@@ -261,7 +272,7 @@ def verify_trajectory(
             header line); messages name ``first_row + index``.
 
     Raises:
-        PlanFileError: the first mismatch, with ``row``, ``quantity``, ``value`` and ``allowed``.
+        PlanFileError: the first mismatch, with ``line``, ``key`` (the quantity), ``value`` and ``allowed``.
     """
     tol = tolerance or PlanTolerance()
     t = np.asarray(t, dtype=float)
