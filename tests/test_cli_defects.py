@@ -242,13 +242,13 @@ def test_4_sigterm_while_staging_exits_143_and_leaves_no_staging_folder(tmp_path
 
 
 # ------------------------------------------------------------------ defect 5
-def test_5_a_failed_run_leaves_no_new_folder(plans: dict[str, Path], tmp_path: Path) -> None:
-    (tmp_path / "short.toml").write_text(SHORT_TOML)
+def test_5_a_failed_run_leaves_no_new_folder(tmp_path: Path) -> None:
+    """An infeasible course (exit 3, found while planning inside the staged run) adds no folder."""
+    (tmp_path / "hoop.toml").write_text("[course]\nalpha_deg = 90.0\nturns = 1.0\ns0_m = 0.05\nphi0_deg = 0.0\n")
     out = tmp_path / "new" / "out"
-    res = afpsim("run", "--config", str(tmp_path / "short.toml"), "--plan", str(tmp_path / "missing.csv"),
-                 "--out", str(out))  # fmt: skip
-    assert res.returncode == 2, res.stderr
-    assert not (tmp_path / "new").exists()
+    res = afpsim("run", "--config", str(tmp_path / "hoop.toml"), "--out", str(out))
+    assert res.returncode == 3, res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["hoop.toml"]
 
 
 def test_5_a_folder_holds_one_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

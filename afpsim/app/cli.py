@@ -195,7 +195,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     old_showwarning = warnings.showwarning
     warnings.showwarning = _show_warning
     try:
-        return _main(argv)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", UserWarning)  # every run says it, also when called twice in-process
+            return _main(argv)
     except Interrupted as exc:
         where = "--out holds the finished output" if exc.published else "no output was changed"
         print(f"afpsim: interrupted by {exc.args[0]}; {where}", file=sys.stderr)
