@@ -129,3 +129,31 @@ class InfeasiblePathError(AfpsimError):
     def summary(self) -> str:
         """The one-line message."""
         return str(self)
+
+
+class InputPathError(ConfigError):
+    """An input file cannot be read: an OS error, not a regular file, too large, or not UTF-8 text.
+
+    Attributes:
+        what: Which input (``--config``, ``machine file``, ``plan file``).
+        path: The path as given.
+        reason: Why it cannot be read.
+        (and the :class:`ConfigError` fields: ``key`` is ``what``.)
+    """
+
+    def __init__(self, what: str, path: str, reason: str) -> None:
+        self.what, self.path, self.reason = what, path, reason
+        super().__init__(f"{what} {path}: cannot read ({reason})", key=what)
+
+
+class OutputPathError(AfpsimError):
+    """The output folder cannot be used: an OS error, a file in its place or above it, no write access.
+
+    Attributes:
+        path: The output folder as given.
+        reason: Why it cannot be written.
+    """
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path, self.reason = path, reason
+        super().__init__(f"--out {path}: {reason}")

@@ -18,10 +18,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from afpsim._toml import tomllib
 from afpsim.contracts import JOINT_NAMES
-from afpsim.errors import MachineFileError
+from afpsim.errors import InputPathError, MachineFileError
+from afpsim.files import read_text_file
 
 if TYPE_CHECKING:
     from afpsim.config import Config
+
+MAX_INPUT_BYTES = 1_000_000
+"""Largest machine file read [bytes]."""
 
 """Joint names in chain order: MJCF joint names, CSV columns and report keys."""
 
@@ -218,9 +222,9 @@ def default_machine_path() -> Path:
 def read_toml(path: Path, what: str) -> dict[str, Any]:
     """A TOML file under ``models/`` (or a user's copy) as a dict; one-line :class:`MachineFileError` otherwise."""
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MachineFileError(f"{what} {path}: cannot read ({exc.strerror})") from None
+        return tomllib.loads(read_text_file(path, what, MAX_INPUT_BYTES))
+    except InputPathError as exc:
+        raise MachineFileError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise MachineFileError(f"{what} {path}: not valid TOML ({exc})") from None
 

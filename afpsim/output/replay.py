@@ -14,9 +14,9 @@ anything is simulated:
 
 The simulation gets the lay-up section (rest to rest) as its course phase and
 the program's approach stand-off and time and its settle dwell as its
-approach and settle; :func:`measure_against_course` then measures the
-simulated nip against the course's desired poses, never against the
-program's forward kinematics.
+approach and settle; like every run, the simulation is then measured
+against the course's desired poses (:mod:`afpsim.sim.course_errors`), never
+against the program's forward kinematics.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import numpy as np
 from afpsim.config import Config
 from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import InfeasiblePathError
-from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
+from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile, load_nc_profile
 from afpsim.output.chord import CourseReference
@@ -40,7 +40,6 @@ from afpsim.output.controller import BlendedMotion
 from afpsim.output.nc_blocks import motion_deviation
 from afpsim.output.nc_read import NCProgram, NCProgramError, read_program
 from afpsim.paths import Course
-from afpsim.sim.simulate import COURSE, SimResult
 
 
 @dataclass(frozen=True)
@@ -148,32 +147,3 @@ def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Cour
         **limits,
     }
     return Replay(program, motion, dataclasses.replace(cfg, sim=sim), report)
-
-
-def measure_against_course(result: SimResult, ref: CourseReference) -> SimResult:
-    """The simulation's course-phase errors measured against the course's desired poses.
-
-    In-plane error, tool-axis and orientation errors and the desired pose of
-    every course-phase step are replaced by those at the nearest point of the
-    course; the other phases keep the reference's.
-    """
-    c = result.phase == COURSE
-    R_sim = quat_wxyz_to_matrix(result.quat_mandrel_tcp[c])
-    dev = ref.measure(result.p_mandrel_tcp[c], R_sim)
-    p_des, R_des = result.p_desired.copy(), result.R_desired.copy()
-    p_des[c] = dev.p_course
-    R_des[c] = dev.R_course
-    in_plane, tool_axis, orientation = (
-        result.in_plane_error.copy(),
-        result.tool_axis_error.copy(),
-        result.orientation_error.copy(),
-    )
-    in_plane[c], tool_axis[c], orientation[c] = dev.in_plane, dev.tool_axis, rotation_angle(R_sim, dev.R_course)
-    return dataclasses.replace(
-        result,
-        p_desired=p_des,
-        R_desired=R_des,
-        in_plane_error=in_plane,
-        tool_axis_error=tool_axis,
-        orientation_error=orientation,
-    )
