@@ -24,25 +24,15 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Deviation:
-    """Where points lie relative to the course (all arrays ``(n,)`` unless said).
+    """Where points lie relative to the course, each ``(n,)``.
 
     Attributes:
         distance: To the nearest course point [m].
-        arc_length: Course arc length of that point [m].
-        in_plane: Part of the offset normal to the course's tool axis [m].
-        normal: Part of the offset along the course's tool axis z_T (+ into the part) [m].
-        tool_axis: Angle between the point's z_T and the course's [rad].
-        p_course: That course point in M [m], ``(n, 3)``.
-        R_course: The course's tool frame there, ``(n, 3, 3)``.
+        tool_axis: Angle between the point's z_T and the course's z_T there [rad].
     """
 
     distance: FloatArray
-    arc_length: FloatArray
-    in_plane: FloatArray
-    normal: FloatArray
     tool_axis: FloatArray
-    p_course: FloatArray
-    R_course: FloatArray
 
 
 class CourseReference:
@@ -77,16 +67,10 @@ class CourseReference:
             best_d, best_u = np.where(better, d, best_d), np.where(better, u, best_u)
             best_a = np.where(better, a, best_a)
         w = best_u[:, None, None]
-        R_c = _orthonormal((1.0 - w) * self.R[best_a] + w * self.R[best_a + 1])
-        p_c = self.p[best_a] + best_u[:, None] * (self.p[best_a + 1] - self.p[best_a])
-        z_c = R_c[:, :, 2]
-        off = p - p_c
-        normal = np.einsum("ij,ij->i", off, z_c)
-        in_plane = np.linalg.norm(off - normal[:, None] * z_c, axis=1)
+        z_c = _orthonormal((1.0 - w) * self.R[best_a] + w * self.R[best_a + 1])[:, :, 2]
         z = R[:, :, 2]
         axis = np.arctan2(np.linalg.norm(np.cross(z, z_c), axis=1), np.einsum("ij,ij->i", z, z_c))
-        arc = self.arc[best_a] + best_u * (self.arc[best_a + 1] - self.arc[best_a])
-        return Deviation(best_d, arc, in_plane, normal, axis, p_c, R_c)
+        return Deviation(best_d, axis)
 
 
 def _orthonormal(R: FloatArray) -> FloatArray:
