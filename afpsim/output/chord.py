@@ -18,6 +18,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial import cKDTree
 
 from afpsim.paths import Course
+from afpsim.sim.verify import segment_distance
 
 FloatArray = NDArray[np.float64]
 
@@ -60,9 +61,7 @@ class CourseReference:
         best_u = np.zeros(len(p))
         best_a = i.copy()
         for a in (np.maximum(i - 1, 0), np.minimum(i, len(self.arc) - 2)):
-            seg = self.p[a + 1] - self.p[a]
-            u = np.clip(np.einsum("ij,ij->i", p - self.p[a], seg) / np.einsum("ij,ij->i", seg, seg), 0.0, 1.0)
-            d = np.linalg.norm(p - (self.p[a] + u[:, None] * seg), axis=1)
+            d, u = segment_distance(p, self.p[a], self.p[a + 1])
             better = d < best_d
             best_d, best_u = np.where(better, d, best_d), np.where(better, u, best_u)
             best_a = np.where(better, a, best_a)
