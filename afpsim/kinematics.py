@@ -3,10 +3,14 @@
 Frames (DESIGN.md section 1):
 
 - W, world: z up; the mandrel axis is the line (t, 0, axis_height).
-- M, mandrel: turns with q1 about +x_W; ``T_world_mandrel(q1) = Trans(0, 0, h) RotX(q1)``.
+- M, mandrel: turns with q1 about +x_W;
+  ``T_world_mandrel(q1) = Trans(0, 0, h) RotX(q1) Trans(0, 0, -a0)``: Table 1's
+  a0 puts M's origin a0 off the rotation axis (a part mounted off-axis), at
+  ``-a0 z_M`` from it.
 - 0, D-H base: fixed to the mandrel at M's origin with z0 = +x_M, x0 = +z_M,
-  y0 = -y_M (``R_MANDREL_BASE``). Joint 1's axis z1 is the mandrel axis.
-- 1, gantry base: ``T_mandrel_1 = R_MANDREL_BASE RotZ(theta1)``. Turning the
+  y0 = -y_M (``R_MANDREL_BASE``). Joint 1's axis z1, a0 along x0 from z0, is the
+  mandrel axis.
+- 1, gantry base: ``T_mandrel_1 = R_MANDREL_BASE TransX(a0) RotZ(theta1)``. Turning the
   mandrel by +q1 about x is, relative to the part, the arm turning by -q1 about
   it (the paper's equivalence principle), so ``theta1 = -q1`` and frame 1 is
   fixed in the world: x1 = +z_W, y1 = -y_W, z1 = +x_W.
@@ -113,16 +117,22 @@ def T_world_base(machine: Machine) -> FloatArray:
 
 
 def T_world_mandrel(machine: Machine, q_mandrel: ArrayLike) -> FloatArray:
-    """Pose of the mandrel frame M in the world for mandrel angles q1 [rad], ``(..., 4, 4)``."""
+    """Pose of the mandrel frame M in the world for mandrel angles q1 [rad], ``(..., 4, 4)``.
+
+    ``Trans(0, 0, h) RotX(q1) Trans(0, 0, -a0)``: M's origin circles the axis at
+    the distance a0 (zero for Table 1's default machine file).
+    """
     q1 = np.asarray(q_mandrel, dtype=float)
     c, s = np.cos(q1), np.sin(q1)
+    a0 = machine.joints[0].a_prev
     T = np.zeros(q1.shape + (4, 4))
     T[..., 0, 0] = 1.0
     T[..., 1, 1] = c
     T[..., 1, 2] = -s
     T[..., 2, 1] = s
     T[..., 2, 2] = c
-    T[..., 2, 3] = machine.axis_height
+    T[..., 1, 3] = s * a0
+    T[..., 2, 3] = machine.axis_height - c * a0
     T[..., 3, 3] = 1.0
     return T
 

@@ -4,8 +4,10 @@ The cell has one redundant degree of freedom. Taking the mandrel angle
 ``psi = q1`` as the natural coordinate of the self-motion (the paper's method),
 every other joint follows in closed form for a tool pose ``T_mandrel_tcp``:
 
-1. ``T_1_tcp(psi) = R_MB^T RotX(psi) T_mandrel_tcp``: turning the part turns the
-   pose about the mandrel axis as seen from the fixed gantry base (frame 1).
+1. ``T_1_tcp(psi) = R_MB^T RotX(psi) Trans(0, 0, -a0) T_mandrel_tcp``: turning the
+   part turns the pose about the mandrel axis as seen from the fixed gantry base
+   (frame 1); Table 1's a0 (a part mounted off-axis) only shifts the pose's
+   position by -a0 along z_M before it turns.
 2. The wrist centre lies ``length`` behind the nip along z_T; the three
    prismatic axes are fixed directions in frame 1, so ``x, y, z`` are the
    solution of one constant 3x3 linear system.
@@ -215,12 +217,11 @@ class ClosedFormIK:
             and abs(j[6].alpha_prev + math.pi / 2) < 1e-12
             and all(abs(j[i].a_prev) < 1e-12 for i in (4, 5, 6))
             and all(abs(j[i].d) < 1e-12 for i in (5, 6))
-            and abs(j[0].a_prev) < 1e-12
             and abs(j[0].alpha_prev) < 1e-12
         )
         if not spherical:
             raise MachineFileError(
-                "closed-form IK needs Table 1's structure: a0 = 0, alpha0 = 0 and a spherical wrist "
+                "closed-form IK needs Table 1's structure: alpha0 = 0 and a spherical wrist "
                 "(alpha 0, +90, -90 deg, a = 0, d6 = d7 = 0)"
             )
         self.machine = machine
@@ -234,6 +235,7 @@ class ClosedFormIK:
         self._A_inv = np.linalg.inv(cols.T)
         self._R_tool_flange = machine.tool.R_flange_tool.T
         self._length = machine.tool.length
+        self._a0 = j[0].a_prev
         self._theta_offset = np.array([j[i].theta for i in (4, 5, 6)])
         self.lower = machine.lower
         self.upper = machine.upper
@@ -247,6 +249,7 @@ class ClosedFormIK:
         T = np.asarray(T_mandrel_tcp, dtype=float).reshape(-1, 4, 4)
         R_MT = T[:, :3, :3]
         p_M_wc = T[:, :3, 3] - self._length * R_MT[:, :, 2]
+        p_M_wc[:, 2] -= self._a0  # from M's origin to the foot of the rotation axis
         P = _rot_x_basis()
         # wrist centre in frame 1 per basis term, then to joint values
         B = np.einsum("ji,kjl,nl->nki", R_MANDREL_BASE, P, p_M_wc)  # (N, 3 terms, 3 coords)

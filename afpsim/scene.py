@@ -362,12 +362,15 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
         for sx in (-1.0, 1.0):
             _world_box(world, T_world, (sx * rail_x, sy * rail_y, 0.5 * rail_z), (0.1, 0.1, 0.5 * rail_z), _STEEL)
 
-    # Mandrel: frame M on the rotation axis at mid-length, hinge about x.
+    # Mandrel: frame M at mid-length, a0 below the rotation axis at q1 = 0 (Table 1's
+    # a0, a part mounted off-axis); the hinge about x sits on the axis, a0 along z_M.
+    a0 = machine.joints[0].a_prev
     mandrel = world.add_body(name="mandrel")
-    mandrel.pos = [0.0, 0.0, h]
+    mandrel.pos = [0.0, 0.0, h - a0]
     hinge = mandrel.add_joint(name="mandrel")
     hinge.type = mujoco.mjtJoint.mjJNT_HINGE
     hinge.axis = [1.0, 0.0, 0.0]
+    hinge.pos = [0.0, 0.0, a0]
     g = mandrel.add_geom(name="mandrel_visual")
     g.type = mujoco.mjtGeom.mjGEOM_MESH
     g.meshname = "mandrel"
@@ -381,7 +384,7 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
             mujoco.mjtGeom.mjGEOM_CYLINDER,
             [0.06],
             _DARK,
-            fromto=[sign * 0.5 * L, 0.0, 0.0, sign * (x_stock - 0.15), 0.0, 0.0],
+            fromto=[sign * 0.5 * L, 0.0, a0, sign * (x_stock - 0.15), 0.0, a0],
         )
 
     # Arm: each body at its D-H frame at home; joints along local z.
