@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from afpsim.manifold import IKSolutions
     from afpsim.paths import Course
     from afpsim.plan import Plan
+    from afpsim.planning.topology import CourseTopology
 
 _BAND_QUADS = 400
 """Most quads used to fill the tow band in 3-D (more only slows the render)."""
@@ -235,8 +236,8 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     s = plan.course.arc_length
     deg = np.degrees(grid)
 
-    fig = Figure(figsize=(13, 9.5))
-    gs = fig.add_gridspec(3, 3, height_ratios=[1.6, 1, 1])
+    fig = Figure(figsize=(13, 11))
+    gs = fig.add_gridspec(4, 3, height_ratios=[1.6, 0.45, 1, 1])
     ax = fig.add_subplot(gs[0, :])
     shown = np.ma.masked_invalid(np.where(np.isfinite(node), node, np.nan)).T
     ax.set_facecolor("0.82")
@@ -261,8 +262,10 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     ax.legend(loc="upper left", fontsize=8)
     tight = int(plan.report["tightest_pose"]["index"])
     ax.axvline(s[tight], color="w", ls=":", lw=1)
+    if plan.topology is not None:
+        _topology_strip(fig.add_subplot(gs[1, :], sharex=ax), s, plan.topology)
     one, one_f = pose_manifold(cfg, machine, T[tight : tight + 1])
-    axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
+    axes = [fig.add_subplot(gs[2 + i // 3, i % 3]) for i in range(6)]
     _pose_panels(axes, grid, one, one_f, machine, plan.q[tight])
     axes[1].set_title(
         f"tightest pose: sample {tight}, s = {s[tight]:.3f} m (Fig. 4 analogue, star = plan)\n{axes[1].get_title()}",
@@ -270,6 +273,24 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     )
     fig.tight_layout()
     _save(fig, path)
+
+
+def _topology_strip(ax: Any, s: np.ndarray, topology: CourseTopology) -> None:
+    """Disjoint feasible self-motion components per pose (eq. 4) against arc length."""
+    ax.step(s, topology.counts, where="mid", color="tab:purple", lw=1.4)
+    for a, _ in topology.segments[1:]:
+        ax.axvline(s[a], color="tab:purple", ls=":", lw=0.8)
+    ax.set_ylim(-0.2, float(topology.counts.max()) + 0.8)
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    ax.set_ylabel("components", fontsize=8)
+    ax.set_xlabel("course arc length s [m]", fontsize=8)
+    where = "per 2 pi of q1 (continuous mandrel)" if topology.periodic else "mandrel stops at +-180 deg"
+    ax.set_title(
+        f"disjoint feasible self-motion components per pose (eq. 4), {where}: "
+        f"{int(topology.counts.min())}..{int(topology.counts.max())}",
+        fontsize=9,
+    )
+    ax.grid(alpha=0.3)
 
 
 if TYPE_CHECKING:

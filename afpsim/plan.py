@@ -35,6 +35,7 @@ from afpsim.kinematics import T_mandrel_tcp, pose_error
 from afpsim.machine import JOINT_NAMES, Machine, machine_for
 from afpsim.manifold import N_SLOTS, ClosedFormIK, IKSolutions
 from afpsim.paths import Course, course_for, course_summary, write_desired_path_csv
+from afpsim.planning.topology import CourseTopology, course_topology
 from afpsim.selection import CostWeights, Route, band_width, banded_dp, node_costs, reachable_until, route_joints
 from afpsim.timing import Trajectory, time_parameterize
 
@@ -56,6 +57,7 @@ class Plan:
         psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
         trajectory: The time parameterization.
         report: Metrics and timings (JSON-serialisable).
+        topology: Disjoint feasible self-motion components per pose (None for a numerical plan).
     """
 
     course: Course
@@ -66,6 +68,7 @@ class Plan:
     psi_grid: FloatArray | None
     trajectory: Trajectory
     report: dict[str, Any]
+    topology: CourseTopology | None = None
 
 
 def course_poses(course: Course) -> FloatArray:
@@ -200,8 +203,12 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
+    t0 = time.perf_counter()
+    topology = course_topology(sol, feasible, course.arc_length, periodic=continuous)
+    timings["topology_s"] = time.perf_counter() - t0
     report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
-    return Plan(course, q, sin6, route, stages, grid, traj, report)
+    report["topology"] = topology.to_json()
+    return Plan(course, q, sin6, route, stages, grid, traj, report, topology)
 
 
 def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -> Trajectory:

@@ -1,0 +1,1 @@
+"""Planning layer: the self-motion manifold, its topology, route selection and the numerical competitors."""
