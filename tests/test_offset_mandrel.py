@@ -13,8 +13,8 @@ import pytest
 from afpsim import kinematics as kin
 from afpsim.config import Config, MachineConfig
 from afpsim.machine import Machine, default_machine_path, load_machine
-from afpsim.manifold import N_SLOTS, ClosedFormIK
-from afpsim.plan import course_poses, plan_course
+from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
+from afpsim.planning.planner import course_poses, plan_course
 from afpsim.scene import build_model, write_scene
 
 A0 = 0.1

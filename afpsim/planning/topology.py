@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.manifold import WRAPS, IKSolutions
+from afpsim.planning.manifold import WRAPS, IKSolutions
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -239,8 +239,8 @@ def pose_components(psi: FloatArray, curves: LiftedCurves, pose: int, periodic: 
             f = curves.feasible[b, li, pose]
             cut = np.concatenate([[True], ~(f[:-1] & f[1:] & curves.continuous[b, pose])])
             ends = np.concatenate([cut[1:], [True]])
-            for a, e in zip(np.flatnonzero(f & cut), np.flatnonzero(f & ends), strict=True):
-                runs.append((b, li, int(a), int(e)))
+            first, last = np.flatnonzero(f & cut), np.flatnonzero(f & ends)
+            runs.extend((b, li, int(i0), int(i1)) for i0, i1 in zip(first, last, strict=True))
     starts_at_0 = {(r[0], r[1]): r for r in runs if r[2] == 0}
     nxt: dict[tuple[int, int, int, int], tuple[int, int, int, int]] = {}
     if periodic:
