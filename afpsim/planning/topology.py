@@ -21,7 +21,12 @@ values, so the grid's two ends do not join. With the continuous mandrel
 (``machine.continuous_mandrel``) the feasible set repeats every 2 pi of q1 and
 components are counted per period: the run that ends at psi -> pi on lift L
 goes on at psi = -pi on lift L + W_b, W_b the winding number of wrist3 over
-one turn (the periodicity of :mod:`tests.test_periodicity`).
+one turn (the periodicity of ``tests/test_periodicity.py``). No component
+closes on itself: one turn of the mandrel is the non-contractible loop of
+SO(3), so the windings of wrist1 and wrist3 over it add up to an odd number;
+wrist3 at W_b = 0 means wrist1 winds, which its range (under one turn)
+cannot follow. Every component is an arc, and counting the arcs' starts
+counts the components.
 """
 
 from __future__ import annotations
@@ -53,7 +58,6 @@ class Component:
             with the continuous mandrel a component that runs on past +pi ends
             beyond it (``psi_end > pi``).
         samples: Grid samples it covers.
-        closed: A closed loop (continuous mandrel, feasible all round, W_b = 0).
     """
 
     branch: int
@@ -61,7 +65,6 @@ class Component:
     psi_start: float
     psi_end: float
     samples: int
-    closed: bool
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -70,7 +73,6 @@ class Component:
             "psi_start_deg": math.degrees(self.psi_start),
             "psi_end_deg": math.degrees(self.psi_end),
             "samples": self.samples,
-            "closed": self.closed,
         }
 
 
@@ -205,24 +207,7 @@ def component_counts(sol: IKSolutions, feasible: BoolArray, periodic: bool) -> I
         came = np.take_along_axis(p_f, np.clip(src, 0, nw - 1), axis=1) & (src >= 0) & (src < nw)
         came &= ~broken[bb, nn, ii][:, None]
         np.add.at(starts, (bb, nn), np.sum(n_f & ~came, axis=1) - starts_wrong)
-    count = starts.sum(axis=0)
-    if periodic:
-        count += _closed_loops(sol, feasible, shift)
-    return np.asarray(count, dtype=np.int64)
-
-
-def _closed_loops(sol: IKSolutions, feasible: BoolArray, shift: NDArray[np.int8]) -> IntArray:
-    """Per pose, the curves feasible all round one turn and back onto themselves (no start to count)."""
-    out = np.zeros(feasible.shape[1], dtype=np.int64)
-    unwound = shift.sum(axis=-1) == 0  # (2, N): winding number 0 over the turn
-    candidates = np.flatnonzero(np.any(unwound & feasible.reshape(2, -1, *feasible.shape[1:]).any(axis=(1, 3)), axis=0))
-    if candidates.size == 0:
-        return out
-    curves = lifted_curves(_take(sol, candidates), feasible[:, candidates])
-    loops = np.all(curves.feasible, axis=-1) & (curves.winding == 0)[:, None] & curves.seam[:, None]
-    loops &= np.all(curves.continuous, axis=-1)[:, None]
-    out[candidates] = loops.sum(axis=(0, 1))
-    return out
+    return np.asarray(starts.sum(axis=0), dtype=np.int64)
 
 
 def pose_components(psi: FloatArray, curves: LiftedCurves, pose: int, periodic: bool) -> list[Component]:
@@ -255,13 +240,13 @@ def pose_components(psi: FloatArray, curves: LiftedCurves, pose: int, periodic: 
         if r in continued:
             continue
         b, li, a, e = r
-        samples, closed, tail = e - a + 1, nxt.get(r) == r, r
+        samples, tail = e - a + 1, r
         while tail in nxt and nxt[tail] != tail:
             tail = nxt[tail]
             samples += tail[3] - tail[2] + 1
         end = float(psi[a]) + (samples - 1) * step
         wrap = int(curves.offset[b, pose, a]) + int(curves.lifts[li])
-        out.append(Component(b, wrap, float(psi[a]), end, samples, closed))
+        out.append(Component(b, wrap, float(psi[a]), end, samples))
     return sorted(out, key=lambda c: (c.branch, c.psi_start, c.wrap))
 
 
