@@ -85,6 +85,20 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_selfmotion(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.selfmotion import write_selfmotion
+
+    summary = write_selfmotion(cfg, args.out, args.pose, args.seeds)
+    dev = summary["max_deviation"]
+    _say(
+        args,
+        f"wrote {Path(args.out) / 'selfmotion.png'} for sample {summary['pose']} (s = {summary['s_m']:.3f} m): "
+        f"{summary['numerical_points']} numerical points, max deviation "
+        f"{max((v for v in dev.values() if v is not None), default=float('nan')):.1e}",
+    )
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.app.run import run_pipeline, summary_table
 
@@ -109,6 +123,11 @@ _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, boo
     "scene": (_cmd_scene, "write the MuJoCo scene (scene.xml + mandrel mesh)", True),
     "path": (_cmd_path, "write the desired course (desired_path.csv + course.png)", True),
     "manifold": (_cmd_manifold, "draw the self-motion manifold of one course sample (Fig. 4)", True),
+    "selfmotion": (
+        _cmd_selfmotion,
+        "trace one course sample's self-motion numerically and compare it with the closed form (Fig. 4)",
+        True,
+    ),
     "plan": (_cmd_plan, "plan the course through the self-motion manifold (joint_trajectory.csv, report.json)", True),
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
     "bench": (_cmd_bench, "compare the manifold planner with mink differential IK (bench.json/.md/.png)", True),
@@ -126,6 +145,9 @@ def build_parser() -> argparse.ArgumentParser:
         if has_out:
             p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
         p.add_argument("--quiet", action="store_true", help="no progress or summary output")
+        if name == "selfmotion":
+            p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
+            p.add_argument("--seeds", type=int, default=None, metavar="N", help="random starts (default 16)")
         if name == "manifold":
             p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
         if name == "run":
