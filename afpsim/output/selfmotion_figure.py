@@ -21,7 +21,8 @@ _REASON_MARKERS = dict(zip(REASONS, ("v", "X", "D", "s", "|", "o"), strict=False
 def plot_self_motion(cmp: SelfMotionComparison, path: str | Path, *, title: str = "") -> None:
     """Each joint against psi: closed-form curves (faded outside the limits), numerical points on top.
 
-    Bottom: |numerical - closed form| per joint at every numerical point (log
+    The numerical points are drawn hollow, thinned to about 400 per panel, so
+    the closed-form line shows through. Bottom: |numerical - closed form| per joint at every numerical point (log
     scale) and where each trace stopped, marked by its reason.
 
     Args:
@@ -34,7 +35,9 @@ def plot_self_motion(cmp: SelfMotionComparison, path: str | Path, *, title: str 
     units = ["rad", "m", "m", "m", "deg", "deg", "deg"]
     fig = Figure(figsize=(13, 9.5))
     gs = fig.add_gridspec(3, 3, height_ratios=[1, 1, 0.9])
+    order = np.lexsort((cmp.points_slot, cmp.points_index))  # thin the markers evenly along each curve
     psi_pts = np.degrees(cmp.psi[cmp.points_index])
+    every = max(1, len(order) // 400)
     lower, upper = cmp.closed_form.lower, cmp.closed_form.upper
     for i, j in enumerate(range(1, 7)):
         ax = fig.add_subplot(gs[i // 3, i % 3])
@@ -44,7 +47,16 @@ def plot_self_motion(cmp: SelfMotionComparison, path: str | Path, *, title: str 
                 y[1:][np.abs(np.diff(y)) > 180] = np.nan
             ax.plot(deg, y, style, color=colour, alpha=0.18, lw=1.0)
             ax.plot(deg, np.where(ok, y, np.nan), style, color=colour, lw=1.6, label=f"closed form {label}")
-        ax.plot(psi_pts, cmp.points_q[:, j] * scale[j], "k.", ms=2.2, label="numerical (LM, locked mandrel)")
+        ax.plot(
+            psi_pts[order][::every],
+            cmp.points_q[order][::every, j] * scale[j],
+            "o",
+            mfc="none",
+            mec="k",
+            mew=0.6,
+            ms=3.0,
+            label="numerical (LM, locked mandrel)",
+        )
         for v in (lower[j] * scale[j], upper[j] * scale[j]):
             ax.axhline(v, color="k", ls="--", lw=0.8)
         ax.set_title(f"{JOINT_NAMES[j]} [{units[j]}]", fontsize=9)
