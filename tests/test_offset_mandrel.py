@@ -9,6 +9,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from test_kinematics import _mujoco_T_mandrel_tcp
 
 from afpsim import kinematics as kin
 from afpsim.config import Config, MachineConfig
@@ -70,20 +71,6 @@ def test_relative_pose_equals_world_poses(offset: Machine) -> None:
     T_rel = kin.invert_transform(kin.T_world_mandrel(offset, q[:, 0])) @ kin.T_world_tcp(offset, q)
     dp, da = kin.pose_error(T_rel, kin.T_mandrel_tcp(offset, q))
     assert dp.max() < 1e-12 and da.max() < 1e-12
-
-
-def _mujoco_T_mandrel_tcp(model: mujoco.MjModel, q: np.ndarray) -> np.ndarray:
-    data = mujoco.MjData(model)
-    site, body = model.site("tcp").id, model.body("mandrel").id
-    out = np.empty((len(q), 4, 4))
-    for i, qi in enumerate(q):
-        data.qpos[:7] = qi
-        mujoco.mj_kinematics(model, data)
-        T_wm, T_wt = np.eye(4), np.eye(4)
-        T_wm[:3, :3], T_wm[:3, 3] = data.xmat[body].reshape(3, 3), data.xpos[body]
-        T_wt[:3, :3], T_wt[:3, 3] = data.site_xmat[site].reshape(3, 3), data.site_xpos[site]
-        out[i] = kin.invert_transform(T_wm) @ T_wt
-    return out
 
 
 def test_mujoco_scene_honours_a0(offset: Machine, tmp_path: Path) -> None:
