@@ -23,6 +23,7 @@ import numpy as np
 
 from afpsim import kinematics as kin
 from afpsim.config import Config
+from afpsim.files import jsonable
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import course_for
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
@@ -39,20 +40,25 @@ def self_motion(cfg: Config, machine: Machine, poses: list[int], seeds: int) -> 
     grid = psi_grid(cfg.plan.psi_samples)
     for k in poses:
         _, feasible = pose_manifold(cfg, machine, T[k : k + 1])
-        out = compare_self_motion(machine, T[k], grid, feasible, TraceSettings(seeds=seeds)).to_json()
+        out = jsonable(
+            compare_self_motion(machine, T[k], grid, feasible, TraceSettings(seeds=seeds)).summary(
+                k, float(course.arc_length[k])
+            )
+        )
         dev = ", ".join(f"{n} {v:.1e}" for n, v in out["max_deviation"].items())
         share = ", ".join(
             f"{s['branch']} k={s['wrap']:+d} {s['found_samples']}/{s['feasible_samples']}"
             for s in out["branch_share"]
             if s["feasible_samples"]
         )
-        t = out["time_per_point_s"]
+        t = out["time_per_point"]
         print(f"pose {k} (s = {course.arc_length[k]:.3f} m): {out['numerical_points']} numerical points")
         print(f"  max deviation: {dev}")
         print(f"  found/feasible per slot: {share}")
         print(
-            f"  time per point: closed form {t['closed_form'] * 1e6:.3f} us, numerical {t['numerical'] * 1e3:.3f} ms "
-            f"({out['iterations_per_point']:.2f} iterations), cold start {t['numerical_cold_start'] * 1e3:.2f} ms, "
+            f"  time per point: closed form {t['closed_form_s'] * 1e6:.3f} us, "
+            f"numerical {t['numerical_s'] * 1e3:.3f} ms "
+            f"({out['iterations_per_point']:.2f} iterations), cold start {t['numerical_cold_start_s'] * 1e3:.2f} ms, "
             f"ratio {t['ratio_numerical_to_closed_form']:.0f}x"
         )
         print(f"  stops: {', '.join(f'{r} {n}' for r, n in out['stops_by_reason'].items() if n)}")

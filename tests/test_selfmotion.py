@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ import pytest
 from afpsim import kinematics as kin
 from afpsim.app.cli import main
 from afpsim.config import Config
+from afpsim.files import jsonable
 from afpsim.machine import Machine
 from afpsim.paths import course_for
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
@@ -91,7 +91,7 @@ def test_traces_cover_the_closed_form_and_stop_where_it_leaves_the_limits(
 ) -> None:
     _, cmp = tightest
     shares = cmp.slot_share()
-    assert sum(s["found_samples"] for s in shares) == sum(s["feasible_samples"] for s in shares) > 0
+    assert sum(s.found_samples for s in shares) == sum(s.feasible_samples for s in shares) > 0
     Q = cmp.closed_form.slot_q()[0]  # (M, S, 7)
     inside = np.all((Q >= machine.lower) & (Q <= machine.upper), axis=-1)  # (M, S)
     for f in cmp.failures:
@@ -115,16 +115,16 @@ def test_a_trace_through_the_wrist_singularity_stops_there(machine: Machine) -> 
     cmp = compare_self_motion(machine, T, GRID, sol.feasible(), TraceSettings(seeds=8))
     at_singularity = [f for f in cmp.failures if f.reason in ("branch switch", "singularity")]
     assert at_singularity
-    assert all(abs(math.degrees(f.psi)) <= 2.0 and f.sin_theta6 < 0.05 for f in at_singularity)
+    assert all(abs(f.psi_deg) <= 2.0 and f.sin_theta6 < 0.05 for f in at_singularity)
 
 
-def test_to_json_reports_every_item(tightest: tuple[np.ndarray, SelfMotionComparison]) -> None:
+def test_summary_reports_every_item(tightest: tuple[np.ndarray, SelfMotionComparison]) -> None:
     _, cmp = tightest
-    out = json.loads(json.dumps(cmp.to_json()))
+    out = json.loads(json.dumps(jsonable(cmp.summary(532, 1.0))))
     assert set(out["max_deviation"]) == {"x", "y", "z", "wrist1", "wrist2", "wrist3"}
     assert len(out["branch_share"]) == N_SLOTS
-    t = out["time_per_point_s"]
-    assert t["closed_form"] > 0 and t["numerical"] > 0 and t["numerical_cold_start"] > 0
+    t = out["time_per_point"]
+    assert t["closed_form_s"] > 0 and t["numerical_s"] > 0 and t["numerical_cold_start_s"] > 0
     assert sum(out["stops_by_reason"].values()) == len(out["stops"]) == len(cmp.failures)
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
 
 from afpsim.config import Config
 from afpsim.contracts import SELFMOTION_FIGURE, SELFMOTION_JSON
@@ -21,10 +20,10 @@ from afpsim.output.selfmotion_figure import plot_self_motion
 from afpsim.paths import course_for
 from afpsim.planning.numerical_ik import TraceSettings
 from afpsim.planning.planner import course_poses, pose_manifold, psi_grid
-from afpsim.planning.selfmotion import compare_self_motion
+from afpsim.planning.selfmotion import SelfMotionSummary, compare_self_motion
 
 
-def write_selfmotion(cfg: Config, out_dir: str | Path, pose: int, seeds: int | None = None) -> dict[str, Any]:
+def write_selfmotion(cfg: Config, out_dir: str | Path, pose: int, seeds: int | None = None) -> SelfMotionSummary:
     """Trace course sample ``pose``'s self-motion both ways and write the comparison.
 
     Args:
@@ -50,7 +49,7 @@ def write_selfmotion(cfg: Config, out_dir: str | Path, pose: int, seeds: int | N
     _, feasible = pose_manifold(cfg, machine, T[None])
     cmp = compare_self_motion(machine, T, grid, feasible, settings)
     s_m = float(course.arc_length[pose])
-    summary = {"pose": pose, "s_m": s_m, **cmp.to_json()}
+    summary = cmp.summary(pose, s_m)
     with OutputDir(out_dir) as out:
         plot_self_motion(
             cmp,

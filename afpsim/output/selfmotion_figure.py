@@ -72,9 +72,9 @@ def plot_self_motion(cmp: SelfMotionComparison, path: str | Path, *, title: str 
         ax.semilogy(psi_pts, np.maximum(cmp.deviation[:, j], floor), ".", ms=2, label=JOINT_NAMES[j])
     worst = max(float(cmp.deviation[:, 1:].max()) if len(cmp.deviation) else floor, floor)
     for reason in REASONS:
-        at = [f.psi for f in cmp.failures if f.reason == reason and f.direction != 0]
+        at = [f.psi_deg for f in cmp.failures if f.reason == reason and f.direction != 0]
         if at:
-            ax.plot(np.degrees(at), [worst * 30] * len(at), _REASON_MARKERS[reason], color="tab:red", ms=6, ls="")
+            ax.plot(at, [worst * 30] * len(at), _REASON_MARKERS[reason], color="tab:red", ms=6, ls="")
             ax.plot([], [], _REASON_MARKERS[reason], color="tab:red", ls="", label=f"trace stop: {reason}")
     ax.set_xlim(-180, 180)
     ax.set_xticks(np.arange(-180, 181, 30))
@@ -84,14 +84,14 @@ def plot_self_motion(cmp: SelfMotionComparison, path: str | Path, *, title: str 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=6, ncol=5, loc="lower right")
     dev = cmp.max_deviation()
-    found = sum(s["found_samples"] for s in cmp.slot_share())
-    feasible = sum(s["feasible_samples"] for s in cmp.slot_share())
+    found = sum(s.found_samples for s in cmp.slot_share())
+    feasible = sum(s.feasible_samples for s in cmp.slot_share())
     fig.suptitle(
         (title + "\n" if title else "")
         + f"max |numerical - closed form|: gantry {max(dev[n] or 0.0 for n in JOINT_NAMES[1:4]):.1e} m, "
         f"wrist {max(dev[n] or 0.0 for n in JOINT_NAMES[4:]):.1e} rad; numerical traces found {found} of "
-        f"{feasible} feasible closed-form points; per point {cmp.time_numerical_s * 1e3:.2f} ms numerical vs "
-        f"{cmp.time_closed_form_s * 1e6:.2f} us closed form",
+        f"{feasible} feasible closed-form points; per point {cmp.time.numerical_s * 1e3:.2f} ms numerical vs "
+        f"{cmp.time.closed_form_s * 1e6:.2f} us closed form",
         fontsize=9,
     )
     fig.tight_layout()

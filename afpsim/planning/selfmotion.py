@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,9 +52,9 @@ class TraceFailure:
 
     Attributes:
         seed: The seed's number.
-        direction: +1 (psi increasing) or -1.
-        index: Grid index of the psi the trace could not reach (or -1 for a seed that never converged).
-        psi: That mandrel angle [rad].
+        direction: +1 (psi increasing), -1, or 0 for a seed that never converged.
+        index: Grid index of the psi the trace could not reach (the seed's for direction 0).
+        psi_deg: That mandrel angle [deg].
         reason: One of :data:`REASONS`.
         joint: The joint on its bound for ``limit``, else None.
         sin_theta6: |sin theta6| where the trace stopped.
@@ -65,22 +64,56 @@ class TraceFailure:
     seed: int
     direction: int
     index: int
-    psi: float
+    psi_deg: float
     reason: str
     joint: str | None
     sin_theta6: float
     points: int
 
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "seed": self.seed,
-            "direction": self.direction,
-            "psi_deg": math.degrees(self.psi),
-            "reason": self.reason,
-            "joint": self.joint,
-            "sin_theta6": self.sin_theta6,
-            "points": self.points,
-        }
+    @property
+    def psi_rad(self) -> float:
+        return math.radians(self.psi_deg)
+
+
+@dataclass(frozen=True)
+class SlotShare:
+    """How much of one closed-form slot's feasible set the numerical traces found."""
+
+    slot: int
+    branch: str
+    wrap: int
+    feasible_samples: int
+    found_samples: int
+    share: float | None
+
+
+@dataclass(frozen=True)
+class TimePerPoint:
+    """Time per grid point of each method, measured in the same process [s]."""
+
+    closed_form_s: float
+    numerical_s: float
+    numerical_cold_start_s: float
+    ratio_numerical_to_closed_form: float | None
+
+
+@dataclass(frozen=True)
+class SelfMotionSummary:
+    """``selfmotion.json``: the comparison's figures for one course pose."""
+
+    pose: int
+    s_m: float
+    psi_samples: int
+    seeds: int
+    tolerance: float
+    numerical_points: int
+    max_deviation: dict[str, float | None]
+    max_deviation_units: dict[str, str]
+    branch_share: list[SlotShare]
+    time_per_point: TimePerPoint
+    iterations_per_point: float
+    stops_by_reason: dict[str, int]
+    stops: list[TraceFailure]
 
 
 @dataclass(frozen=True)
@@ -97,9 +130,7 @@ class SelfMotionComparison:
         points_seed: The seed whose trace found it, ``(P,)``.
         deviation: |numerical - closed form| per joint, ``(P, 7)``.
         failures: Every trace's stop.
-        time_closed_form_s: Closed form per grid point (all six slots and their feasibility) [s].
-        time_numerical_s: Numerical IK per grid point solved, warm-started traces batched over the seeds [s].
-        time_numerical_cold_s: Numerical IK per random seed (cold start) [s].
+        time: Time per grid point of each method.
         iterations_per_point: Mean LM iterations of a warm-started point.
         settings: The trace settings.
     """
@@ -113,9 +144,7 @@ class SelfMotionComparison:
     points_seed: IntArray
     deviation: FloatArray
     failures: tuple[TraceFailure, ...]
-    time_closed_form_s: float
-    time_numerical_s: float
-    time_numerical_cold_s: float
+    time: TimePerPoint
     iterations_per_point: float
     settings: TraceSettings = field(default_factory=TraceSettings)
 
@@ -126,7 +155,7 @@ class SelfMotionComparison:
         worst = self.deviation.max(axis=0)
         return {name: float(worst[j]) for j, name in enumerate(JOINT_NAMES) if j > 0}
 
-    def slot_share(self) -> list[dict[str, Any]]:
+    def slot_share(self) -> list[SlotShare]:
         """Per closed-form slot: feasible grid samples, those the numerical traces found, the share."""
         found = np.zeros((N_SLOTS, self.psi.size), dtype=bool)
         found[self.points_slot, self.points_index] = True
@@ -134,41 +163,27 @@ class SelfMotionComparison:
         for s in range(N_SLOTS):
             ok = self.feasible[s, 0]
             n_ok, n_found = int(ok.sum()), int((found[s] & ok).sum())
-            out.append(
-                {
-                    "slot": s,
-                    "branch": "b=+1" if s < len(WRAPS) else "b=-1",
-                    "wrap": WRAPS[s % len(WRAPS)],
-                    "feasible_samples": n_ok,
-                    "found_samples": n_found,
-                    "share": n_found / n_ok if n_ok else None,
-                }
-            )
+            branch = "b=+1" if s < len(WRAPS) else "b=-1"
+            out.append(SlotShare(s, branch, WRAPS[s % len(WRAPS)], n_ok, n_found, n_found / n_ok if n_ok else None))
         return out
 
-    def to_json(self) -> dict[str, Any]:
-        """The body of ``selfmotion.json``."""
-        reasons = {r: sum(1 for f in self.failures if f.reason == r) for r in REASONS}
-        return {
-            "psi_samples": int(self.psi.size),
-            "seeds": self.settings.seeds,
-            "tolerance": self.settings.tol,
-            "numerical_points": int(len(self.points_q)),
-            "max_deviation": self.max_deviation(),
-            "max_deviation_units": {name: "m" if 1 <= j <= 3 else "rad" for j, name in enumerate(JOINT_NAMES) if j},
-            "branch_share": self.slot_share(),
-            "time_per_point_s": {
-                "closed_form": self.time_closed_form_s,
-                "numerical": self.time_numerical_s,
-                "numerical_cold_start": self.time_numerical_cold_s,
-                "ratio_numerical_to_closed_form": self.time_numerical_s / self.time_closed_form_s
-                if self.time_closed_form_s > 0
-                else None,
-            },
-            "iterations_per_point": self.iterations_per_point,
-            "stops_by_reason": reasons,
-            "stops": [f.to_json() for f in self.failures],
-        }
+    def summary(self, pose: int, s_m: float) -> SelfMotionSummary:
+        """The body of ``selfmotion.json`` for course sample ``pose`` at arc length ``s_m`` [m]."""
+        return SelfMotionSummary(
+            pose=pose,
+            s_m=s_m,
+            psi_samples=int(self.psi.size),
+            seeds=self.settings.seeds,
+            tolerance=self.settings.tol,
+            numerical_points=int(len(self.points_q)),
+            max_deviation=self.max_deviation(),
+            max_deviation_units={name: "m" if 1 <= j <= 3 else "rad" for j, name in enumerate(JOINT_NAMES) if j},
+            branch_share=self.slot_share(),
+            time_per_point=self.time,
+            iterations_per_point=self.iterations_per_point,
+            stops_by_reason={r: sum(1 for f in self.failures if f.reason == r) for r in REASONS},
+            stops=list(self.failures),
+        )
 
 
 def _match(Q: FloatArray, index: IntArray, q: FloatArray) -> tuple[IntArray, FloatArray]:
@@ -255,12 +270,15 @@ def compare_self_motion(
     for k in range(settings.seeds):
         if not ok[k]:
             reason, joint = _why(q_seed[k], None, machine, settings)
-            failures.append(TraceFailure(k, 0, int(start[k]), float(psi[start[k]]), reason, joint, _s6(q_seed[k]), 0))
+            failures.append(
+                TraceFailure(k, 0, int(start[k]), math.degrees(psi[start[k]]), reason, joint, _s6(q_seed[k]), 0)
+            )
             continue
         slot, dev = _match(Q, start[k : k + 1], q_seed[k : k + 1])
         points.add(q_seed[k], int(start[k]), int(slot[0]), k, dev[0])
         traces += [(k, d, int(start[k]), q_seed[k], int(slot[0])) for d in (1, -1)]
     time_warm, solved, iterations = _walk(lm, Q, psi, traces, points, failures, machine, settings)
+    per_point = time_warm / max(solved, 1)
     n = len(points.q)
     return SelfMotionComparison(
         psi=psi,
@@ -272,9 +290,7 @@ def compare_self_motion(
         points_seed=np.array(points.seed, dtype=np.int64),
         deviation=np.array(points.deviation).reshape(n, 7),
         failures=tuple(failures),
-        time_closed_form_s=time_cf,
-        time_numerical_s=time_warm / max(solved, 1),
-        time_numerical_cold_s=time_cold,
+        time=TimePerPoint(time_cf, per_point, time_cold, per_point / time_cf if time_cf > 0 else None),
         iterations_per_point=iterations / max(solved, 1),
         settings=settings,
     )
@@ -312,7 +328,7 @@ def _walk(
     def stop(i: int, at: int, reason: str, joint: str | None, q_at: FloatArray) -> None:
         alive[i] = False
         failures.append(
-            TraceFailure(int(seed[i]), int(step[i]), at, float(psi[at]), reason, joint, _s6(q_at), int(found[i]))
+            TraceFailure(int(seed[i]), int(step[i]), at, math.degrees(psi[at]), reason, joint, _s6(q_at), int(found[i]))
         )
 
     while alive.any():

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,14 +65,49 @@ class Component:
     psi_end: float
     samples: int
 
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "branch": "b=+1" if self.branch == 0 else "b=-1",
-            "wrap": self.wrap,
-            "psi_start_deg": math.degrees(self.psi_start),
-            "psi_end_deg": math.degrees(self.psi_end),
-            "samples": self.samples,
-        }
+    def interval(self) -> ComponentInterval:
+        """Its report form (degrees)."""
+        return ComponentInterval(
+            "b=+1" if self.branch == 0 else "b=-1",
+            self.wrap,
+            math.degrees(self.psi_start),
+            math.degrees(self.psi_end),
+            self.samples,
+        )
+
+
+@dataclass(frozen=True)
+class ComponentInterval:
+    """A component as ``report.json`` gives it: branch, wrap at its start, psi interval [deg], samples."""
+
+    branch: str
+    wrap: int
+    psi_start_deg: float
+    psi_end_deg: float
+    samples: int
+
+
+@dataclass(frozen=True)
+class TopologySegment:
+    """A stretch of the course with a constant component count, and its first pose's components."""
+
+    first_index: int
+    last_index: int
+    s_from_m: float
+    s_to_m: float
+    components: int
+    intervals_at_first_pose: list[ComponentInterval]
+
+
+@dataclass(frozen=True)
+class TopologyReport:
+    """``report.json`` ``plan.topology``: disjoint feasible components per pose (eq. 4)."""
+
+    definition: str
+    components_min: int
+    components_max: int
+    components_per_pose: list[int]
+    segments: list[TopologySegment]
 
 
 @dataclass(frozen=True)
@@ -268,27 +302,20 @@ class CourseTopology:
     components: tuple[tuple[Component, ...], ...]
     arc_length: FloatArray
 
-    def to_json(self) -> dict[str, Any]:
+    def report(self) -> TopologyReport:
         """The ``topology`` field of the plan report."""
         s = self.arc_length
-        return {
-            "definition": "disjoint feasible self-motion components per pose (paper eq. 4), "
-            + ("per 2 pi of the continuous mandrel" if self.periodic else "mandrel stops at +-180 deg"),
-            "components_min": int(self.counts.min()),
-            "components_max": int(self.counts.max()),
-            "components_per_pose": [int(c) for c in self.counts],
-            "segments": [
-                {
-                    "first_index": a,
-                    "last_index": b,
-                    "s_from_m": float(s[a]),
-                    "s_to_m": float(s[b]),
-                    "components": int(self.counts[a]),
-                    "intervals_at_first_pose": [c.to_json() for c in comps],
-                }
+        where = "per 2 pi of the continuous mandrel" if self.periodic else "mandrel stops at +-180 deg"
+        return TopologyReport(
+            definition=f"disjoint feasible self-motion components per pose (paper eq. 4), {where}",
+            components_min=int(self.counts.min()),
+            components_max=int(self.counts.max()),
+            components_per_pose=[int(c) for c in self.counts],
+            segments=[
+                TopologySegment(a, b, float(s[a]), float(s[b]), int(self.counts[a]), [c.interval() for c in comps])
                 for (a, b), comps in zip(self.segments, self.components, strict=True)
             ],
-        }
+        )
 
 
 def course_topology(sol: IKSolutions, feasible: BoolArray, arc_length: FloatArray, periodic: bool) -> CourseTopology:
