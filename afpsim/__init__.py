@@ -60,6 +60,11 @@ _EXPORTS: dict[str, str] = {
     "PlanMetrics": "afpsim.planning.metrics",
     "MinkMetrics": "afpsim.planning.metrics",
     "plan_course_mink": "afpsim.planning.baseline",
+    "CourseTopology": "afpsim.planning.topology",
+    "course_topology": "afpsim.planning.topology",
+    "TraceSettings": "afpsim.planning.numerical_ik",
+    "SelfMotionComparison": "afpsim.planning.selfmotion",
+    "compare_self_motion": "afpsim.planning.selfmotion",
     # simulation and outputs
     "simulate": "afpsim.sim.simulate",
     "sim_metrics": "afpsim.sim.simulate",
@@ -114,6 +119,9 @@ if TYPE_CHECKING:
     from afpsim.planning.baseline import plan_course_mink
     from afpsim.planning.manifold import ClosedFormIK, IKSolutions
     from afpsim.planning.metrics import MinkMetrics, PlanMetrics, course_poses
+    from afpsim.planning.numerical_ik import TraceSettings
     from afpsim.planning.planner import Plan, plan_course, pose_manifold, psi_grid
+    from afpsim.planning.selfmotion import SelfMotionComparison, compare_self_motion
+    from afpsim.planning.topology import CourseTopology, course_topology
     from afpsim.scene import build_model
     from afpsim.sim.simulate import SimResult, sim_metrics, simulate
