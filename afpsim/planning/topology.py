@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.intervals import true_runs
 from afpsim.planning.manifold import WRAPS, IKSolutions
 
 FloatArray = NDArray[np.float64]
@@ -255,11 +256,9 @@ def pose_components(psi: FloatArray, curves: LiftedCurves, pose: int, periodic: 
     runs: list[tuple[int, int, int, int]] = []  # (branch, lift index, first sample, last sample)
     for b in range(2):
         for li in range(len(curves.lifts)):
-            f = curves.feasible[b, li, pose]
-            cut = np.concatenate([[True], ~(f[:-1] & f[1:] & curves.continuous[b, pose])])
-            ends = np.concatenate([cut[1:], [True]])
-            first, last = np.flatnonzero(f & cut), np.flatnonzero(f & ends)
-            runs.extend((b, li, int(i0), int(i1)) for i0, i1 in zip(first, last, strict=True))
+            for a, e in true_runs(curves.feasible[b, li, pose]):
+                jumps = (np.flatnonzero(~curves.continuous[b, pose, a:e]) + a).tolist()  # between i and i + 1
+                runs.extend((b, li, i0, i1) for i0, i1 in zip([a, *(j + 1 for j in jumps)], [*jumps, e], strict=True))
     starts_at_0 = {(r[0], r[1]): r for r in runs if r[2] == 0}
     nxt: dict[tuple[int, int, int, int], tuple[int, int, int, int]] = {}
     if periodic:
