@@ -25,7 +25,7 @@ from typing import Any, NoReturn
 
 from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
-from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE
+from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE, SELFMOTION_FIGURE
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 from afpsim.files import Interrupted, install_signal_handlers, restore_signal_handlers, signals_deferred
 
@@ -116,6 +116,19 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_selfmotion(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.selfmotion import write_selfmotion
+
+    summary = write_selfmotion(cfg, args.out, args.pose, args.seeds)
+    dev = [v for v in summary.max_deviation.values() if v is not None]
+    _say(
+        args,
+        f"wrote {Path(args.out) / SELFMOTION_FIGURE} for sample {summary.pose} (s = {summary.s_m:.3f} m): "
+        f"{summary.numerical_points} numerical points, max deviation {max(dev, default=float('nan')):.1e}",
+    )
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.app.run import run_pipeline, summary_table
 
@@ -159,6 +172,11 @@ _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, boo
     "scene": (_cmd_scene, "write the MuJoCo scene (scene.xml + mandrel mesh)", True),
     "path": (_cmd_path, "write the desired course (desired_path.csv + course.png)", True),
     "manifold": (_cmd_manifold, "draw the self-motion manifold of one course sample (Fig. 4)", True),
+    "selfmotion": (
+        _cmd_selfmotion,
+        "trace one course sample's self-motion numerically and compare it with the closed form (Fig. 4)",
+        True,
+    ),
     "plan": (_cmd_plan, "plan the course through the self-motion manifold (joint_trajectory.csv, report.json)", True),
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
     "post": (_cmd_post, "write the course as an NC program through the machine profile (course.nc, post.json)", True),
@@ -177,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
         if has_out:
             p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
         p.add_argument("--quiet", action="store_true", help="no progress or summary output")
+        if name == "selfmotion":
+            p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
+            p.add_argument("--seeds", type=int, default=None, metavar="N", help="random starts (default 16)")
         if name == "manifold":
             p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
         if name == "run":
