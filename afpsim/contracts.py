@@ -23,10 +23,17 @@ RECORDING_FILE = "recording.rrd"
 PATHS_FIGURE = "paths.png"
 MANIFOLD_FIGURE = "manifold.png"
 MANIFOLD_JSON = "manifold.json"
+SELFMOTION_FIGURE = "selfmotion.png"
+SELFMOTION_JSON = "selfmotion.json"
 COURSE_FIGURE = "course.png"
 BENCH_JSON = "bench.json"
 BENCH_MARKDOWN = "bench.md"
 BENCH_FIGURE = "bench.png"
+PROGRAM_FILE = "course.nc"
+"""The NC program of one course (``afpsim post``, DESIGN.md section 8)."""
+PART_PROGRAM_FILE = "part.nc"
+"""The NC program of a part (once ``afpsim part`` lands)."""
+POST_REPORT_FILE = "post.json"
 
 # ------------------------------------------------------------ plies (DESIGN.md 7)
 COURSES_FILE = "courses.csv"
@@ -77,3 +84,14 @@ TCP_POS_SENSOR = "tcp_pos"
 TCP_QUAT_SENSOR = "tcp_quat"
 NIP_CONTACT_SENSOR = "nip_contact"
 SLAB_PREFIX = "mandrel_slab_"
+
+AFPSIM_FILES: tuple[str, ...] = (
+    *RUN_FILES,
+    COURSE_FIGURE,
+    MANIFOLD_JSON,
+    BENCH_JSON,
+    BENCH_MARKDOWN,
+    BENCH_FIGURE,
+)
+"""Every name an afpsim command writes into ``--out``: a publish removes these when they are
+left from an earlier run and the command does not write them (add new output names here)."""

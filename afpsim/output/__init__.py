@@ -1,1 +1,1 @@
-"""Outputs: figures and the rerun recording, pure functions of arrays and result objects."""
+"""Outputs: figures, the rerun recording and NC programs (written and read back), from arrays and results."""
