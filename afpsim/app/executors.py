@@ -89,7 +89,9 @@ def executor(kind: str, workers: int = 0, address: str = "") -> Iterator[Runner[
         ConfigError: an unknown kind, or Ray asked for but not installed.
     """
     if kind not in KINDS:
-        raise ConfigError(f"part.executor = {kind!r} is not allowed; allowed: {', '.join(map(repr, KINDS))}")
+        raise ConfigError(
+            key="part.executor", value=kind, problem="is not allowed", allowed=", ".join(map(repr, KINDS))
+        )
     if kind == "serial":
         yield _serial
         return
@@ -102,7 +104,10 @@ def executor(kind: str, workers: int = 0, address: str = "") -> Iterator[Runner[
         import ray
     except ImportError:
         raise ConfigError(
-            "part.executor = 'ray' needs Ray; allowed: install the extra (pip install -e \".[ray]\")"
+            key="part.executor",
+            value=kind,
+            problem="needs Ray",
+            allowed='the extra installed (pip install -e ".[ray]")',
         ) from None
     target = address or os.environ.get("RAY_ADDRESS", "")
     started = not ray.is_initialized()
