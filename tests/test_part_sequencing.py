@@ -10,7 +10,7 @@ import numpy as np
 
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
-from afpsim.planning.sequencing import _chain_dp, _Pricer, chains, naive_ply, sequence_ply
+from afpsim.planning.sequencing import _chain_dp, _Pricer, chains, sequence_ply
 from afpsim.planning.transit import PartEnvelope, TransitLimits, move_time, plan_transit, sample_move
 from afpsim.sim.simulate import SurfaceLocator
 
@@ -106,7 +106,7 @@ def test_the_sequencer_is_never_slower_than_the_naive_order(machine: Machine, du
         rev = _FakeOption(fwd.q_end, fwd.q_start, 3.0, reverse=True)
         opts.append([fwd, rev] + [_FakeOption(fwd.q_start + rng.normal(0, 0.01, 7), fwd.q_end, 3.1)])
     seq = sequence_ply(machine, env, lim, 0, opts)  # type: ignore[arg-type]
-    naive = naive_ply(machine, env, lim, 0, opts)  # type: ignore[arg-type]
+    naive = sequence_ply(machine, env, lim, 0, opts, method="naive")  # type: ignore[arg-type]
     assert seq.total_time_s <= naive.total_time_s
     # boustrophedon: laying every other course backwards removes the long return moves
     assert seq.transit_time_s < 0.9 * naive.transit_time_s

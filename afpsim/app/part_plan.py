@@ -23,7 +23,7 @@ from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course
 from afpsim.planning.segments import CourseOptions, Option, plan_options
-from afpsim.planning.sequencing import PlySequence, naive_ply, sequence_ply
+from afpsim.planning.sequencing import PlySequence, sequence_ply
 from afpsim.planning.transit import PartEnvelope, TransitLimits
 
 
@@ -139,7 +139,7 @@ def plan_part(
         before = sequences[-1].picks[-1] if sequences else None
         sequences.append(sequence_ply(machine, envelope, limits, ply.index, options, before))
         naive_before = naive[-1].picks[-1] if naive else None
-        naive.append(naive_ply(machine, envelope, limits, ply.index, options, naive_before))
+        naive.append(sequence_ply(machine, envelope, limits, ply.index, options, naive_before, method="naive"))
     timings = {"plan_s": t_plan, "sequence_s": time.perf_counter() - t0}
     return PartPlan(tuple(plies), tuple(results), tuple(sequences), tuple(naive), timings)
 

@@ -210,8 +210,9 @@ def sequence_ply(
     ply: int,
     options: Sequence[Sequence[Option]],
     before: Option | None = None,
+    method: str = "dp",
 ) -> PlySequence:
-    """The fastest way to lay a ply found by the chain DP with checked transits.
+    """How to lay a ply: the fastest found by the chain DP with checked transits, or the naive order.
 
     Args:
         machine: The cell.
@@ -220,8 +221,13 @@ def sequence_ply(
         ply: Ply index.
         options: Per course (by index), its options (directions x offsets); none empty.
         before: The previous ply's last option, whose end the first transit starts from.
+        method: ``"dp"``, or ``"naive"``: course index order, each course forwards on
+            its own DP route (offset 0) where it has one.
     """
     pricer = _Pricer(machine, envelope, limits)
+    if method == "naive":
+        plain = [[o for o in opts if not o.reverse and o.offset_rad == 0.0] or list(opts) for opts in options]
+        return _assemble(pricer, ply, [p[0] for p in plain], before, "naive")
     orders = chains(len(options))
     for _ in range(_MAX_ROUNDS):
         best = min((_chain_dp(pricer, order, options, before) for order in orders), key=lambda r: r[0])
@@ -233,20 +239,3 @@ def sequence_ply(
         if not fresh:
             break
     return _assemble(pricer, ply, picks, before, "dp")
-
-
-def naive_ply(
-    machine: Machine,
-    envelope: PartEnvelope,
-    limits: TransitLimits,
-    ply: int,
-    options: Sequence[Sequence[Option]],
-    before: Option | None = None,
-) -> PlySequence:
-    """Course index order, each course forwards on its own DP route (offset 0) where it has one."""
-    pricer = _Pricer(machine, envelope, limits)
-    picks = []
-    for opts in options:
-        plain = [o for o in opts if not o.reverse and o.offset_rad == 0.0]
-        picks.append(plain[0] if plain else opts[0])
-    return _assemble(pricer, ply, picks, before, "naive")
