@@ -259,10 +259,10 @@ def _raised(
     """
     best: tuple[float, list[FloatArray]] = (-math.inf, corners)
     lo = machine.lower[3]
-    for k in range(21):
+    for k in range(41):
         mid = [c.copy() for c in corners[1:3]]
         for c in mid:
-            c[3] = max(c[3] - 0.1 * k, lo)
+            c[3] = max(c[3] - 0.05 * k, lo)
         trial = [corners[0], *mid, corners[3]]
         gap = min(move_clearance(machine, envelope, p, n, v, a) for p, n in zip(trial[:-1], trial[1:], strict=True))
         if gap > best[0]:
