@@ -17,6 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim._toml import tomllib
+from afpsim.cell import Cell, parse_cell
+from afpsim.cell import check_keys as _check_keys
+from afpsim.cell import number as _number
 from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import MachineFileError
 
@@ -43,7 +46,7 @@ _JOINT_KEYS = {
     "servo_dampratio",
 }
 _TOOL_KEYS = {"length_m", "mount_tilt_deg", "mount_azimuth_deg", "mass_kg", "roller_radius_m", "roller_width_m"}
-_TOP_KEYS = {"name", "axis_height_m", "mandrel_mass_kg", "joint", "tool"}
+_TOP_KEYS = {"name", "axis_height_m", "mandrel_mass_kg", "joint", "tool", "cell"}
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,7 @@ class Machine:
         axis_height: Height of the mandrel axis above the floor (world z) [m].
         mandrel_mass: Mass of the rotating mandrel [kg].
         source: The file it was read from.
+        cell: Frame, fixtures and arm housings of the scene (``[cell]``).
     """
 
     name: str
@@ -161,6 +165,7 @@ class Machine:
     axis_height: float
     mandrel_mass: float
     source: str
+    cell: Cell
 
     @property
     def lower(self) -> NDArray[np.float64]:
@@ -204,25 +209,6 @@ def models_dir() -> Path:
 def default_machine_path() -> Path:
     """Path of the packaged ``models/machine.toml``."""
     return models_dir() / "machine.toml"
-
-
-def _number(where: str, table: dict[str, Any], key: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    if key not in table:
-        raise MachineFileError(f"{where}: missing key '{key}'")
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MachineFileError(f"{where}.{key} = {value!r} must be a finite number")
-    if positive and value <= 0:
-        raise MachineFileError(f"{where}.{key} = {value!r} is out of range; allowed: value > 0")
-    if nonneg and value < 0:
-        raise MachineFileError(f"{where}.{key} = {value!r} is out of range; allowed: value >= 0")
-    return float(value)
-
-
-def _check_keys(where: str, table: dict[str, Any], allowed: set[str]) -> None:
-    for key in table:
-        if key not in allowed:
-            raise MachineFileError(f"unknown key '{where}.{key}'; valid keys: {', '.join(sorted(allowed))}")
 
 
 def _joint(i: int, t: dict[str, Any]) -> Joint:
@@ -319,6 +305,7 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
         axis_height=_number("machine", data, "axis_height_m", positive=True),
         mandrel_mass=_number("machine", data, "mandrel_mass_kg", positive=True),
         source=str(p),
+        cell=parse_cell(data.get("cell")),
     )
     return machine.with_continuous_mandrel() if continuous_mandrel else machine
 

@@ -18,9 +18,9 @@ from afpsim.scene import (
     build_spec,
     make_assets,
     scene_xml,
-    slab_deviation,
     write_scene,
 )
+from afpsim.slabs import slab_deviation
 
 # DESIGN.md section 2: Table 1's ranges, prismatic ones read as centimetres.
 TABLE1_RANGES = {
@@ -190,3 +190,42 @@ def test_roller_contact_holds_the_set_force_without_warnings(cfg: Config, machin
     assert _warnings(data) == [0] * len(data.warning)
     # the part holds the roller, not the slide's end stop
     assert abs(data.qpos[7]) < 0.5 * cfg.sim.compaction_stroke_m - 1e-3
+
+
+def test_cell_geometry_comes_from_the_machine_file(tmp_path: Path) -> None:
+    from afpsim.machine import default_machine_path, load_machine
+
+    text = default_machine_path().read_text()
+    assert "rail_height_m = 1.9" in text and "ram_length_m = 1.7" in text
+    path = tmp_path / "machine.toml"
+    path.write_text(
+        text.replace("rail_height_m = 1.9", "rail_height_m = 2.1").replace("ram_length_m = 1.7", "ram_length_m = 1.9")
+    )
+    cfg = Config(machine=MachineConfig(file=str(path)))
+    base, _ = build_model(Config())
+    moved, _ = build_model(cfg, load_machine(path))
+    # the rails (world geoms 3 and 6: floor, two stocks, then rail and two columns per side) rise by 0.2 m;
+    # the ram grows by 0.2 m
+    np.testing.assert_allclose(moved.geom_pos[[3, 6], 2] - base.geom_pos[[3, 6], 2], 0.2, atol=1e-12)
+    ram = [g for g in range(base.ngeom) if base.geom_bodyid[g] == base.body("ram").id]
+    assert moved.geom_size[ram[0]][2] - base.geom_size[ram[0]][2] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("ram_length_m = 1.7", "ram_length_m = -1.7", "cell.ram_length_m"),
+        ("ram_length_m = 1.7", "ram_lenght_m = 1.7", "cell.ram_lenght_m"),
+        ("stock_half_size_m = [0.15, 0.3]", "stock_half_size_m = [0.15]", "cell.stock_half_size_m"),
+    ],
+)
+def test_bad_cell_section_is_refused_naming_the_key(tmp_path: Path, old: str, new: str, needle: str) -> None:
+    from afpsim.errors import MachineFileError
+    from afpsim.machine import default_machine_path, load_machine
+
+    path = tmp_path / "machine.toml"
+    text = default_machine_path().read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    with pytest.raises(MachineFileError, match=needle.replace(".", r"\.")):
+        load_machine(path)

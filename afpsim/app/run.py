@@ -173,8 +173,9 @@ def run_pipeline(
     from afpsim.output.record import open_viewer, write_recording
     from afpsim.paths import course_summary, generate_course, write_desired_path_csv
     from afpsim.planning.planner import plan_course, write_trajectory_csv
-    from afpsim.scene import slab_deviation, stage_scene
+    from afpsim.scene import stage_scene
     from afpsim.sim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
+    from afpsim.slabs import slab_deviation
 
     if ik not in IK_METHODS:
         raise ConfigError(f"--ik {ik!r} is not allowed; allowed: {', '.join(map(repr, IK_METHODS))}")

@@ -1,0 +1,123 @@
+"""The cell's frame, fixtures and arm housings: the ``[cell]`` section of the machine file.
+
+The chain (D-H, limits, drives) fixes where every body is; this section fixes
+what the scene draws and collides there: floor, head/tailstock, gantry rails
+and columns, and the housings of the carriage, cross-slide, ram and wrist.
+All lengths in metres, world axes at the home pose; masses are the joints'
+``link_mass_kg``. :func:`parse_cell` reads and checks the table; the helpers
+:func:`number` and :func:`check_keys` are the machine file's one validator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+from afpsim.errors import MachineFileError
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Frame, fixtures and arm housings [m] (key ``<field>_m`` in ``[cell]``).
+
+    Attributes:
+        floor_half_size: Floor plane half extents along world x, y.
+        stock_offset: Head/tailstock centre beyond each mandrel end along x.
+        stock_half_size: Head/tailstock half extents along x, y (height: the axis height).
+        axle_radius: Mandrel axle stubs between the part's ends and the stocks.
+        rail_height: Gantry rails above the mandrel axis.
+        rail_span: Rails at world y = +-rail_span.
+        rail_half_length: Rail half length along x (columns at its ends).
+        rail_half_section: Rail cross-section half size.
+        column_half_section: Column cross-section half size.
+        carriage_offset: Carriage beam centre ahead of the cross-slide along x.
+        carriage_half_size: Carriage beam half extents (x, overhang of y beyond the rails, z).
+        cross_slide_drop: Cross-slide centre below the rails.
+        cross_slide_half_size: Cross-slide half extents (x beyond a3 / 2, y, z).
+        ram_length: Ram housing length above the wrist1 joint.
+        ram_half_section: Ram cross-section half size.
+        wrist1_radius: Wrist1 housing radius (a cylinder along the ram axis).
+        wrist1_gap: Gap between the wrist1 housing and the wrist centre.
+        wrist2_radius: Wrist2 housing radius (a cylinder about z6 at the wrist centre).
+        wrist2_half_length: Wrist2 housing half length.
+        wrist3_radius: Wrist3 housing radius (a cylinder along z7 from the wrist centre).
+        wrist3_length: Wrist3 housing length.
+    """
+
+    floor_half_size: tuple[float, float]
+    stock_offset: float
+    stock_half_size: tuple[float, float]
+    axle_radius: float
+    rail_height: float
+    rail_span: float
+    rail_half_length: float
+    rail_half_section: float
+    column_half_section: float
+    carriage_offset: float
+    carriage_half_size: tuple[float, float, float]
+    cross_slide_drop: float
+    cross_slide_half_size: tuple[float, float, float]
+    ram_length: float
+    ram_half_section: float
+    wrist1_radius: float
+    wrist1_gap: float
+    wrist2_radius: float
+    wrist2_half_length: float
+    wrist3_radius: float
+    wrist3_length: float
+
+
+def number(where: str, table: dict[str, Any], key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    """``table[key]`` as a finite float, or a one-line :class:`MachineFileError` naming ``where.key``."""
+    if key not in table:
+        raise MachineFileError(f"{where}: missing key '{key}'")
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MachineFileError(f"{where}.{key} = {value!r} must be a finite number")
+    if positive and value <= 0:
+        raise MachineFileError(f"{where}.{key} = {value!r} is out of range; allowed: value > 0")
+    if nonneg and value < 0:
+        raise MachineFileError(f"{where}.{key} = {value!r} is out of range; allowed: value >= 0")
+    return float(value)
+
+
+def vector(where: str, table: dict[str, Any], key: str, size: int, *, positive: bool = False) -> tuple[float, ...]:
+    """``table[key]`` as ``size`` finite floats (each > 0 with ``positive``)."""
+    value = table.get(key)
+    if not isinstance(value, list) or len(value) != size:
+        raise MachineFileError(f"{where}.{key} = {value!r} must be a list of {size} numbers")
+    return tuple(number(f"{where}.{key}", {str(i): v}, str(i), positive=positive) for i, v in enumerate(value))
+
+
+def check_keys(where: str, table: dict[str, Any], allowed: set[str]) -> None:
+    """Refuse a key ``where`` does not know, listing the valid ones."""
+    for key in table:
+        if key not in allowed:
+            raise MachineFileError(f"unknown key '{where}.{key}'; valid keys: {', '.join(sorted(allowed))}")
+
+
+def parse_section(where: str, table: object, cls: type[Any], *, nonneg: tuple[str, ...] = ()) -> Any:
+    """A frozen dataclass of lengths from a TOML table: field ``f`` is key ``f_m``.
+
+    Tuple fields are lists of that many positive numbers; scalar fields are
+    positive, or non-negative when named in ``nonneg``.
+    """
+    if not isinstance(table, dict):
+        raise MachineFileError(f"machine file: missing [{where}] table")
+    keys = {f"{f.name}_m": f for f in fields(cls)}
+    check_keys(where, table, set(keys))
+    values: dict[str, Any] = {}
+    for key, f in keys.items():
+        size = str(f.type).count("float") if str(f.type).startswith("tuple") else 0
+        if size:
+            values[f.name] = vector(where, table, key, size, positive=True)
+        else:
+            values[f.name] = number(where, table, key, positive=f.name not in nonneg, nonneg=f.name in nonneg)
+    return cls(**values)
+
+
+def parse_cell(table: object) -> Cell:
+    """The ``[cell]`` table, every length checked."""
+    cell: Cell = parse_section("cell", table, Cell, nonneg=("wrist1_gap", "cross_slide_drop", "carriage_offset"))
+    return cell
