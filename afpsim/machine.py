@@ -21,7 +21,7 @@ from afpsim.cell import Cell, parse_cell
 from afpsim.cell import check_keys as _check_keys
 from afpsim.cell import number as _number
 from afpsim.contracts import JOINT_NAMES
-from afpsim.errors import MachineFileError
+from afpsim.errors import ConfigError, MachineFileError
 
 if TYPE_CHECKING:
     from afpsim.config import Config
@@ -45,7 +45,7 @@ _JOINT_KEYS = {
     "servo_kp",
     "servo_dampratio",
 }
-_TOOL_KEYS = {"length_m", "mount_tilt_deg", "mount_azimuth_deg", "mass_kg", "roller_radius_m", "roller_width_m"}
+_TOOL_KEYS = {"length_m", "mount_tilt_deg", "mount_azimuth_deg", "mass_kg", "roller_radius_m", "max_roller_width_m"}
 _TOP_KEYS = {"name", "axis_height_m", "mandrel_mass_kg", "joint", "tool", "cell"}
 
 
@@ -105,7 +105,10 @@ class Tool:
         mount_azimuth: Where z7 leans round z_T, from the feed direction [rad].
         mass: Head mass [kg].
         roller_radius: Compaction roller radius [m].
-        roller_width: Compaction roller width [m].
+        roller_width: Compaction roller width [m]: the course width
+            (``process.tow_count x process.tow_width_m``) once
+            :func:`machine_for` has applied a configuration, else the widest.
+        max_roller_width: The widest roller (course) the head takes [m].
     """
 
     length: float
@@ -114,6 +117,7 @@ class Tool:
     mass: float
     roller_radius: float
     roller_width: float
+    max_roller_width: float
 
     @property
     def R_flange_tool(self) -> NDArray[np.float64]:
@@ -292,7 +296,8 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
         mount_azimuth=math.radians(_number("tool", tool_t, "mount_azimuth_deg")),
         mass=_number("tool", tool_t, "mass_kg", positive=True),
         roller_radius=_number("tool", tool_t, "roller_radius_m", positive=True),
-        roller_width=_number("tool", tool_t, "roller_width_m", positive=True),
+        roller_width=_number("tool", tool_t, "max_roller_width_m", positive=True),
+        max_roller_width=_number("tool", tool_t, "max_roller_width_m", positive=True),
     )
     if not 0.0 < tool.mount_tilt < math.pi:
         raise MachineFileError(
@@ -311,5 +316,19 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
 
 
 def machine_for(cfg: Config) -> Machine:
-    """The machine a configuration names (``machine.file``), with its options applied."""
-    return load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
+    """The machine a configuration names (``machine.file``), with its options applied.
+
+    The roller is as wide as the course, ``process.tow_count x process.tow_width_m``.
+
+    Raises:
+        ConfigError: the course is wider than the machine file's ``tool.max_roller_width_m``.
+    """
+    machine = load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
+    width = cfg.process.tow_count * cfg.process.tow_width_m
+    if width > machine.tool.max_roller_width * (1.0 + 1e-12):
+        raise ConfigError(
+            f"process.tow_count x process.tow_width_m = {cfg.process.tow_count} x {cfg.process.tow_width_m:g} m "
+            f"= {width:g} m is wider than the head's roller; allowed: <= tool.max_roller_width_m = "
+            f"{machine.tool.max_roller_width:g} m ({machine.source})"
+        )
+    return replace(machine, tool=replace(machine.tool, roller_width=width))

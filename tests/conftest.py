@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from afpsim.config import Config
-from afpsim.machine import Machine, load_machine
+from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 
 
@@ -16,7 +16,7 @@ def cfg() -> Config:
 
 @pytest.fixture(scope="session")
 def machine() -> Machine:
-    return load_machine()
+    return machine_for(Config())
 
 
 @pytest.fixture(scope="session")

@@ -106,9 +106,9 @@ def test_packaged_default_scene_is_current_and_loads() -> None:
 
 
 def load_default_machine() -> Machine:
-    from afpsim.machine import load_machine
+    from afpsim.machine import machine_for
 
-    return load_machine()
+    return machine_for(Config())
 
 
 def test_collision_slabs_follow_the_analytic_surface(cfg: Config) -> None:
@@ -229,3 +229,33 @@ def test_bad_cell_section_is_refused_naming_the_key(tmp_path: Path, old: str, ne
     path.write_text(text.replace(old, new))
     with pytest.raises(MachineFileError, match=needle.replace(".", r"\.")):
         load_machine(path)
+
+
+def test_roller_width_follows_the_course_up_to_the_heads_widest(tmp_path: Path) -> None:
+    """Issue 10 (7): roller width = tow_count x tow_width; a wider band exits 2 naming both."""
+    import subprocess
+    import sys
+
+    from afpsim.config import ProcessConfig
+    from afpsim.contracts import ROLLER_GEOM
+    from afpsim.errors import ConfigError
+    from afpsim.machine import machine_for
+
+    for tows in (8, 12, 16):
+        cfg = Config(process=ProcessConfig(tow_count=tows))
+        model, _ = build_model(cfg, machine_for(cfg))
+        assert model.geom_size[model.geom(ROLLER_GEOM).id][1] == pytest.approx(0.5 * tows * 0.00635, abs=1e-15)
+    with pytest.raises(ConfigError, match=r"tow_count x process.tow_width_m .*tool\.max_roller_width_m = 0\.1016"):
+        machine_for(Config(process=ProcessConfig(tow_count=17)))
+    conf = tmp_path / "c.toml"
+    conf.write_text("[process]\ntow_count = 17\n")
+    res = subprocess.run(
+        [sys.executable, "-m", "afpsim", "scene", "--config", str(conf), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 2
+    line = res.stderr.strip()
+    assert "\n" not in line and "process.tow_count" in line and "tool.max_roller_width_m" in line
+    assert not (tmp_path / "o" / "scene.xml").exists()

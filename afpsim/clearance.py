@@ -1,0 +1,160 @@
+"""Machine-part clearance: the distance of the head and arm bodies from the analytic mandrel.
+
+The part is the capped S-duct solid of :class:`afpsim.mandrel.SDuct` (its end
+sections lie in the planes x = +-L/2 of frame M, where the centreline is level).
+:func:`part_distance` is the signed distance of points from it: the foot
+station on the centreline (the nearest point of the canal surface lies in the
+section through it, up to the tilt that the varying radius gives the surface,
+``R'``), then Newton on the surface parameters from there (which absorbs that
+envelope correction exactly), and the flat end caps.
+
+Bodies are proxies, each a set of points in its own frame swept by a radius
+(a sphere per point): box faces sampled on a grid (radius 0), capsules as
+points along their axis (radius the capsule's). Two frames matter:
+
+- ``tool``: rigid to the tool frame T (roller, nose, head body, wrist3 and the
+  wrist2 housing's bounding sphere round the wrist centre). A course pose fixes
+  T in M, so these bodies have one clearance per pose whatever the route.
+- ``ram``: the wrist1 housing and the ram, a column along world z from the wrist
+  centre. The wrist centre is fixed in M per pose; the column's direction in M
+  turns with the mandrel angle psi only, so its clearance is a function of
+  (pose, psi), the same for every slot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from afpsim.head import HeadBody
+from afpsim.mandrel import SDuct
+
+FloatArray = NDArray[np.float64]
+
+FRAMES = ("tool", "ram")
+
+
+def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
+    """Signed distance of points from the capped mandrel solid [m], positive outside.
+
+    Args:
+        duct: The mandrel.
+        p_mandrel: Points in M [m], ``(..., 3)``.
+
+    Returns:
+        ``(...)`` distances [m].
+    """
+    p = np.asarray(p_mandrel, dtype=float)
+    shape = p.shape[:-1]
+    p = p.reshape(-1, 3)
+    L, h2 = duct.length_m, 0.5 * duct.offset_m
+    w = math.pi / L
+    x = p[:, 0] + 0.5 * L  # axial station of the point's plane
+    s = np.clip(x, 0.0, L)
+    for _ in range(3):  # foot of the point on the centreline: (p - c(s)) . c'(s) = 0
+        c, sn = np.cos(w * s), np.sin(w * s)
+        z, z1, z2 = h2 * c, -h2 * w * sn, -h2 * w * w * c  # centreline height in M and its derivatives
+        g = (x - s) + (p[:, 2] - z) * z1
+        dg = -1.0 - z1 * z1 + (p[:, 2] - z) * z2
+        s = np.clip(s - g / dg, 0.0, L)
+    z, z1 = h2 * np.cos(w * s), -h2 * w * np.sin(w * s)
+    phi = np.arctan2(p[:, 1], ((p[:, 2] - z) - z1 * (x - s)) / np.sqrt(1.0 + z1 * z1))
+    s, _, d = duct.project(p, s, phi, iterations=3)
+    # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
+    for end, beyond in ((0.0, -x), (L, x - L)):
+        out = beyond > 0.0
+        if not out.any():
+            continue
+        centre = duct.centreline(end)
+        rho = np.hypot(p[out, 1] - centre[1], p[out, 2] - centre[2])
+        d[out] = np.hypot(beyond[out], np.maximum(rho - float(duct.radius(end)), 0.0))
+        inside = ~out
+        d[inside] = np.maximum(d[inside], -np.abs(beyond[inside]) if end == 0.0 else d[inside])
+    d = np.maximum(d, np.maximum(-x, x - L))
+    return d.reshape(shape)
+
+
+@dataclass(frozen=True)
+class ClearanceBody:
+    """One body's proxy: points in its frame swept by a radius, and its thresholds.
+
+    Attributes:
+        name: Body name (as in the MJCF and the report).
+        frame: ``"tool"`` (points in T) or ``"ram"`` (points as (0, 0, t): t [m]
+            up the world-vertical column from the wrist centre).
+        points: Sample points in the frame [m], ``(n, 3)``.
+        radius: Swept radius round every point [m].
+        min_clearance: Hard minimum [m]: less is a collision.
+        soft_clearance: Below this the DP pays a penalty [m].
+        spacing: Largest distance between neighbouring samples [m]; the
+            sampled minimum exceeds the true one by at most about
+            ``spacing**2 / (8 * R_part)``.
+    """
+
+    name: str
+    frame: str
+    points: FloatArray
+    radius: float
+    min_clearance: float
+    soft_clearance: float
+    spacing: float
+
+
+def _grid(lo: FloatArray, hi: FloatArray, spacing: float) -> FloatArray:
+    """Points on a rectangle (one of lo/hi's coordinates equal), ``(n, 3)``, at most ``spacing`` apart."""
+    axes = [
+        np.linspace(a, b, max(2, math.ceil((b - a) / spacing) + 1)) if b > a else np.array([a])
+        for a, b in zip(lo, hi, strict=True)
+    ]
+    g = np.meshgrid(*axes, indexing="ij")
+    return np.stack([v.reshape(-1) for v in g], axis=-1)
+
+
+def box_surface_points(lo: FloatArray, hi: FloatArray, spacing: float, faces: str = "all") -> FloatArray:
+    """Grid samples of an axis-aligned box's faces in its frame, ``(n, 3)`` [m].
+
+    ``faces = "bottom"`` keeps the face at the box's largest z (towards the part,
+    which lies along +z_T) and the lower half of the four side faces.
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    pts = []
+    for axis in range(3):
+        for value in (lo[axis], hi[axis]):
+            a, b = lo.copy(), hi.copy()
+            a[axis] = b[axis] = value
+            if faces == "bottom" and axis == 2 and value == lo[2]:
+                continue
+            if faces == "bottom" and axis != 2:
+                a[2] = 0.5 * (lo[2] + hi[2])
+            pts.append(_grid(a, b, spacing))
+    return np.unique(np.round(np.concatenate(pts), 12), axis=0)
+
+
+def segment_points(a: FloatArray, b: FloatArray, spacing: float) -> FloatArray:
+    """Points along a segment at most ``spacing`` apart, ``(n, 3)`` [m]."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    n = max(2, math.ceil(float(np.linalg.norm(b - a)) / spacing) + 1)
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    return a + t * (b - a)
+
+
+def body_clearance(duct: SDuct, body: ClearanceBody, T_mandrel_frame: FloatArray) -> FloatArray:
+    """Clearance of a body placed by frames ``(..., 4, 4)`` in M: min over its samples [m], ``(...)``."""
+    T = np.asarray(T_mandrel_frame, dtype=float)
+    p = np.einsum("...ij,nj->...ni", T[..., :3, :3], body.points) + T[..., None, :3, 3]
+    d: FloatArray = part_distance(duct, p).min(axis=-1) - body.radius
+    return d
+
+
+__all__ = [
+    "FRAMES",
+    "ClearanceBody",
+    "HeadBody",
+    "body_clearance",
+    "box_surface_points",
+    "part_distance",
+    "segment_points",
+]
