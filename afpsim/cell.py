@@ -121,3 +121,67 @@ def parse_cell(table: object) -> Cell:
     """The ``[cell]`` table, every length checked."""
     cell: Cell = parse_section("cell", table, Cell, nonneg=("wrist1_gap", "cross_slide_drop", "carriage_offset"))
     return cell
+
+
+@dataclass(frozen=True)
+class Head:
+    """The AFP head's envelope in the tool frame T and the clearance each body needs [m].
+
+    T: origin at the nip, x_T the feed direction, y_T the roller axis, z_T into
+    the part, so the head lies at z < 0. Boxes are given by their corners.
+
+    Attributes:
+        nose_lo, nose_hi: Cutter/clamp/restart module just ahead of the roller.
+        body_lo, body_hi: The head body (creel-side tow paths, drives, heater).
+        nose_min, nose_soft: The nose's hard minimum and soft-penalty clearance.
+        body_min, body_soft: The same for the head body.
+        wrist_min, wrist_soft: The same for the wrist housings.
+        ram_min, ram_soft: The same for the ram.
+        sample_spacing: Spacing of the clearance proxies' sample points.
+    """
+
+    nose_lo: tuple[float, float, float]
+    nose_hi: tuple[float, float, float]
+    body_lo: tuple[float, float, float]
+    body_hi: tuple[float, float, float]
+    nose_min_clearance: float
+    nose_soft_clearance: float
+    body_min_clearance: float
+    body_soft_clearance: float
+    wrist_min_clearance: float
+    wrist_soft_clearance: float
+    ram_min_clearance: float
+    ram_soft_clearance: float
+    sample_spacing: float
+
+
+def parse_head(table: object) -> Head:
+    """The ``[head]`` table: box corners (lo < hi on every axis) and clearances."""
+    if not isinstance(table, dict):
+        raise MachineFileError("machine file: missing [head] table")
+    keys = {f"{f.name}_m": f for f in fields(Head)}
+    check_keys("head", table, set(keys))
+    values: dict[str, Any] = {}
+    for key, f in keys.items():
+        if str(f.type).startswith("tuple"):
+            values[f.name] = vector("head", table, key, 3)
+        else:
+            values[f.name] = number("head", table, key, nonneg=True)
+    head = Head(**values)
+    for box in ("nose", "body"):
+        lo, hi = getattr(head, f"{box}_lo"), getattr(head, f"{box}_hi")
+        if not all(a < b for a, b in zip(lo, hi, strict=True)) or hi[2] >= 0.0:
+            raise MachineFileError(
+                f"head.{box}_lo_m = {list(lo)}, head.{box}_hi_m = {list(hi)}; allowed: lo < hi on every axis "
+                "and hi z < 0 (the head lies behind the nip plane)"
+            )
+    for name in ("nose", "body", "wrist", "ram"):
+        lo_c, soft = getattr(head, f"{name}_min_clearance"), getattr(head, f"{name}_soft_clearance")
+        if soft < lo_c:
+            raise MachineFileError(
+                f"head.{name}_soft_clearance_m = {soft:g} is out of range; "
+                f"allowed: >= head.{name}_min_clearance_m = {lo_c:g}"
+            )
+    if head.sample_spacing <= 0.0:
+        raise MachineFileError(f"head.sample_spacing_m = {head.sample_spacing:g} is out of range; allowed: value > 0")
+    return head

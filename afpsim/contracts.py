@@ -59,3 +59,8 @@ TCP_POS_SENSOR = "tcp_pos"
 TCP_QUAT_SENSOR = "tcp_quat"
 NIP_CONTACT_SENSOR = "nip_contact"
 SLAB_PREFIX = "mandrel_slab_"
+NOSE_GEOM = "nose"
+HEAD_BODY_GEOM = "head_body"
+"""The head's envelope geoms (boxes in the tool frame, models/machine.toml [head])."""
+HOUSING_GEOMS: tuple[str, ...] = ("wrist1_housing", "wrist2_housing", "wrist3_housing", "ram_housing")
+"""The arm's colliding housings, wrist1..3 and the ram."""

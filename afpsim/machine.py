@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim._toml import tomllib
-from afpsim.cell import Cell, parse_cell
+from afpsim.cell import Cell, Head, parse_cell, parse_head
 from afpsim.cell import check_keys as _check_keys
 from afpsim.cell import number as _number
 from afpsim.contracts import JOINT_NAMES
@@ -46,7 +46,7 @@ _JOINT_KEYS = {
     "servo_dampratio",
 }
 _TOOL_KEYS = {"length_m", "mount_tilt_deg", "mount_azimuth_deg", "mass_kg", "roller_radius_m", "max_roller_width_m"}
-_TOP_KEYS = {"name", "axis_height_m", "mandrel_mass_kg", "joint", "tool", "cell"}
+_TOP_KEYS = {"name", "axis_height_m", "mandrel_mass_kg", "joint", "tool", "cell", "head"}
 
 
 @dataclass(frozen=True)
@@ -161,6 +161,7 @@ class Machine:
         mandrel_mass: Mass of the rotating mandrel [kg].
         source: The file it was read from.
         cell: Frame, fixtures and arm housings of the scene (``[cell]``).
+        head: The head's envelope and the clearances of every body (``[head]``).
     """
 
     name: str
@@ -170,6 +171,7 @@ class Machine:
     mandrel_mass: float
     source: str
     cell: Cell
+    head: Head
 
     @property
     def lower(self) -> NDArray[np.float64]:
@@ -311,6 +313,7 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
         mandrel_mass=_number("machine", data, "mandrel_mass_kg", positive=True),
         source=str(p),
         cell=parse_cell(data.get("cell")),
+        head=parse_head(data.get("head")),
     )
     return machine.with_continuous_mandrel() if continuous_mandrel else machine
 

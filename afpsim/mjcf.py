@@ -13,6 +13,21 @@ from afpsim.kinematics import matrix_to_quat_wxyz
 
 FloatArray = NDArray[np.float64]
 
+ROBOT_CONTYPE = 2
+"""contype of every robot geom that can meet the part or the frame (the roller has 1)."""
+FRAME_CONAFFINITY = 2
+"""conaffinity of the floor, the stocks, the gantry frame and the axles: they meet robot geoms."""
+PART_CONAFFINITY = 1 | 2
+"""conaffinity of the mandrel slabs: the roller (1) and every other robot geom (2). Robot geoms have
+conaffinity 0, so they never collide with each other (the housings overlap at the joints by design)."""
+
+
+def collide(g: mujoco.MjsGeom, contype: int, conaffinity: int) -> None:
+    """Set a geom's collision bits (MuJoCo: a pair collides when contype_a & conaffinity_b or the reverse)."""
+    g.contype = contype
+    g.conaffinity = conaffinity
+
+
 STEEL = (0.62, 0.64, 0.68, 1.0)
 ORANGE = (0.95, 0.55, 0.10, 1.0)
 DARK = (0.20, 0.22, 0.25, 1.0)
@@ -36,7 +51,7 @@ def world_box(
     rgba: tuple[float, ...],
     mass: float = 0.0,
     name: str = "",
-) -> None:
+) -> mujoco.MjsGeom:
     """A world-axis-aligned visual box given at the home pose, attached to ``body``."""
     R = T_world_body[:3, :3]
     g = body.add_geom(name=name) if name else body.add_geom()
@@ -48,6 +63,7 @@ def world_box(
     g.contype = 0
     g.conaffinity = 0
     set_mass(g, mass)
+    return g
 
 
 def set_mass(g: mujoco.MjsGeom, mass: float) -> None:

@@ -33,14 +33,18 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.cell import Head
 from afpsim.config import Config, SimConfig
 from afpsim.contracts import (
     COMPACTION_JOINT,
+    HEAD_BODY_GEOM,
+    HOUSING_GEOMS,
     JOINT_NAMES,
     MANDREL_BODY,
     MANDREL_MESH,
     MESH_FILE,
     NIP_CONTACT_SENSOR,
+    NOSE_GEOM,
     ROLLER_CARRIER_BODY,
     ROLLER_GEOM,
     SCENE_FILE,
@@ -54,7 +58,20 @@ from afpsim.files import OutputDir
 from afpsim.kinematics import T_base_frames, T_world_base, link_transforms
 from afpsim.machine import Machine, Tool, machine_for
 from afpsim.mandrel import SDuct, stl_bytes
-from afpsim.mjcf import DARK, MANDREL, ORANGE, STEEL, geom, place, scene_xml, world_box
+from afpsim.mjcf import (
+    DARK,
+    FRAME_CONAFFINITY,
+    MANDREL,
+    ORANGE,
+    PART_CONAFFINITY,
+    ROBOT_CONTYPE,
+    STEEL,
+    collide,
+    geom,
+    place,
+    scene_xml,
+    world_box,
+)
 from afpsim.slabs import CollisionSlabs, collision_slabs
 
 FloatArray = NDArray[np.float64]
@@ -104,7 +121,7 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
     _add_cell_frame(spec.worldbody, machine, assets.duct.length_m)
     mandrel = _add_mandrel(spec.worldbody, machine, assets.duct.length_m)
     flange = _add_arm(spec.worldbody, machine)
-    _add_head(spec, flange, machine.tool, cfg.sim)
+    _add_head(spec, flange, machine.tool, machine.head, cfg.sim)
     _add_collision_slabs(spec, mandrel, assets.slabs, cfg.sim)
     _add_actuators(spec, machine, cfg)
     key = spec.add_key(name="home")
@@ -154,19 +171,23 @@ def _add_cell_frame(world: mujoco.MjsBody, machine: Machine, length: float) -> N
     floor.type = mujoco.mjtGeom.mjGEOM_PLANE
     floor.size = [*cell.floor_half_size, 0.05]
     floor.material = "floor"
-    floor.contype = 0
-    floor.conaffinity = 0
+    collide(floor, 0, FRAME_CONAFFINITY)
 
     T_world = np.eye(4)
     x_stock = 0.5 * length + cell.stock_offset
     for sign in (-1.0, 1.0):
-        world_box(world, T_world, (sign * x_stock, 0.0, 0.5 * h), (*cell.stock_half_size, 0.5 * h), DARK)
+        g = world_box(world, T_world, (sign * x_stock, 0.0, 0.5 * h), (*cell.stock_half_size, 0.5 * h), DARK)
+        collide(g, 0, FRAME_CONAFFINITY)
     rail_z, rail_y, rail_x = _rail_z(machine), cell.rail_span, cell.rail_half_length
     rail, column = cell.rail_half_section, cell.column_half_section
     for sy in (-1.0, 1.0):
-        world_box(world, T_world, (0.0, sy * rail_y, rail_z), (rail_x, rail, rail), STEEL)
+        g = world_box(world, T_world, (0.0, sy * rail_y, rail_z), (rail_x, rail, rail), STEEL)
+        collide(g, 0, FRAME_CONAFFINITY)
         for sx in (-1.0, 1.0):
-            world_box(world, T_world, (sx * rail_x, sy * rail_y, 0.5 * rail_z), (column, column, 0.5 * rail_z), STEEL)
+            g = world_box(
+                world, T_world, (sx * rail_x, sy * rail_y, 0.5 * rail_z), (column, column, 0.5 * rail_z), STEEL
+            )
+            collide(g, 0, FRAME_CONAFFINITY)
 
 
 def _rail_z(machine: Machine) -> float:
@@ -191,13 +212,14 @@ def _add_mandrel(world: mujoco.MjsBody, machine: Machine, length: float) -> mujo
     g.mass = machine.mandrel_mass
     x_stock = 0.5 * length + cell.stock_offset
     for sign in (-1.0, 1.0):
-        geom(
+        g = geom(
             mandrel,
             mujoco.mjtGeom.mjGEOM_CYLINDER,
             [cell.axle_radius],
             DARK,
             fromto=[sign * 0.5 * length, 0.0, 0.0, sign * (x_stock - cell.stock_half_size[0]), 0.0, 0.0],
         )
+        collide(g, 0, FRAME_CONAFFINITY)
     return mandrel
 
 
@@ -250,26 +272,32 @@ def _add_housings(bodies: list[mujoco.MjsBody], machine: Machine, frames_home: F
         mass=mass[2],
     )
     ram_len, r = cell.ram_length, cell.ram_half_section
-    world_box(
-        ram, frames_home[2], (wc[0], wc[1], wc[2] + c + 0.5 * ram_len), (r, r, 0.5 * ram_len), ORANGE, mass=mass[3]
-    )
-    geom(
-        w1,
-        mujoco.mjtGeom.mjGEOM_CYLINDER,
-        [cell.wrist1_radius],
-        STEEL,
-        fromto=[0.0, 0.0, -c, 0.0, 0.0, -cell.wrist1_gap],
-        mass=mass[4],
-    )
-    geom(w2, mujoco.mjtGeom.mjGEOM_CYLINDER, [cell.wrist2_radius, cell.wrist2_half_length], DARK, mass=mass[5])
-    geom(
-        w3,
-        mujoco.mjtGeom.mjGEOM_CYLINDER,
-        [cell.wrist3_radius],
-        STEEL,
-        fromto=[0.0, 0.0, 0.0, 0.0, 0.0, cell.wrist3_length],
-        mass=mass[6],
-    )
+    housings = [
+        world_box(
+            ram, frames_home[2], (wc[0], wc[1], wc[2] + c + 0.5 * ram_len), (r, r, 0.5 * ram_len), ORANGE, mass=mass[3]
+        ),
+        geom(
+            w1,
+            mujoco.mjtGeom.mjGEOM_CYLINDER,
+            [cell.wrist1_radius],
+            STEEL,
+            fromto=[0.0, 0.0, -c, 0.0, 0.0, -cell.wrist1_gap],
+            mass=mass[4],
+        ),
+        geom(w2, mujoco.mjtGeom.mjGEOM_CYLINDER, [cell.wrist2_radius, cell.wrist2_half_length], DARK, mass=mass[5]),
+        geom(
+            w3,
+            mujoco.mjtGeom.mjGEOM_CYLINDER,
+            [cell.wrist3_radius],
+            STEEL,
+            fromto=[0.0, 0.0, 0.0, 0.0, 0.0, cell.wrist3_length],
+            mass=mass[6],
+        ),
+    ]
+    # carriage and cross-slide ride on the rails, >= 1.2 m above the part's swept radius: they collide with nothing
+    for g, name in zip(housings, (HOUSING_GEOMS[3], *HOUSING_GEOMS[:3]), strict=True):
+        g.name = name
+        collide(g, ROBOT_CONTYPE, 0)
 
 
 def _add_actuators(spec: mujoco.MjSpec, machine: Machine, cfg: Config) -> None:
@@ -315,7 +343,7 @@ def _contact_params(g: mujoco.MjsGeom, sim: SimConfig, margin: float) -> None:
     g.gap = 0.0
 
 
-def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, sim: SimConfig) -> None:
+def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, envelope: Head, sim: SimConfig) -> None:
     """The AFP head on the flange and its compaction unit: roller on a passive slide along z_T."""
     m_c = sim.compaction_mass_kg
     if m_c >= tool.mass:
@@ -325,22 +353,21 @@ def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, sim: SimC
         )
     head = flange.add_body(name="head")
     place(head, tool.T_flange_tool)
-    geom(
-        head,
-        mujoco.mjtGeom.mjGEOM_CYLINDER,
-        [0.045],
-        ORANGE,
-        fromto=[0.0, 0.0, -tool.length, 0.0, 0.0, -0.16],
-        mass=0.5 * (tool.mass - m_c),
-    )
-    geom(
-        head,
-        mujoco.mjtGeom.mjGEOM_BOX,
-        [0.07, 0.5 * tool.roller_width + 0.02, 0.05],
-        DARK,
-        pos=[0.0, 0.0, -0.11],
-        mass=0.5 * (tool.mass - m_c),
-    )
+    for name, lo, hi, share, rgba in (
+        (NOSE_GEOM, envelope.nose_lo, envelope.nose_hi, 0.2, DARK),
+        (HEAD_BODY_GEOM, envelope.body_lo, envelope.body_hi, 0.8, ORANGE),
+    ):
+        lo_a, hi_a = np.asarray(lo), np.asarray(hi)
+        g = geom(
+            head,
+            mujoco.mjtGeom.mjGEOM_BOX,
+            [float(v) for v in 0.5 * (hi_a - lo_a)],
+            rgba,
+            pos=[float(v) for v in 0.5 * (hi_a + lo_a)],
+            mass=share * (tool.mass - m_c),
+            name=name,
+        )
+        collide(g, ROBOT_CONTYPE, 0)
     carrier = head.add_body(name=ROLLER_CARRIER_BODY)
     slide = carrier.add_joint(name=COMPACTION_JOINT)
     slide.type = mujoco.mjtJoint.mjJNT_SLIDE
@@ -400,8 +427,7 @@ def _add_collision_slabs(spec: mujoco.MjSpec, mandrel: mujoco.MjsBody, slabs: Co
         g.pos = [float(v) for v in slabs.centres[k]]
         g.group = 3
         g.rgba = [0.9, 0.3, 0.3, 0.4]
-        g.contype = 0
-        g.conaffinity = 1
+        collide(g, 0, PART_CONAFFINITY)
         g.density = 0.0
         _contact_params(g, sim, slabs.margin_m)
 

@@ -49,6 +49,7 @@ from afpsim.contracts import (
     MANDREL_BODY,
     NIP_CONTACT_SENSOR,
     ROLLER_CARRIER_BODY,
+    ROLLER_GEOM,
     SIMULATED_PATH_HEADER,
     TCP_POS_SENSOR,
     TCP_SITE,
@@ -369,6 +370,9 @@ class SimResult:
         standoffs: Stand-off of the approach and the retract [m].
         warnings: MuJoCo warning counts by name (nonzero only).
         wall_time_s: Wall time of feedforward plus stepping [s].
+        unplanned_contacts: Every contact other than roller-mandrel, by pair
+            ``"body/geom - body/geom"``: ``steps``, ``first_t_s``, ``last_t_s``,
+            ``min_dist_mm`` (see :func:`unplanned_contacts`).
     """
 
     t: FloatArray
@@ -390,6 +394,7 @@ class SimResult:
     standoffs: tuple[float, float]
     warnings: dict[str, int]
     wall_time_s: float
+    unplanned_contacts: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @property
     def course(self) -> NDArray[np.bool_]:
@@ -476,6 +481,7 @@ def simulate(
     ctrl[:, :7] = program.q
     ctrl[:, 7] = cylinder
     chunk = max(1, n // 50)
+    contacts = ContactLog(model)
     for k in range(n):
         q_meas[k] = data.qpos
         data.ctrl[:] = ctrl[k]
@@ -483,6 +489,8 @@ def simulate(
         mujoco.mj_step(model, data)
         # after mj_step the sensors hold the values at the step's start, t_k
         sensors[k] = data.sensordata
+        if data.ncon:
+            contacts.record(model, data, float(program.t[k]))
         if progress is not None and k % chunk == 0:
             progress(k / n)
     wall = time.perf_counter() - wall0
@@ -523,7 +531,39 @@ def simulate(
         standoffs=program.standoffs,
         warnings=_warning_counts(data),
         wall_time_s=wall,
+        unplanned_contacts=contacts.pairs,
     )
+
+
+class ContactLog:
+    """Contacts other than the planned roller-mandrel one, gathered step by step.
+
+    A contact is what MuJoCo holds in ``data.contact`` (within the geoms'
+    margins); the roller touching a mandrel slab is the planned one.
+    """
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        self.roller = model.geom(ROLLER_GEOM).id
+        self.mandrel = model.body(MANDREL_BODY).id
+        self.pairs: dict[str, dict[str, float]] = {}
+
+    def _name(self, model: mujoco.MjModel, g: int) -> str:
+        body = model.body(model.geom_bodyid[g]).name
+        return f"{body}/{model.geom(g).name or g}"
+
+    def record(self, model: mujoco.MjModel, data: mujoco.MjData, t: float) -> None:
+        """Log this step's unplanned contacts at time ``t`` [s]."""
+        for i in range(data.ncon):
+            c = data.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            bodies = {int(model.geom_bodyid[g1]), int(model.geom_bodyid[g2])}
+            if self.roller in (g1, g2) and self.mandrel in bodies:
+                continue
+            key = " - ".join(sorted((self._name(model, g1), self._name(model, g2))))
+            entry = self.pairs.setdefault(key, {"steps": 0, "first_t_s": t, "last_t_s": t, "min_dist_mm": math.inf})
+            entry["steps"] += 1
+            entry["last_t_s"] = t
+            entry["min_dist_mm"] = min(entry["min_dist_mm"], float(c.dist) * 1e3)
 
 
 # ------------------------------------------------------------------- metrics
@@ -583,6 +623,10 @@ def sim_metrics(result: SimResult) -> dict[str, Any]:
         "real_time_factor": result.sim_time_s / max(result.wall_time_s, 1e-9),
         "course_start_s": float(t[0]),
         "course_end_s": float(t[-1]),
+        "unplanned_contacts": {
+            "count": int(sum(int(v["steps"]) for v in result.unplanned_contacts.values())),
+            "pairs": result.unplanned_contacts,
+        },
     }
 
 
