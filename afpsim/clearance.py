@@ -27,9 +27,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from afpsim.head import HeadBody
 from afpsim.mandrel import SDuct
 
 FloatArray = NDArray[np.float64]
@@ -64,16 +63,13 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     phi = np.arctan2(p[:, 1], ((p[:, 2] - z) - z1 * (x - s)) / np.sqrt(1.0 + z1 * z1))
     s, _, d = duct.project(p, s, phi, iterations=3)
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
-    for end, beyond in ((0.0, -x), (L, x - L)):
-        out = beyond > 0.0
-        if not out.any():
-            continue
-        centre = duct.centreline(end)
-        rho = np.hypot(p[out, 1] - centre[1], p[out, 2] - centre[2])
-        d[out] = np.hypot(beyond[out], np.maximum(rho - float(duct.radius(end)), 0.0))
-        inside = ~out
-        d[inside] = np.maximum(d[inside], -np.abs(beyond[inside]) if end == 0.0 else d[inside])
-    d = np.maximum(d, np.maximum(-x, x - L))
+    beyond = np.maximum(-x, x - L)
+    for end, out in ((0.0, x < 0.0), (L, x > L)):
+        if out.any():
+            centre = duct.centreline(end)
+            rho = np.hypot(p[out, 1] - centre[1], p[out, 2] - centre[2])
+            d[out] = np.hypot(beyond[out], np.maximum(rho - float(duct.radius(end)), 0.0))
+    d = np.maximum(d, beyond)
     return d.reshape(shape)
 
 
@@ -113,7 +109,7 @@ def _grid(lo: FloatArray, hi: FloatArray, spacing: float) -> FloatArray:
     return np.stack([v.reshape(-1) for v in g], axis=-1)
 
 
-def box_surface_points(lo: FloatArray, hi: FloatArray, spacing: float, faces: str = "all") -> FloatArray:
+def box_surface_points(lo: ArrayLike, hi: ArrayLike, spacing: float, faces: str = "all") -> FloatArray:
     """Grid samples of an axis-aligned box's faces in its frame, ``(n, 3)`` [m].
 
     ``faces = "bottom"`` keeps the face at the box's largest z (towards the part,
@@ -133,7 +129,7 @@ def box_surface_points(lo: FloatArray, hi: FloatArray, spacing: float, faces: st
     return np.unique(np.round(np.concatenate(pts), 12), axis=0)
 
 
-def segment_points(a: FloatArray, b: FloatArray, spacing: float) -> FloatArray:
+def segment_points(a: ArrayLike, b: ArrayLike, spacing: float) -> FloatArray:
     """Points along a segment at most ``spacing`` apart, ``(n, 3)`` [m]."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     n = max(2, math.ceil(float(np.linalg.norm(b - a)) / spacing) + 1)
@@ -147,14 +143,3 @@ def body_clearance(duct: SDuct, body: ClearanceBody, T_mandrel_frame: FloatArray
     p = np.einsum("...ij,nj->...ni", T[..., :3, :3], body.points) + T[..., None, :3, 3]
     d: FloatArray = part_distance(duct, p).min(axis=-1) - body.radius
     return d
-
-
-__all__ = [
-    "FRAMES",
-    "ClearanceBody",
-    "HeadBody",
-    "body_clearance",
-    "box_surface_points",
-    "part_distance",
-    "segment_points",
-]

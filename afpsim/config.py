@@ -120,7 +120,11 @@ class PlanConfig:
     plan.dp_stages). ``smoothing_m`` is the
     Gaussian width, in arc length, that turns the grid route into a smooth
     psi(s); ``limit_fraction`` the share of the velocity and acceleration
-    limits the time parameterization may use.
+    limits the time parameterization may use. ``clearance`` sets how the
+    machine-part clearance enters (afpsim.planning.clearance): ``lazy``
+    evaluates the arm's clearance where the route needs it, ``full`` on every
+    node (the same route), ``off`` ignores the part (the head's per-pose check
+    stays); ``clearance_weight`` is the soft penalty at a body's minimum.
     """
 
     psi_samples: int = field(default=720, metadata=_bounds(8, 100_000))
@@ -133,6 +137,8 @@ class PlanConfig:
     min_band: int = field(default=4, metadata=_bounds(1, 1000))
     limit_fraction: float = field(default=0.95, metadata=_bounds(0.0, 1.0, lo_open=True))
     control_rate_hz: float = field(default=1000.0, metadata=_bounds(1.0, 100_000.0))
+    clearance: str = field(default="lazy", metadata=_bounds(choices=("lazy", "full", "off")))
+    clearance_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
 
 
 @dataclass(frozen=True)

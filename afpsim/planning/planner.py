@@ -35,6 +35,7 @@ from afpsim.files import write_csv
 from afpsim.kinematics import T_mandrel_tcp, pose_error
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
+from afpsim.planning.clearance import ClearancePlan, RouteClearance
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK, IKSolutions
 from afpsim.planning.selection import (
     CostWeights,
@@ -63,6 +64,7 @@ class Plan:
         psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
         trajectory: The time parameterization.
         report: Metrics and timings (JSON-serialisable).
+        clearance: Machine-part clearance along the plan and the blocked nodes (None for a numerical plan).
     """
 
     course: Course
@@ -73,6 +75,7 @@ class Plan:
     psi_grid: FloatArray | None
     trajectory: Trajectory
     report: dict[str, Any]
+    clearance: RouteClearance | None = None
 
 
 def course_poses(course: Course) -> FloatArray:
@@ -158,6 +161,10 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     dt = step_times(course, cfg.process.layup_speed_m_s)
 
     t0 = time.perf_counter()
+    guard = ClearancePlan(cfg, machine, course, T, grid)  # refuses a pose where the head hits the part
+    timings["clearance_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
     sol, feasible = pose_manifold(cfg, machine, T)
     node = node_costs(sol, feasible, weights)
     timings["manifold_s"] = time.perf_counter() - t0
@@ -168,8 +175,16 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         t0 = time.perf_counter()
         sub = take_poses(sol, stages)
         dt_stages = np.diff(course.arc_length[stages]) / speed
-        route = banded_dp(
-            sub, node[:, stages], dt_stages, machine.velocity_limits, machine.cost_weights, continuous=continuous
+        route = guard.route(
+            stages,
+            lambda extra: banded_dp(
+                sub,
+                node[:, stages] + extra,
+                dt_stages,
+                machine.velocity_limits,
+                machine.cost_weights,
+                continuous=continuous,
+            ),
         )
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
@@ -207,8 +222,12 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
+    t0 = time.perf_counter()
+    clearance = guard.along(q)
+    timings["clearance_s"] += time.perf_counter() - t0
     report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
-    return Plan(course, q, sin6, route, stages, grid, traj, report)
+    report["clearance"] = clearance.report()
+    return Plan(course, q, sin6, route, stages, grid, traj, report, clearance)
 
 
 def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -> Trajectory:
