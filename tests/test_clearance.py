@@ -1,0 +1,91 @@
+"""Machine-part clearance: the distance function, the head check and the lazy DP mask."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from afpsim.clearance import part_distance
+from afpsim.config import Config, CourseConfig, PlanConfig
+from afpsim.errors import InfeasiblePathError
+from afpsim.mandrel import SDuct
+from afpsim.planning.planner import plan_course
+
+
+def _near_points(duct: SDuct, n: int, seed: int = 0) -> np.ndarray:
+    """Random points within 0.2 m of the part, past the ends too."""
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(-0.15, duct.length_m + 0.15, n)
+    phi = rng.uniform(-np.pi, np.pi, n)
+    off = rng.uniform(-0.05, 0.2, n)
+    sc = np.clip(s, 0.0, duct.length_m)
+    p = duct.point(sc, phi) + off[:, None] * duct.normal(sc, phi)
+    p[:, 0] += s - sc
+    return p
+
+
+@pytest.mark.slow
+def test_part_distance_agrees_with_trimesh_on_the_mesh(cfg: Config, duct: SDuct) -> None:
+    """10k points within 0.2 m: |analytic - mesh| <= chordal error + 0.1 mm."""
+    import trimesh
+
+    p = _near_points(duct, 10_000)
+    mesh = duct.mesh(cfg.mandrel.chordal_error_m)
+    d_mesh = -trimesh.proximity.signed_distance(mesh, p)  # trimesh: positive inside
+    err = np.abs(part_distance(duct, p) - d_mesh)
+    assert err.max() <= cfg.mandrel.chordal_error_m + 1e-4
+
+
+def test_part_distance_of_surface_points_and_offsets(duct: SDuct) -> None:
+    rng = np.random.default_rng(1)
+    s, phi = rng.uniform(0.0, duct.length_m, 500), rng.uniform(-np.pi, np.pi, 500)
+    off = rng.uniform(0.0, 0.1, 500)  # outside: inside points near an end are nearer the cap
+    p = duct.point(s, phi) + off[:, None] * duct.normal(s, phi)
+    np.testing.assert_allclose(part_distance(duct, p), off, atol=1e-6)
+    # beyond the engine face on the axis of the end section: the distance is the gap to the cap
+    end = duct.centreline(duct.length_m)
+    np.testing.assert_allclose(part_distance(duct, end + [[0.05, 0.0, 0.0]]), [0.05], atol=1e-12)
+
+
+def test_head_hitting_a_concave_stretch_is_refused_with_exit_3(tmp_path: Path) -> None:
+    """An axial course on the inner side of the bend: the 150 mm nose sags onto the part."""
+    conf = tmp_path / "c.toml"
+    conf.write_text("[course]\nalpha_deg = 0.0\nphi0_deg = 180.0\ns0_m = 0.3\n")
+    out = tmp_path / "o"
+    res = subprocess.run(
+        [sys.executable, "-m", "afpsim", "plan", "--config", str(conf), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 3, res.stderr
+    line = res.stderr.strip()
+    assert "\n" not in line and "s = " in line and "'nose'" in line and "head.nose_min_clearance_m" in line
+    with pytest.raises(InfeasiblePathError, match="nose"):
+        plan_course(Config(course=CourseConfig(alpha_deg=0.0, phi0_deg=180.0, s0_m=0.3)))
+
+
+def test_default_course_keeps_every_body_above_its_minimum() -> None:
+    plan = plan_course(Config())
+    c = plan.report["clearance"]
+    assert c["below_minimum"] == []
+    for body in c["per_body"].values():
+        assert body["min_mm"] >= body["min_allowed_mm"]
+
+
+@pytest.mark.slow
+def test_lazy_clearance_gives_the_full_masks_route() -> None:
+    short = CourseConfig(trim_end_m=0.9)
+    plans = {
+        m: plan_course(Config(course=short, plan=PlanConfig(clearance=m, psi_samples=240))) for m in ("lazy", "full")
+    }
+    lazy, full = plans["lazy"].route, plans["full"].route
+    assert lazy is not None and full is not None
+    np.testing.assert_array_equal(lazy.j, full.j)
+    np.testing.assert_array_equal(lazy.slot, full.slot)
+    assert lazy.cost == pytest.approx(full.cost, rel=1e-12)
+    assert plans["full"].report["clearance"]["blocked_nodes"] > 0  # the mask is not empty: the check has work to do
