@@ -14,6 +14,9 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from afpsim.errors import MachineFileError
 
 
@@ -131,7 +134,10 @@ class Head:
     the part, so the head lies at z < 0. Boxes are given by their corners.
 
     Attributes:
-        nose_lo, nose_hi: Cutter/clamp/restart module just ahead of the roller.
+        nose_lo, nose_hi: Cutter/clamp/restart module just ahead of the roller,
+            corners in the nose frame: T turned about y_T by ``nose_pitch``.
+        nose_pitch: Tow feed angle [rad] (``nose_pitch_deg``): the nose's
+            underside rises away from the nip at this angle.
         body_lo, body_hi: The head body (creel-side tow paths, drives, heater).
         nose_min, nose_soft: The nose's hard minimum and soft-penalty clearance.
         body_min, body_soft: The same for the head body.
@@ -142,6 +148,7 @@ class Head:
 
     nose_lo: tuple[float, float, float]
     nose_hi: tuple[float, float, float]
+    nose_pitch: float
     body_lo: tuple[float, float, float]
     body_hi: tuple[float, float, float]
     nose_min_clearance: float
@@ -159,21 +166,25 @@ def parse_head(table: object) -> Head:
     """The ``[head]`` table: box corners (lo < hi on every axis) and clearances."""
     if not isinstance(table, dict):
         raise MachineFileError("machine file: missing [head] table")
-    keys = {f"{f.name}_m": f for f in fields(Head)}
+    keys = {f"{f.name}_deg" if f.name == "nose_pitch" else f"{f.name}_m": f for f in fields(Head)}
     check_keys("head", table, set(keys))
     values: dict[str, Any] = {}
     for key, f in keys.items():
-        if str(f.type).startswith("tuple"):
+        if f.name == "nose_pitch":
+            values[f.name] = math.radians(number("head", table, key))
+            if not 0.0 <= values[f.name] < 0.5 * math.pi:
+                raise MachineFileError(f"head.{key} = {table[key]!r} is out of range; allowed: 0 <= value < 90")
+        elif str(f.type).startswith("tuple"):
             values[f.name] = vector("head", table, key, 3)
         else:
             values[f.name] = number("head", table, key, nonneg=True)
     head = Head(**values)
     for box in ("nose", "body"):
         lo, hi = getattr(head, f"{box}_lo"), getattr(head, f"{box}_hi")
-        if not all(a < b for a, b in zip(lo, hi, strict=True)) or hi[2] >= 0.0:
+        if not all(a < b for a, b in zip(lo, hi, strict=True)) or hi[2] > 0.0:
             raise MachineFileError(
                 f"head.{box}_lo_m = {list(lo)}, head.{box}_hi_m = {list(hi)}; allowed: lo < hi on every axis "
-                "and hi z < 0 (the head lies behind the nip plane)"
+                "and hi z <= 0 (the head lies behind the nip plane)"
             )
     for name in ("nose", "body", "wrist", "ram"):
         lo_c, soft = getattr(head, f"{name}_min_clearance"), getattr(head, f"{name}_soft_clearance")
@@ -185,3 +196,9 @@ def parse_head(table: object) -> Head:
     if head.sample_spacing <= 0.0:
         raise MachineFileError(f"head.sample_spacing_m = {head.sample_spacing:g} is out of range; allowed: value > 0")
     return head
+
+
+def nose_rotation(pitch: float) -> NDArray[np.float64]:
+    """Rotation of the nose frame in T, ``(3, 3)``: about y_T by ``pitch``, so the underside rises with x."""
+    c, s = math.cos(pitch), math.sin(pitch)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])

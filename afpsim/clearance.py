@@ -61,7 +61,13 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
         s = np.clip(s - g / dg, 0.0, L)
     z, z1 = h2 * np.cos(w * s), -h2 * w * np.sin(w * s)
     phi = np.arctan2(p[:, 1], ((p[:, 2] - z) - z1 * (x - s)) / np.sqrt(1.0 + z1 * z1))
-    s, _, d = duct.project(p, s, phi, iterations=3)
+    s_foot = s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s, _, d = duct.project(p, s, phi, iterations=3)
+    # on (or next to) the centreline Newton has no direction: the foot section's radius says it
+    bad = ~np.isfinite(d)
+    if bad.any():
+        d[bad] = np.linalg.norm(p[bad] - duct.centreline(s_foot[bad]), axis=1) - duct.radius(s_foot[bad])
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
     beyond = np.maximum(-x, x - L)
     for end, out in ((0.0, x < 0.0), (L, x > L)):

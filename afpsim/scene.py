@@ -33,7 +33,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.cell import Head
+from afpsim.cell import Head, nose_rotation
 from afpsim.config import Config, SimConfig
 from afpsim.contracts import (
     COMPACTION_JOINT,
@@ -55,7 +55,7 @@ from afpsim.contracts import (
 )
 from afpsim.errors import ConfigError
 from afpsim.files import OutputDir
-from afpsim.kinematics import T_base_frames, T_world_base, link_transforms
+from afpsim.kinematics import T_base_frames, T_world_base, link_transforms, matrix_to_quat_wxyz
 from afpsim.machine import Machine, Tool, machine_for
 from afpsim.mandrel import SDuct, stl_bytes
 from afpsim.mjcf import (
@@ -353,9 +353,9 @@ def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, envelope:
         )
     head = flange.add_body(name="head")
     place(head, tool.T_flange_tool)
-    for name, lo, hi, share, rgba in (
-        (NOSE_GEOM, envelope.nose_lo, envelope.nose_hi, 0.2, DARK),
-        (HEAD_BODY_GEOM, envelope.body_lo, envelope.body_hi, 0.8, ORANGE),
+    for name, lo, hi, R, share, rgba in (
+        (NOSE_GEOM, envelope.nose_lo, envelope.nose_hi, nose_rotation(envelope.nose_pitch), 0.2, DARK),
+        (HEAD_BODY_GEOM, envelope.body_lo, envelope.body_hi, np.eye(3), 0.8, ORANGE),
     ):
         lo_a, hi_a = np.asarray(lo), np.asarray(hi)
         g = geom(
@@ -363,7 +363,8 @@ def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, envelope:
             mujoco.mjtGeom.mjGEOM_BOX,
             [float(v) for v in 0.5 * (hi_a - lo_a)],
             rgba,
-            pos=[float(v) for v in 0.5 * (hi_a + lo_a)],
+            pos=[float(v) for v in R @ (0.5 * (hi_a + lo_a))],
+            quat=[float(v) for v in matrix_to_quat_wxyz(R)],
             mass=share * (tool.mass - m_c),
             name=name,
         )

@@ -280,7 +280,7 @@
                   <joint name="wrist3" range="-4.537856055185257 4.537856055185257" armature="0.5" limited="true" />
                   <geom name="wrist3_housing" size="0.06 0.06" pos="0 0 0.06" quat="0 1 0 0" type="cylinder" contype="2" conaffinity="0" rgba="0.62 0.64 0.68 1" mass="10" />
                   <body name="head" pos="0.34641016151377546 0.0 0.20000000000000007" quat="0.8493849684870416 -0.09754516100806415 0.4903926402016152 -0.1689531748984537">
-                    <geom name="nose" size="0.075 0.065 0.039" pos="0.11 0 -0.051" type="box" contype="2" conaffinity="0" rgba="0.2 0.22 0.25 1" mass="6.9" />
+                    <geom name="nose" size="0.075 0.065 0.04" pos="0.0896854 0 -0.0752099" quat="0.984808 0 0.173648 0" type="box" contype="2" conaffinity="0" rgba="0.2 0.22 0.25 1" mass="6.9" />
                     <geom name="head_body" size="0.15 0.15 0.25" pos="0 0 -0.37" type="box" contype="2" conaffinity="0" rgba="0.95 0.55 0.1 1" mass="27.6" />
                     <body name="roller_carrier" pos="0.0 0.0 0.0" quat="1.0 0.0 0.0 0.0">
                       <joint name="compaction" type="slide" solreflimit="0.002" solimplimit="0.95" range="-0.01 0.01" damping="200" limited="true" />
@@ -298,12 +298,12 @@
   </worldbody>
   <actuator>
     <general name="mandrel" joint="mandrel" ctrlrange="-3.141592653589793 3.141592653589793" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -835.15" />
-    <general name="x" joint="x" ctrlrange="-1.5 1.5" ctrllimited="true" input="pos" biastype="affine" gainprm="800000" biasprm="0 -800000 -52416.1" />
-    <general name="y" joint="y" ctrlrange="-1.1 1.1" ctrllimited="true" input="pos" biastype="affine" gainprm="400000" biasprm="0 -400000 -26368.3" />
-    <general name="z" joint="z" ctrlrange="-1.0 1.0" ctrllimited="true" input="pos" biastype="affine" gainprm="300000" biasprm="0 -300000 -16472" />
-    <general name="wrist1" joint="wrist1" ctrlrange="-1.5707963267948966 1.5707963267948966" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -351.61" />
-    <general name="wrist2" joint="wrist2" ctrlrange="-1.9198621771937625 1.9198621771937625" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -478.75" />
-    <general name="wrist3" joint="wrist3" ctrlrange="-4.537856055185257 4.537856055185257" ctrllimited="true" input="pos" biastype="affine" gainprm="10000" biasprm="0 -10000 -217.289" />
+    <general name="x" joint="x" ctrlrange="-1.5 1.5" ctrllimited="true" input="pos" biastype="affine" gainprm="800000" biasprm="0 -800000 -52413.9" />
+    <general name="y" joint="y" ctrlrange="-1.1 1.1" ctrllimited="true" input="pos" biastype="affine" gainprm="400000" biasprm="0 -400000 -26377.1" />
+    <general name="z" joint="z" ctrlrange="-1.0 1.0" ctrllimited="true" input="pos" biastype="affine" gainprm="300000" biasprm="0 -300000 -16482.9" />
+    <general name="wrist1" joint="wrist1" ctrlrange="-1.5707963267948966 1.5707963267948966" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -350.648" />
+    <general name="wrist2" joint="wrist2" ctrlrange="-1.9198621771937625 1.9198621771937625" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -467.736" />
+    <general name="wrist3" joint="wrist3" ctrlrange="-4.537856055185257 4.537856055185257" ctrllimited="true" input="pos" biastype="affine" gainprm="10000" biasprm="0 -10000 -214.869" />
     <general name="compaction" joint="compaction" ctrlrange="0.0 600.0" ctrllimited="true" />
   </actuator>
   <sensor>

@@ -11,7 +11,7 @@ import pytest
 
 from afpsim.clearance import part_distance
 from afpsim.config import Config, CourseConfig, PlanConfig
-from afpsim.errors import InfeasiblePathError
+from afpsim.machine import default_machine_path
 from afpsim.mandrel import SDuct
 from afpsim.planning.planner import plan_course
 
@@ -51,10 +51,27 @@ def test_part_distance_of_surface_points_and_offsets(duct: SDuct) -> None:
     np.testing.assert_allclose(part_distance(duct, end + [[0.05, 0.0, 0.0]]), [0.05], atol=1e-12)
 
 
+FLAT_NOSE = ("nose_lo_m = [0.035, -0.065, -0.080]", "nose_hi_m = [0.185, 0.065, 0.0]", "nose_pitch_deg = 20.0")
+
+
+def _flat_nose_machine(tmp_path: Path) -> Path:
+    """The default head with its nose flat (no feed angle), 150 mm long, 12 mm above the nip plane."""
+    text = default_machine_path().read_text()
+    for line in FLAT_NOSE:
+        assert line in text
+    text = text.replace(FLAT_NOSE[0], "nose_lo_m = [0.035, -0.065, -0.092]")
+    text = text.replace(FLAT_NOSE[1], "nose_hi_m = [0.185, 0.065, -0.012]")
+    text = text.replace(FLAT_NOSE[2], "nose_pitch_deg = 0.0")
+    path = tmp_path / "machine.toml"
+    path.write_text(text)
+    return path
+
+
 def test_head_hitting_a_concave_stretch_is_refused_with_exit_3(tmp_path: Path) -> None:
-    """An axial course on the inner side of the bend: the 150 mm nose sags onto the part."""
+    """An axial course over the inside of the first bend: a flat 150 mm nose sags onto the part."""
+    machine = _flat_nose_machine(tmp_path)
     conf = tmp_path / "c.toml"
-    conf.write_text("[course]\nalpha_deg = 0.0\nphi0_deg = 180.0\ns0_m = 0.3\n")
+    conf.write_text(f'[machine]\nfile = "{machine}"\n[course]\nalpha_deg = 0.0\nphi0_deg = -175.0\n')
     out = tmp_path / "o"
     res = subprocess.run(
         [sys.executable, "-m", "afpsim", "plan", "--config", str(conf), "--out", str(out)],
@@ -65,8 +82,9 @@ def test_head_hitting_a_concave_stretch_is_refused_with_exit_3(tmp_path: Path) -
     assert res.returncode == 3, res.stderr
     line = res.stderr.strip()
     assert "\n" not in line and "s = " in line and "'nose'" in line and "head.nose_min_clearance_m" in line
-    with pytest.raises(InfeasiblePathError, match="nose"):
-        plan_course(Config(course=CourseConfig(alpha_deg=0.0, phi0_deg=180.0, s0_m=0.3)))
+    # the default head, its nose at the tow feed angle, lays the same course
+    plan = plan_course(Config(course=CourseConfig(alpha_deg=0.0, phi0_deg=-175.0)))
+    assert plan.report["clearance"]["per_body"]["nose"]["min_mm"] > 2.0
 
 
 def test_default_course_keeps_every_body_above_its_minimum() -> None:

@@ -29,6 +29,7 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.cell import nose_rotation
 from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, segment_points
 from afpsim.config import Config
 from afpsim.errors import InfeasiblePathError
@@ -72,7 +73,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
         ClearanceBody(
             "nose",
             "tool",
-            box_surface_points(head.nose_lo, head.nose_hi, h, "bottom"),
+            box_surface_points(head.nose_lo, head.nose_hi, h, "bottom") @ nose_rotation(head.nose_pitch).T,
             0.0,
             head.nose_min_clearance,
             head.nose_soft_clearance,
@@ -138,8 +139,9 @@ def tool_clearance(model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int
     Measured at every ``stride``-th pose (and the last), linearly interpolated
     between: the course's samples are 2 mm apart by default, so the head moves
     ~10 mm between measured poses. Each body's samples are grouped in patches;
-    a patch whose centre is further than the soft threshold plus its radius is
-    not measured point by point.
+    a patch is measured point by point only where its centre's distance minus
+    its radius (a lower bound) is under the soft threshold or under the
+    smallest minimum measured so far, so the result is the sampled minimum.
     """
     T = np.asarray(T_mandrel_tcp, dtype=float)
     n = T.shape[0]
@@ -157,13 +159,17 @@ def tool_clearance(model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int
         pc = np.einsum("nij,kj->nki", Ti[:, :3, :3], centres) + Ti[:, None, :3, 3]
         dc = part_distance(model.duct, pc)  # (n_idx, n_patches)
         bound = dc - radii  # a lower bound of each patch's distance
-        near = bound < body.soft_clearance + body.radius
-        exact = np.where(near, np.inf, bound).min(axis=1)
-        for k in range(len(centres)):
-            rows = np.flatnonzero(near[:, k])
-            if rows.size:
+        value = np.full_like(bound, np.inf)  # exact patch minima, where measured
+        need = bound < body.soft_clearance + body.radius
+        need[np.arange(bound.shape[0]), np.argmin(bound, axis=1)] = True
+        while need.any():
+            for k in np.flatnonzero(need.any(axis=0)):
+                rows = np.flatnonzero(need[:, k])
                 p = np.einsum("nij,kj->nki", Ti[rows, :3, :3], body.points[patch == k]) + Ti[rows, None, :3, 3]
-                exact[rows] = np.minimum(exact[rows], part_distance(model.duct, p).min(axis=1))
+                value[rows, k] = part_distance(model.duct, p).min(axis=1)
+            # a patch whose lower bound is under the smallest measured minimum may hold the minimum
+            need = np.isinf(value) & (bound < value.min(axis=1, keepdims=True))
+        exact = value.min(axis=1)
         out[b] = np.interp(np.arange(n), idx, exact) - body.radius
     return out
 
