@@ -36,8 +36,33 @@ FloatArray = NDArray[np.float64]
 FRAMES = ("tool", "ram")
 
 
+def _section_gap(duct: SDuct, p: FloatArray, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Squared distance of points ``(n, 3)`` from the section circles at stations ``s`` ``(n,)``, and the sign.
+
+    The section at s is the circle of radius R(s) round c(s) in the plane
+    normal to the centreline: a point at axial offset ``a`` and in-plane
+    distance ``rho`` from c(s) is ``sqrt(a^2 + (rho - R)^2)`` from it.
+    """
+    L, h2 = duct.length_m, 0.5 * duct.offset_m
+    w = math.pi / L
+    z, z1 = h2 * np.cos(w * s), -h2 * w * np.sin(w * s)
+    inv = 1.0 / np.sqrt(1.0 + z1 * z1)
+    vx, vy, vz = p[:, 0] + 0.5 * L - s, p[:, 1], p[:, 2] - z
+    a = (vx + vz * z1) * inv  # along the unit tangent (1, 0, z1) / |c'|
+    rho = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz - a * a, 0.0))
+    gap = rho - duct.radius(s)
+    return a * a + gap * gap, np.sign(gap)
+
+
 def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     """Signed distance of points from the capped mandrel solid [m], positive outside.
+
+    The nearest point of the canal surface lies on the section circle of some
+    station; for a constant radius that is the foot of the point on the
+    centreline, and the varying radius moves it by about ``R R'`` along the
+    duct (the envelope correction). So: the centreline foot by Newton, then
+    the station that minimises the distance from the section circle by three
+    parabolic steps from there; then the flat end caps.
 
     Args:
         duct: The mandrel.
@@ -59,15 +84,17 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
         g = (x - s) + (p[:, 2] - z) * z1
         dg = -1.0 - z1 * z1 + (p[:, 2] - z) * z2
         s = np.clip(s - g / dg, 0.0, L)
-    z, z1 = h2 * np.cos(w * s), -h2 * w * np.sin(w * s)
-    phi = np.arctan2(p[:, 1], ((p[:, 2] - z) - z1 * (x - s)) / np.sqrt(1.0 + z1 * z1))
-    s_foot = s
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s, _, d = duct.project(p, s, phi, iterations=3)
-    # on (or next to) the centreline Newton has no direction: the foot section's radius says it
-    bad = ~np.isfinite(d)
-    if bad.any():
-        d[bad] = np.linalg.norm(p[bad] - duct.centreline(s_foot[bad]), axis=1) - duct.radius(s_foot[bad])
+    step = 1e-3
+    for _ in range(3):  # the section circle nearest the point: parabola through s - step, s, s + step
+        g0, _ = _section_gap(duct, p, s)
+        gm, _ = _section_gap(duct, p, np.clip(s - step, 0.0, L))
+        gp, _ = _section_gap(duct, p, np.clip(s + step, 0.0, L))
+        curv = gp - 2.0 * g0 + gm
+        move = np.where(curv > 0.0, -0.5 * step * (gp - gm) / np.where(curv > 0.0, curv, 1.0), 0.0)
+        s = np.clip(s + np.clip(move, -0.05, 0.05), 0.0, L)
+        step = 2e-4
+    g2, sign = _section_gap(duct, p, s)
+    d = sign * np.sqrt(g2)
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
     beyond = np.maximum(-x, x - L)
     for end, out in ((0.0, x < 0.0), (L, x > L)):
@@ -118,18 +145,25 @@ def _grid(lo: FloatArray, hi: FloatArray, spacing: float) -> FloatArray:
 def box_surface_points(lo: ArrayLike, hi: ArrayLike, spacing: float, faces: str = "all") -> FloatArray:
     """Grid samples of an axis-aligned box's faces in its frame, ``(n, 3)`` [m].
 
-    ``faces = "bottom"`` keeps the face at the box's largest z (towards the part,
-    which lies along +z_T) and the lower half of the four side faces.
+    ``faces = "lower"`` keeps the face at the box's largest z (towards the
+    part, which lies along +z_T) and the half of the four side faces next to
+    it: the part's radii are far larger than the head, so it meets that face
+    or, beyond the part's ends, the lower sides first. ``"underside"`` keeps
+    that face alone (for a box that stays over the part).
     """
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if faces == "underside":
+        a = lo.copy()
+        a[2] = hi[2]
+        return _grid(a, hi, spacing)
     pts = []
     for axis in range(3):
         for value in (lo[axis], hi[axis]):
             a, b = lo.copy(), hi.copy()
             a[axis] = b[axis] = value
-            if faces == "bottom" and axis == 2 and value == lo[2]:
+            if faces == "lower" and axis == 2 and value == lo[2]:
                 continue
-            if faces == "bottom" and axis != 2:
+            if faces == "lower" and axis != 2:
                 a[2] = 0.5 * (lo[2] + hi[2])
             pts.append(_grid(a, b, spacing))
     return np.unique(np.round(np.concatenate(pts), 12), axis=0)

@@ -43,6 +43,8 @@ BoolArray = NDArray[np.bool_]
 
 R = TypeVar("R")
 
+PATCH_CELLS = 2.0
+"""Patch size of the head check in sample spacings."""
 PAD_STAGES = 8
 """Stages evaluated on either side of a route node that comes too close (lazy mode)."""
 
@@ -73,7 +75,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
         ClearanceBody(
             "nose",
             "tool",
-            box_surface_points(head.nose_lo, head.nose_hi, h, "bottom") @ nose_rotation(head.nose_pitch).T,
+            box_surface_points(head.nose_lo, head.nose_hi, h, "underside") @ nose_rotation(head.nose_pitch).T,
             0.0,
             head.nose_min_clearance,
             head.nose_soft_clearance,
@@ -82,11 +84,11 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
         ClearanceBody(
             "head_body",
             "tool",
-            box_surface_points(head.body_lo, head.body_hi, h, "bottom"),
+            box_surface_points(head.body_lo, head.body_hi, 2.0 * h, "lower"),
             0.0,
             head.body_min_clearance,
             head.body_soft_clearance,
-            h,
+            2.0 * h,
         ),
         ClearanceBody(
             "wrist3_housing",
@@ -136,41 +138,81 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
 def tool_clearance(model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int = 5) -> FloatArray:
     """Clearance of every tool-rigid body at every pose [m], ``(n_bodies, N)``.
 
-    Measured at every ``stride``-th pose (and the last), linearly interpolated
-    between: the course's samples are 2 mm apart by default, so the head moves
-    ~10 mm between measured poses. Each body's samples are grouped in patches;
-    a patch is measured point by point only where its centre's distance minus
-    its radius (a lower bound) is under the soft threshold or under the
-    smallest minimum measured so far, so the result is the sampled minimum.
+    Measured at every ``stride``-th pose (and the last), then at every pose
+    round each body's smallest, linear in between: the course's samples are
+    2 mm apart by default, and a clearance follows the part's curvature,
+    which changes over tens of millimetres, not from one 10 mm step to the next.
     """
     T = np.asarray(T_mandrel_tcp, dtype=float)
     n = T.shape[0]
     idx = np.unique(np.append(np.arange(0, n, stride), n - 1))
-    out = np.empty((len(model.tool_bodies), n))
+    coarse = _tool_clearance_at(model, T[idx])
+    fine = np.zeros(n, dtype=bool)
+    for i in idx[np.argmin(coarse, axis=1)]:
+        fine[max(i - stride, 0) : i + stride + 1] = True
+    fine[idx] = False
+    rows = np.flatnonzero(fine)
+    at = np.concatenate([idx, rows])
+    order = np.argsort(at)
+    values = np.concatenate([coarse, _tool_clearance_at(model, T[rows])], axis=1)[:, order]
+    out: FloatArray = np.stack([np.interp(np.arange(n), at[order], v) for v in values])
+    return out
+
+
+def _patches(body: ClearanceBody) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
+    """Patch of every sample, patch centres ``(P, 3)`` and radii ``(P,)`` of a body's samples."""
+    cell = np.floor(body.points / (PATCH_CELLS * max(body.spacing, 1e-9))).astype(np.int64)
+    _, patch = np.unique(cell, axis=0, return_inverse=True)
+    patch = patch.reshape(-1)
+    centres = np.array([body.points[patch == k].mean(axis=0) for k in range(patch.max() + 1)])
+    radii = np.array([np.linalg.norm(body.points[patch == k] - centres[k], axis=1).max() for k in range(len(centres))])
+    return patch, centres, radii
+
+
+def _tool_clearance_at(model: ClearanceModel, T: FloatArray) -> FloatArray:
+    """Sampled minimum clearance of every tool-rigid body at poses ``(n, 4, 4)`` [m], ``(n_bodies, n)``.
+
+    Each body's samples are grouped in patches, and a patch's centre distance
+    minus its radius bounds its samples' from below. A patch is measured point
+    by point where that bound is under the soft threshold, or under the
+    smallest minimum measured so far less a tolerance that grows with the
+    distance above the soft threshold (0 at it, at most 10 mm): the minimum is
+    exact near the thresholds and within that tolerance above them. One
+    distance call per round for all bodies.
+    """
+    parts = [_patches(body) for body in model.tool_bodies]
+    sizes = [len(c) for _, c, _ in parts]
+    centres = np.concatenate([c for _, c, _ in parts])
+    pc = np.einsum("nij,kj->nki", T[:, :3, :3], centres) + T[:, None, :3, 3]
+    bound = part_distance(model.duct, pc) - np.concatenate([r for _, _, r in parts])
+    owner = np.repeat(np.arange(len(sizes)), sizes)
+    soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])[owner]
+    value = np.full_like(bound, np.inf)
+    need = bound < soft
+    for b in range(len(sizes)):
+        cols = np.flatnonzero(owner == b)
+        need[np.arange(T.shape[0]), cols[np.argmin(bound[:, cols], axis=1)]] = True
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    while need.any():
+        jobs, pts = [], []
+        for col in np.flatnonzero(need.any(axis=0)):
+            b = int(owner[col])
+            patch = parts[b][0]
+            rows = np.flatnonzero(need[:, col])
+            local = model.tool_bodies[b].points[patch == col - first[b]]
+            pts.append((np.einsum("nij,kj->nki", T[rows, :3, :3], local) + T[rows, None, :3, 3]).reshape(-1, 3))
+            jobs.append((col, rows, local.shape[0]))
+        d = part_distance(model.duct, np.concatenate(pts))
+        at = 0
+        for col, rows, k in jobs:
+            value[rows, col] = d[at : at + rows.size * k].reshape(rows.size, k).min(axis=1)
+            at += rows.size * k
+        best = np.stack([value[:, owner == b].min(axis=1) for b in range(len(sizes))], axis=1)[:, owner]
+        tol = np.clip(0.25 * (best - soft), 0.0, 0.01)
+        need = np.isinf(value) & (bound < best - tol)
+    out = np.empty((len(sizes), T.shape[0]))
     for b, body in enumerate(model.tool_bodies):
-        cell = np.floor(body.points / (4.0 * max(body.spacing, 1e-9))).astype(np.int64)
-        _, patch = np.unique(cell, axis=0, return_inverse=True)
-        patch = patch.reshape(-1)
-        centres = np.array([body.points[patch == k].mean(axis=0) for k in range(patch.max() + 1)])
-        radii = np.array(
-            [np.linalg.norm(body.points[patch == k] - centres[k], axis=1).max() for k in range(len(centres))]
-        )
-        Ti = T[idx]
-        pc = np.einsum("nij,kj->nki", Ti[:, :3, :3], centres) + Ti[:, None, :3, 3]
-        dc = part_distance(model.duct, pc)  # (n_idx, n_patches)
-        bound = dc - radii  # a lower bound of each patch's distance
-        value = np.full_like(bound, np.inf)  # exact patch minima, where measured
-        need = bound < body.soft_clearance + body.radius
-        need[np.arange(bound.shape[0]), np.argmin(bound, axis=1)] = True
-        while need.any():
-            for k in np.flatnonzero(need.any(axis=0)):
-                rows = np.flatnonzero(need[:, k])
-                p = np.einsum("nij,kj->nki", Ti[rows, :3, :3], body.points[patch == k]) + Ti[rows, None, :3, 3]
-                value[rows, k] = part_distance(model.duct, p).min(axis=1)
-            # a patch whose lower bound is under the smallest measured minimum may hold the minimum
-            need = np.isinf(value) & (bound < value.min(axis=1, keepdims=True))
-        exact = value.min(axis=1)
-        out[b] = np.interp(np.arange(n), idx, exact) - body.radius
+        out[b] = value[:, owner == b].min(axis=1) - body.radius
     return out
 
 
@@ -364,6 +406,9 @@ class RouteClearance:
 class ClearancePlan:
     """The planner's clearance: the head check up front, the column guard in the DP, the report after.
 
+    With ``plan.clearance = "off"`` it does nothing (a clearance-blind plan;
+    :func:`plan_clearance` measures such a plan afterwards).
+
     Raises:
         InfeasiblePathError: (on construction) the head collides at some pose.
     """
@@ -371,12 +416,15 @@ class ClearancePlan:
     def __init__(self, cfg: Config, machine: Machine, course: Course, T_mandrel_tcp: FloatArray, grid: FloatArray):
         self.machine, self.course, self.mode = machine, course, cfg.plan.clearance
         self.weight = cfg.plan.clearance_weight
+        self.stages = np.zeros(0, dtype=np.int64)
+        self.guard: ColumnGuard | None = None
+        self.n_psi = grid.size
+        if self.mode == "off":
+            return
         self.model = clearance_model(machine, SDuct.from_config(cfg.mandrel))
         self.tool = check_head(self.model, course, T_mandrel_tcp)
         self.wc = wrist_centres(machine, T_mandrel_tcp)
         self.up = column_up(machine, grid)
-        self.stages = np.zeros(0, dtype=np.int64)
-        self.guard: ColumnGuard | None = None
 
     def route(self, stages: NDArray[np.int64], dp: Callable[[FloatArray], R | None]) -> R | None:
         """The DP's route on these stages with the column's clearance in the node cost.
@@ -385,13 +433,14 @@ class ClearancePlan:
         """
         self.stages = stages
         if self.mode == "off":
-            self.guard = None
-            return dp(np.zeros((1, stages.size, self.up.shape[0])))
+            return dp(np.zeros((1, stages.size, self.n_psi)))
         self.guard = ColumnGuard(self.model, self.wc[stages], self.up, self.weight, lazy=self.mode == "lazy")
         return self.guard.route(lambda extra: dp(extra[None]), lambda r: np.asarray(r.j))  # type: ignore[attr-defined]
 
-    def along(self, q: FloatArray) -> RouteClearance:
-        """Clearance of every body along a joint path ``(N, 7)`` on the course samples."""
+    def along(self, q: FloatArray) -> RouteClearance | None:
+        """Clearance of every body along a joint path ``(N, 7)`` on the course samples (None when off)."""
+        if self.mode == "off":
+            return None
         column = column_clearance(self.model, self.wc, column_up(self.machine, q[:, 0]))
         g = self.guard
         n, m = self.stages.size, self.up.shape[0]
@@ -409,3 +458,16 @@ class ClearancePlan:
             evaluated=g.done.copy() if g is not None else np.zeros(n, dtype=bool),
             dp_passes=g.passes if g is not None else 1,
         )
+
+
+def plan_clearance(cfg: Config, machine: Machine, course: Course, q: FloatArray) -> dict[str, object]:
+    """Clearance report of any joint path ``(N, 7)`` on a course (a blind plan, a mink plan), without refusing."""
+    model = clearance_model(machine, SDuct.from_config(cfg.mandrel))
+    T = np.zeros((course.n_samples, 4, 4))
+    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = course.R_mandrel_tcp, course.p_mandrel_tcp, 1.0
+    wc = wrist_centres(machine, T)
+    clear = np.concatenate([tool_clearance(model, T), column_clearance(model, wc, column_up(machine, q[:, 0]))])
+    n = np.zeros(0, dtype=np.int64)
+    empty = np.zeros((0, 0), dtype=bool)
+    bodies = model.tool_bodies + model.column_bodies
+    return RouteClearance(bodies, clear, course.arc_length, cfg.plan.clearance, n, empty, n.astype(bool), 0).report()

@@ -226,7 +226,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     clearance = guard.along(q)
     timings["clearance_s"] += time.perf_counter() - t0
     report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
-    report["clearance"] = clearance.report()
+    report["clearance"] = clearance.report() if clearance is not None else None
     return Plan(course, q, sin6, route, stages, grid, traj, report, clearance)
 
 
