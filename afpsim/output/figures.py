@@ -243,6 +243,7 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     im = ax.pcolormesh(s, deg, shown, shading="auto", cmap="viridis", vmin=0.0, vmax=max(float(np.nanmax(shown)), 1e-9))
     fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
     stages = plan.route_index if plan.route_index is not None else np.arange(len(s))
+    blocked_note = _clearance_overlay(ax, plan, s, deg)
     route_psi = np.degrees(_wrap_pi(route.psi(grid)))
     smooth_psi = np.degrees(_wrap_pi(plan.q[:, 0]))
     for x, y, style, label in (
@@ -257,6 +258,7 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     ax.set_ylim(-180, 180)
     ax.set_title(
         f"manifold map: {plan.course.n_samples} poses x {grid.size} angles x 6 slots; grey = no feasible joint solution"
+        f"{blocked_note}"
     )
     ax.legend(loc="upper left", fontsize=8)
     tight = int(plan.report["tightest_pose"]["index"])
@@ -270,6 +272,19 @@ def plot_manifold_map(cfg: Config, machine: Machine, plan: Plan, path: str | Pat
     )
     fig.tight_layout()
     _save(fig, path)
+
+
+def _clearance_overlay(ax: Any, plan: Plan, s: np.ndarray, deg: np.ndarray) -> str:
+    """Collision-blocked nodes (an arm body under its minimum) in red over the map; the title's note."""
+    c = plan.clearance
+    if c is None or c.stages.size == 0:
+        return ""
+    blocked = np.ma.masked_where(~c.blocked, np.ones(c.blocked.shape)).T
+    ax.pcolormesh(s[c.stages], deg, blocked, shading="auto", cmap="autumn", vmin=0.0, vmax=1.0, alpha=0.85)
+    rows = int(c.evaluated.sum())
+    return (
+        f"\nred = collision-blocked (arm body under its minimum clearance; {rows} of {c.stages.size} stages evaluated)"
+    )
 
 
 if TYPE_CHECKING:
