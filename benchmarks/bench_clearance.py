@@ -150,7 +150,7 @@ def verify_mujoco(cfg: Config, n: int, rng: np.random.Generator) -> None:
             print(
                 f"  {name:15s} n={d.size:5d}  planner - MuJoCo: min {d.min():8.3f}  max {d.max():8.3f} mm"
                 + (
-                    f"  (|diff| bound for boxes {tol:.3f} mm)"
+                    f"  (|diff| bound {_bound(assets, spacing[name]):.3f} mm)"
                     if name in names[:2]
                     else "  (proxy contains the geom: <= 0)"
                 )

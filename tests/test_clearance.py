@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from afpsim.clearance import part_distance
-from afpsim.config import Config, CourseConfig, PlanConfig
+from afpsim.config import Config, CourseConfig, MachineConfig, PlanConfig
 from afpsim.machine import default_machine_path
 from afpsim.mandrel import SDuct
 from afpsim.planning.planner import plan_course
@@ -107,3 +107,47 @@ def test_lazy_clearance_gives_the_full_masks_route() -> None:
     np.testing.assert_array_equal(lazy.slot, full.slot)
     assert lazy.cost == pytest.approx(full.cost, rel=1e-12)
     assert plans["full"].report["clearance"]["blocked_nodes"] > 0  # the mask is not empty: the check has work to do
+
+
+def _short_head_heavy_mandrel(tmp_path: Path) -> Path:
+    """A cell whose head is short (0.25 m) and whose mandrel is costly to turn: the ram comes down to the part."""
+    text = default_machine_path().read_text()
+    for old, new in (
+        ("length_m = 0.40 ", "length_m = 0.25 "),
+        ("cost_weight = 0.3            # [1/rad]", "cost_weight = 30.0           # [1/rad]"),
+    ):
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "machine.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.slow
+def test_clearance_blind_route_drives_the_ram_into_the_part_and_the_aware_one_does_not(tmp_path: Path) -> None:
+    from afpsim.machine import machine_for
+    from afpsim.planning.clearance import plan_clearance
+    from afpsim.scene import build_model
+    from afpsim.sim.simulate import sim_metrics, simulate
+
+    machine_file = _short_head_heavy_mandrel(tmp_path)
+    contacts, clearance = {}, {}
+    for mode in ("off", "lazy"):
+        cfg = Config(
+            machine=MachineConfig(file=str(machine_file)),
+            plan=PlanConfig(clearance=mode),
+            course=CourseConfig(alpha_deg=-45.0, phi0_deg=175.0),
+        )
+        plan = plan_course(cfg)
+        machine = machine_for(cfg)
+        clearance[mode] = plan_clearance(cfg, machine, plan.course, plan.q)
+        model, assets = build_model(cfg, machine)
+        contacts[mode] = sim_metrics(simulate(model, machine, plan.trajectory, cfg, duct=assets.duct))[
+            "unplanned_contacts"
+        ]
+    assert "ram_housing" in clearance["off"]["below_minimum"]
+    assert clearance["off"]["per_body"]["ram_housing"]["min_mm"] < 0.0  # the planner's own measure: inside the part
+    assert contacts["off"]["count"] > 0
+    assert all("ram_housing" in pair and "mandrel_slab" in pair for pair in contacts["off"]["pairs"])
+    assert clearance["lazy"]["below_minimum"] == []
+    assert contacts["lazy"] == {"count": 0, "pairs": {}}
