@@ -64,3 +64,14 @@ HEAD_BODY_GEOM = "head_body"
 """The head's envelope geoms (boxes in the tool frame, models/machine.toml [head])."""
 HOUSING_GEOMS: tuple[str, ...] = ("wrist1_housing", "wrist2_housing", "wrist3_housing", "ram_housing")
 """The arm's colliding housings, wrist1..3 and the ram."""
+
+AFPSIM_FILES: tuple[str, ...] = (
+    *RUN_FILES,
+    COURSE_FIGURE,
+    MANIFOLD_JSON,
+    BENCH_JSON,
+    BENCH_MARKDOWN,
+    BENCH_FIGURE,
+)
+"""Every name an afpsim command writes into ``--out``: a publish removes these when they are
+left from an earlier run and the command does not write them (add new output names here)."""

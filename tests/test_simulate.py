@@ -9,8 +9,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from conftest import short_course
 
-from afpsim.config import Config, CourseConfig, ProcessConfig, SimConfig
+from afpsim.config import Config, ProcessConfig, SimConfig
 from afpsim.contracts import JOINT_NAMES, SIMULATED_PATH_HEADER
 from afpsim.errors import ConfigError
 from afpsim.kinematics import T_mandrel_tcp
@@ -29,8 +30,10 @@ from afpsim.sim.simulate import (
     write_simulated_path_csv,
 )
 
+pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
+
 # about 0.2 m at 45 deg across the middle of the duct, as in tests/test_run.py
-SHORT_COURSE = CourseConfig(alpha_deg=45.0, s0_m=0.6, phi0_deg=-30.0, trim_end_m=1.3716 - 0.75)
+SHORT_COURSE = short_course()
 
 
 @pytest.fixture(scope="module")
@@ -213,9 +216,9 @@ def _corrupt(text: str, case: str) -> str:
 BAD_PLAN_FILES = {
     "wrong columns": "header",
     "missing column": "line 6 has 7 columns",
-    "nan": "line 6, column 'y' = nan",
+    "nan": "line 6: column 'y' = nan",
     "joint out of range": "joint 'wrist1'",
-    "time not increasing": "time does not increase at line 7",
+    "time not increasing": "line 7: t after",
     "not a number": "line 6 is not all numbers",
     "too short": "at least 4",
 }
