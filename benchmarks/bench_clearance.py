@@ -33,7 +33,7 @@ import numpy as np
 
 from afpsim.clearance import part_distance
 from afpsim.config import Config, PlanConfig
-from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM, SLAB_PREFIX
+from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, MANDREL_BODY, NOSE_GEOM
 from afpsim.machine import machine_for
 from afpsim.mandrel import SDuct
 from afpsim.planning.clearance import clearance_model, column_clearance, column_up, tool_clearance, wrist_centres
@@ -114,7 +114,9 @@ def verify_mujoco(cfg: Config, n: int, rng: np.random.Generator) -> None:
     duct = assets.duct
     cm = clearance_model(machine, duct)
     ik = ClosedFormIK(machine)
-    slabs = [g for g in range(model.ngeom) if model.geom(g).name.startswith(SLAB_PREFIX)]
+    mandrel = model.body(MANDREL_BODY).id
+    # the slabs and the axle stubs: what turns with the part and collides
+    slabs = [g for g in range(model.ngeom) if model.geom_bodyid[g] == mandrel and model.geom_conaffinity[g]]
     names = (NOSE_GEOM, HEAD_BODY_GEOM, "wrist3_housing", "wrist2_housing", HOUSING_GEOMS[0], HOUSING_GEOMS[3])
     geoms = [model.geom(name).id for name in names]
     margin = cfg.sim.contact_margin_m

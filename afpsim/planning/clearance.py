@@ -58,12 +58,28 @@ class ClearanceModel:
         tool_bodies: Bodies rigid to T (points in T).
         column_bodies: The wrist1 housing and the ram (points as (0, 0, t) up the column).
         r_bound: Largest distance of the part from the rotation axis [m].
+        axle_x: The axle stubs on the rotation axis (M's x axis) span
+            ``|x|`` in ``axle_x`` [m], ``(2,)``: from the part's ends to the stocks.
+        axle_radius: Their radius [m].
     """
 
     duct: SDuct
     tool_bodies: tuple[ClearanceBody, ...]
     column_bodies: tuple[ClearanceBody, ...]
     r_bound: float
+    axle_x: tuple[float, float]
+    axle_radius: float
+
+
+def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
+    """Signed distance from what turns with the mandrel: the part and its axle stubs [m], ``(...)``."""
+    p = np.asarray(p_mandrel, dtype=float)
+    lo, hi = model.axle_x
+    ax = np.abs(p[..., 0])
+    along = np.maximum(np.maximum(lo - ax, ax - hi), 0.0)
+    axle = np.sqrt(along**2 + p[..., 1] ** 2 + p[..., 2] ** 2) - model.axle_radius
+    out: FloatArray = np.minimum(part_distance(model.duct, p), axle)
+    return out
 
 
 def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
@@ -132,7 +148,9 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     )
     s = np.linspace(0.0, duct.length_m, 401)
     r_bound = float(np.max(np.linalg.norm(duct.centreline(s)[:, 1:], axis=1) + duct.radius(s)))
-    return ClearanceModel(duct, tool, column, r_bound)
+    half = 0.5 * duct.length_m
+    axle_x = (half, half + cell.stock_offset - cell.stock_half_size[0])
+    return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius)
 
 
 def tool_clearance(model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int = 5) -> FloatArray:
@@ -184,7 +202,7 @@ def _tool_clearance_at(model: ClearanceModel, T: FloatArray) -> FloatArray:
     sizes = [len(c) for _, c, _ in parts]
     centres = np.concatenate([c for _, c, _ in parts])
     pc = np.einsum("nij,kj->nki", T[:, :3, :3], centres) + T[:, None, :3, 3]
-    bound = part_distance(model.duct, pc) - np.concatenate([r for _, _, r in parts])
+    bound = solid_distance(model, pc) - np.concatenate([r for _, _, r in parts])
     owner = np.repeat(np.arange(len(sizes)), sizes)
     soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])[owner]
     value = np.full_like(bound, np.inf)
@@ -202,7 +220,7 @@ def _tool_clearance_at(model: ClearanceModel, T: FloatArray) -> FloatArray:
             local = model.tool_bodies[b].points[patch == col - first[b]]
             pts.append((np.einsum("nij,kj->nki", T[rows, :3, :3], local) + T[rows, None, :3, 3]).reshape(-1, 3))
             jobs.append((col, rows, local.shape[0]))
-        d = part_distance(model.duct, np.concatenate(pts))
+        d = solid_distance(model, np.concatenate(pts))
         at = 0
         for col, rows, k in jobs:
             value[rows, col] = d[at : at + rows.size * k].reshape(rows.size, k).min(axis=1)
@@ -248,7 +266,7 @@ def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> F
         near = r_yz < model.r_bound + body.soft_clearance + body.radius + body.spacing
         d = r_yz - model.r_bound  # lower bound outside the cylinder
         if near.any():
-            d[near] = part_distance(model.duct, p[near])
+            d[near] = solid_distance(model, p[near])
         out[b] = d.min(axis=-1) - body.radius
     return out
 
