@@ -24,7 +24,6 @@ stays whole and collides with nothing.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,30 +32,21 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.cell import Head, nose_rotation
 from afpsim.config import Config, SimConfig
 from afpsim.contracts import (
     COMPACTION_JOINT,
-    HEAD_BODY_GEOM,
     HOUSING_GEOMS,
     JOINT_NAMES,
     MANDREL_BODY,
     MANDREL_MESH,
     MESH_FILE,
-    NIP_CONTACT_SENSOR,
-    NOSE_GEOM,
-    ROLLER_CARRIER_BODY,
-    ROLLER_GEOM,
     SCENE_FILE,
     SLAB_PREFIX,
-    TCP_POS_SENSOR,
-    TCP_QUAT_SENSOR,
-    TCP_SITE,
 )
-from afpsim.errors import ConfigError
 from afpsim.files import OutputDir
-from afpsim.kinematics import T_base_frames, T_world_base, link_transforms, matrix_to_quat_wxyz
-from afpsim.machine import Machine, Tool, machine_for
+from afpsim.head import add_head, contact_params
+from afpsim.kinematics import T_base_frames, T_world_base, link_transforms
+from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct, stl_bytes
 from afpsim.mjcf import (
     DARK,
@@ -79,8 +69,6 @@ FloatArray = NDArray[np.float64]
 BODY_NAMES: tuple[str, ...] = ("carriage", "cross_slide", "ram", "wrist1_link", "wrist2_link", "wrist3_link")
 """Arm bodies moved by joints x, y, z, wrist1, wrist2, wrist3."""
 """Name of the compaction slide joint and of its cylinder actuator."""
-_CONTACT_FOUND, _CONTACT_FORCE, _CONTACT_NETFORCE = 1, 2, 3
-"""Contact sensor: data bits 'found' and 'force', reduction 'netforce' (MJCF ``data``/``reduce``)."""
 
 
 @dataclass(frozen=True)
@@ -121,7 +109,7 @@ def build_spec(cfg: Config, machine: Machine, assets: SceneAssets) -> mujoco.MjS
     _add_cell_frame(spec.worldbody, machine, assets.duct.length_m)
     mandrel = _add_mandrel(spec.worldbody, machine, assets.duct.length_m)
     flange = _add_arm(spec.worldbody, machine)
-    _add_head(spec, flange, machine.tool, machine.head, cfg.sim)
+    add_head(spec, flange, machine.tool, machine.head, cfg.sim)
     _add_collision_slabs(spec, mandrel, assets.slabs, cfg.sim)
     _add_actuators(spec, machine, cfg)
     key = spec.add_key(name="home")
@@ -328,94 +316,6 @@ def _add_actuators(spec: mujoco.MjSpec, machine: Machine, cfg: Config) -> None:
     cylinder.ctrlrange = [0.0, 2.0 * cfg.process.compaction_force_n]
 
 
-def _contact_params(g: mujoco.MjsGeom, sim: SimConfig, margin: float) -> None:
-    """Frictionless, stiff contact of the roller and the mandrel slabs.
-
-    The roller turns freely on its axle, so the only force it takes from the
-    part is the normal one (condim 1). solref's time constant and solimp's
-    impedance set how far the roller sinks in at the set force. MuJoCo adds
-    the two geoms' margins; the slabs carry all of it.
-    """
-    g.condim = 1
-    g.solref = [sim.contact_timeconst_s, 1.0]
-    g.solimp = [sim.contact_dmax, sim.contact_dmax, 0.001, 0.5, 2.0]
-    g.margin = margin
-    g.gap = 0.0
-
-
-def _add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, envelope: Head, sim: SimConfig) -> None:
-    """The AFP head on the flange and its compaction unit: roller on a passive slide along z_T."""
-    m_c = sim.compaction_mass_kg
-    if m_c >= tool.mass:
-        raise ConfigError(
-            f"sim.compaction_mass_kg = {m_c:g} is out of range; "
-            f"allowed: less than the head's mass (machine file tool.mass_kg = {tool.mass:g})"
-        )
-    head = flange.add_body(name="head")
-    place(head, tool.T_flange_tool)
-    for name, lo, hi, R, share, rgba in (
-        (NOSE_GEOM, envelope.nose_lo, envelope.nose_hi, nose_rotation(envelope.nose_pitch), 0.2, DARK),
-        (HEAD_BODY_GEOM, envelope.body_lo, envelope.body_hi, np.eye(3), 0.8, ORANGE),
-    ):
-        lo_a, hi_a = np.asarray(lo), np.asarray(hi)
-        g = geom(
-            head,
-            mujoco.mjtGeom.mjGEOM_BOX,
-            [float(v) for v in 0.5 * (hi_a - lo_a)],
-            rgba,
-            pos=[float(v) for v in R @ (0.5 * (hi_a + lo_a))],
-            quat=[float(v) for v in matrix_to_quat_wxyz(R)],
-            mass=share * (tool.mass - m_c),
-            name=name,
-        )
-        collide(g, ROBOT_CONTYPE, 0)
-    carrier = head.add_body(name=ROLLER_CARRIER_BODY)
-    slide = carrier.add_joint(name=COMPACTION_JOINT)
-    slide.type = mujoco.mjtJoint.mjJNT_SLIDE
-    slide.axis = [0.0, 0.0, 1.0]
-    slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-    slide.range = [-0.5 * sim.compaction_stroke_m, 0.5 * sim.compaction_stroke_m]
-    slide.damping = [sim.compaction_damping_n_s_m, 0.0, 0.0]
-    # the end stops are as stiff as the contact, so the extended slide holds the cylinder force
-    slide.solref_limit = [sim.contact_timeconst_s, 1.0]
-    slide.solimp_limit = [sim.contact_dmax, sim.contact_dmax, 0.001, 0.5, 2.0]
-    r = tool.roller_radius
-    roller = geom(
-        carrier,
-        mujoco.mjtGeom.mjGEOM_CYLINDER,
-        [r, 0.5 * tool.roller_width],
-        (0.15, 0.15, 0.15, 1.0),
-        pos=[0.0, 0.0, -r],
-        quat=[math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],
-        name=ROLLER_GEOM,
-        mass=m_c,
-    )
-    # the roller collides with the slabs (contype 1 meets their conaffinity 1), the slabs not with each other
-    roller.contype = 1
-    _contact_params(roller, sim, 0.0)
-    tcp = carrier.add_site(name=TCP_SITE)
-    tcp.pos = [0.0, 0.0, 0.0]
-    tcp.size = [0.01, 0.0, 0.0]
-    tcp.rgba = [1.0, 0.1, 0.1, 1.0]
-    # what the simulation records: the nip in the mandrel frame and the nip's contact force
-    for name, kind in (
-        (TCP_POS_SENSOR, mujoco.mjtSensor.mjSENS_FRAMEPOS),
-        (TCP_QUAT_SENSOR, mujoco.mjtSensor.mjSENS_FRAMEQUAT),
-    ):
-        sensor = spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=TCP_SITE)
-        sensor.reftype = mujoco.mjtObj.mjOBJ_XBODY
-        sensor.refname = MANDREL_BODY
-    contact = spec.add_sensor(
-        name=NIP_CONTACT_SENSOR,
-        type=mujoco.mjtSensor.mjSENS_CONTACT,
-        objtype=mujoco.mjtObj.mjOBJ_GEOM,
-        objname=ROLLER_GEOM,
-    )
-    contact.reftype = mujoco.mjtObj.mjOBJ_BODY
-    contact.refname = MANDREL_BODY
-    contact.intprm = [_CONTACT_FOUND | _CONTACT_FORCE, _CONTACT_NETFORCE, 1] + [0] * (len(contact.intprm) - 3)
-
-
 def _add_collision_slabs(spec: mujoco.MjSpec, mandrel: mujoco.MjsBody, slabs: CollisionSlabs, sim: SimConfig) -> None:
     """One mesh geom per slab, hidden (group 3), massless, colliding with the roller only."""
     for k in range(slabs.n_slabs):
@@ -430,7 +330,7 @@ def _add_collision_slabs(spec: mujoco.MjSpec, mandrel: mujoco.MjsBody, slabs: Co
         g.rgba = [0.9, 0.3, 0.3, 0.4]
         collide(g, 0, PART_CONAFFINITY)
         g.density = 0.0
-        _contact_params(g, sim, slabs.margin_m)
+        contact_params(g, sim, slabs.margin_m)
 
 
 def build_model(

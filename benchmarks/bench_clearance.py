@@ -36,9 +36,9 @@ from afpsim.config import Config, PlanConfig
 from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, MANDREL_BODY, NOSE_GEOM
 from afpsim.machine import machine_for
 from afpsim.mandrel import SDuct
-from afpsim.planning.clearance import clearance_model, column_clearance, column_up, tool_clearance, wrist_centres
 from afpsim.planning.manifold import ClosedFormIK
 from afpsim.planning.planner import plan_course
+from afpsim.proxies import clearance_model, column_clearance, column_up, tool_clearance, wrist_centres
 
 
 def timing(repeat: int) -> None:

@@ -259,3 +259,77 @@ def test_roller_width_follows_the_course_up_to_the_heads_widest(tmp_path: Path) 
     line = res.stderr.strip()
     assert "\n" not in line and "process.tow_count" in line and "tool.max_roller_width_m" in line
     assert not (tmp_path / "o" / "scene.xml").exists()
+
+
+def test_every_robot_geom_collides_with_the_part_and_frame_but_not_with_the_robot(
+    cfg: Config, machine: Machine
+) -> None:
+    """MuJoCo pairs: robot geoms meet the slabs, axles, stocks, rails and floor; never each other."""
+    from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, MANDREL_BODY, NOSE_GEOM, ROLLER_GEOM
+
+    model, _ = build_model(cfg, machine)
+
+    def meets(a: int, b: int) -> bool:
+        return bool(
+            model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a]
+        )
+
+    robot = [model.geom(n).id for n in (NOSE_GEOM, HEAD_BODY_GEOM, *HOUSING_GEOMS)]
+    slabs = [g for g in range(model.ngeom) if model.geom(g).name.startswith(SLAB_PREFIX)]
+    mandrel = model.body(MANDREL_BODY).id
+    axles = [
+        g
+        for g in range(model.ngeom)
+        if model.geom_bodyid[g] == mandrel and g not in slabs and model.geom_conaffinity[g]
+    ]
+    frame = [g for g in range(model.ngeom) if model.geom_bodyid[g] == 0 and model.geom_conaffinity[g]]
+    assert len(slabs) > 10 and len(axles) == 2 and len(frame) >= 9  # floor, 2 stocks, 2 rails, 4 columns
+    for r in robot:
+        assert all(meets(r, g) for g in slabs + axles + frame)
+        assert not any(meets(r, o) for o in robot + [model.geom(ROLLER_GEOM).id])
+    roller = model.geom(ROLLER_GEOM).id
+    assert all(meets(roller, g) for g in slabs)
+    assert not any(meets(a, b) for a in slabs for b in slabs[:3])
+
+
+def test_head_envelope_geoms_follow_the_machine_file(cfg: Config, machine: Machine) -> None:
+    from afpsim.cell import nose_rotation
+    from afpsim.contracts import HEAD_BODY_GEOM, NOSE_GEOM
+
+    model, _ = build_model(cfg, machine)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    head = model.body("head").id
+    R_head, p_head = data.xmat[head].reshape(3, 3), data.xpos[head]
+    env = machine.head
+    for name, lo, hi, R in (
+        (NOSE_GEOM, env.nose_lo, env.nose_hi, nose_rotation(env.nose_pitch)),
+        (HEAD_BODY_GEOM, env.body_lo, env.body_hi, np.eye(3)),
+    ):
+        g = model.geom(name).id
+        np.testing.assert_allclose(model.geom_size[g], 0.5 * (np.array(hi) - np.array(lo)), atol=1e-12)
+        centre = p_head + R_head @ (R @ (0.5 * (np.array(hi) + np.array(lo))))
+        np.testing.assert_allclose(data.geom_xpos[g], centre, atol=1e-9)
+        np.testing.assert_allclose(data.geom_xmat[g].reshape(3, 3), R_head @ R, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("nose_pitch_deg = 20.0", "nose_pitch_deg = 95.0", "head.nose_pitch_deg"),
+        ("body_hi_m = [0.150, 0.150, -0.120]", "body_hi_m = [0.150, 0.150, 0.120]", "head.body_lo_m"),
+        ("ram_soft_clearance_m = 0.100", "ram_soft_clearance_m = 0.010", "head.ram_soft_clearance_m"),
+        ("sample_spacing_m = 0.02", "sample_spacing_m = 0.0", "head.sample_spacing_m"),
+        ("nose_min_clearance_m = 0.002", "nose_min_clerance_m = 0.002", "head.nose_min_clerance_m"),
+    ],
+)
+def test_bad_head_section_is_refused_naming_the_key(tmp_path: Path, old: str, new: str, needle: str) -> None:
+    from afpsim.errors import MachineFileError
+    from afpsim.machine import default_machine_path, load_machine
+
+    text = default_machine_path().read_text()
+    assert old in text
+    path = tmp_path / "machine.toml"
+    path.write_text(text.replace(old, new))
+    with pytest.raises(MachineFileError, match=needle.replace(".", r"\.")):
+        load_machine(path)

@@ -1,6 +1,6 @@
 """Machine-part clearance in the planner: a per-pose check of the head and a node mask for the arm.
 
-Two checks (see :mod:`afpsim.clearance` for the geometry):
+Two checks (the geometry is in :mod:`afpsim.clearance` and :mod:`afpsim.proxies`):
 
 1. :func:`check_head`: the bodies rigid to the tool frame (nose, head body,
    wrist2/wrist3 housings) have one clearance per course pose, so no route can
@@ -21,7 +21,6 @@ Two checks (see :mod:`afpsim.clearance` for the geometry):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
@@ -29,246 +28,28 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.cell import nose_rotation
-from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, segment_points
+from afpsim.clearance import ClearanceBody
 from afpsim.config import Config
 from afpsim.errors import InfeasiblePathError
-from afpsim.kinematics import T_world_mandrel
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course
+from afpsim.proxies import (
+    ClearanceModel,
+    clearance_model,
+    column_clearance,
+    column_up,
+    tool_clearance,
+    wrist_centres,
+)
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 R = TypeVar("R")
 
-PATCH_CELLS = 2.0
-"""Patch size of the head check in sample spacings."""
 PAD_STAGES = 8
 """Stages evaluated on either side of a route node that comes too close (lazy mode)."""
-
-
-@dataclass(frozen=True)
-class ClearanceModel:
-    """The proxies of a machine against one mandrel.
-
-    Attributes:
-        duct: The part.
-        tool_bodies: Bodies rigid to T (points in T).
-        column_bodies: The wrist1 housing and the ram (points as (0, 0, t) up the column).
-        r_bound: Largest distance of the part from the rotation axis [m].
-        axle_x: The axle stubs on the rotation axis (M's x axis) span
-            ``|x|`` in ``axle_x`` [m], ``(2,)``: from the part's ends to the stocks.
-        axle_radius: Their radius [m].
-    """
-
-    duct: SDuct
-    tool_bodies: tuple[ClearanceBody, ...]
-    column_bodies: tuple[ClearanceBody, ...]
-    r_bound: float
-    axle_x: tuple[float, float]
-    axle_radius: float
-
-
-def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
-    """Signed distance from what turns with the mandrel: the part and its axle stubs [m], ``(...)``."""
-    p = np.asarray(p_mandrel, dtype=float)
-    lo, hi = model.axle_x
-    ax = np.abs(p[..., 0])
-    along = np.maximum(np.maximum(lo - ax, ax - hi), 0.0)
-    axle = np.sqrt(along**2 + p[..., 1] ** 2 + p[..., 2] ** 2) - model.axle_radius
-    out: FloatArray = np.minimum(part_distance(model.duct, p), axle)
-    return out
-
-
-def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
-    """Proxies from the machine file's ``[head]`` and ``[cell]`` sections."""
-    head, cell, h = machine.head, machine.cell, machine.head.sample_spacing
-    wc = np.array([0.0, 0.0, -machine.tool.length])  # wrist centre in T
-    z7 = machine.tool.R_flange_tool[2, :]  # z7 in T
-    tool = (
-        ClearanceBody(
-            "nose",
-            "tool",
-            box_surface_points(head.nose_lo, head.nose_hi, h, "underside") @ nose_rotation(head.nose_pitch).T,
-            0.0,
-            head.nose_min_clearance,
-            head.nose_soft_clearance,
-            h,
-        ),
-        ClearanceBody(
-            "head_body",
-            "tool",
-            box_surface_points(head.body_lo, head.body_hi, 2.0 * h, "lower"),
-            0.0,
-            head.body_min_clearance,
-            head.body_soft_clearance,
-            2.0 * h,
-        ),
-        ClearanceBody(
-            "wrist3_housing",
-            "tool",
-            segment_points(wc, wc + cell.wrist3_length * z7, h),
-            cell.wrist3_radius,
-            head.wrist_min_clearance,
-            head.wrist_soft_clearance,
-            h,
-        ),
-        ClearanceBody(
-            "wrist2_housing",
-            "tool",
-            wc[None, :],
-            math.hypot(cell.wrist2_radius, cell.wrist2_half_length),
-            head.wrist_min_clearance,
-            head.wrist_soft_clearance,
-            0.0,
-        ),
-    )
-    c = machine.joints[4].d
-    column = (
-        ClearanceBody(
-            "wrist1_housing",
-            "ram",
-            segment_points([0, 0, cell.wrist1_gap], [0, 0, c], h),
-            cell.wrist1_radius,
-            head.wrist_min_clearance,
-            head.wrist_soft_clearance,
-            h,
-        ),
-        ClearanceBody(
-            "ram_housing",
-            "ram",
-            segment_points([0, 0, c], [0, 0, c + cell.ram_length], h),
-            math.sqrt(2.0) * cell.ram_half_section,
-            head.ram_min_clearance,
-            head.ram_soft_clearance,
-            h,
-        ),
-    )
-    s = np.linspace(0.0, duct.length_m, 401)
-    r_bound = float(np.max(np.linalg.norm(duct.centreline(s)[:, 1:], axis=1) + duct.radius(s)))
-    half = 0.5 * duct.length_m
-    axle_x = (half, half + cell.stock_offset - cell.stock_half_size[0])
-    return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius)
-
-
-def tool_clearance(model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int = 5) -> FloatArray:
-    """Clearance of every tool-rigid body at every pose [m], ``(n_bodies, N)``.
-
-    Measured at every ``stride``-th pose (and the last), then at every pose
-    round each body's smallest, linear in between: the course's samples are
-    2 mm apart by default, and a clearance follows the part's curvature,
-    which changes over tens of millimetres, not from one 10 mm step to the next.
-    """
-    T = np.asarray(T_mandrel_tcp, dtype=float)
-    n = T.shape[0]
-    idx = np.unique(np.append(np.arange(0, n, stride), n - 1))
-    coarse = _tool_clearance_at(model, T[idx])
-    fine = np.zeros(n, dtype=bool)
-    for i in idx[np.argmin(coarse, axis=1)]:
-        fine[max(i - stride, 0) : i + stride + 1] = True
-    fine[idx] = False
-    rows = np.flatnonzero(fine)
-    at = np.concatenate([idx, rows])
-    order = np.argsort(at)
-    values = np.concatenate([coarse, _tool_clearance_at(model, T[rows])], axis=1)[:, order]
-    out: FloatArray = np.stack([np.interp(np.arange(n), at[order], v) for v in values])
-    return out
-
-
-def _patches(body: ClearanceBody) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
-    """Patch of every sample, patch centres ``(P, 3)`` and radii ``(P,)`` of a body's samples."""
-    cell = np.floor(body.points / (PATCH_CELLS * max(body.spacing, 1e-9))).astype(np.int64)
-    _, patch = np.unique(cell, axis=0, return_inverse=True)
-    patch = patch.reshape(-1)
-    centres = np.array([body.points[patch == k].mean(axis=0) for k in range(patch.max() + 1)])
-    radii = np.array([np.linalg.norm(body.points[patch == k] - centres[k], axis=1).max() for k in range(len(centres))])
-    return patch, centres, radii
-
-
-def _tool_clearance_at(model: ClearanceModel, T: FloatArray) -> FloatArray:
-    """Sampled minimum clearance of every tool-rigid body at poses ``(n, 4, 4)`` [m], ``(n_bodies, n)``.
-
-    Each body's samples are grouped in patches, and a patch's centre distance
-    minus its radius bounds its samples' from below. A patch is measured point
-    by point where that bound is under the soft threshold, or under the
-    smallest minimum measured so far less a tolerance that grows with the
-    distance above the soft threshold (0 at it, at most 10 mm): the minimum is
-    exact near the thresholds and within that tolerance above them. One
-    distance call per round for all bodies.
-    """
-    parts = [_patches(body) for body in model.tool_bodies]
-    sizes = [len(c) for _, c, _ in parts]
-    centres = np.concatenate([c for _, c, _ in parts])
-    pc = np.einsum("nij,kj->nki", T[:, :3, :3], centres) + T[:, None, :3, 3]
-    bound = solid_distance(model, pc) - np.concatenate([r for _, _, r in parts])
-    owner = np.repeat(np.arange(len(sizes)), sizes)
-    soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])[owner]
-    value = np.full_like(bound, np.inf)
-    need = bound < soft
-    for b in range(len(sizes)):
-        cols = np.flatnonzero(owner == b)
-        need[np.arange(T.shape[0]), cols[np.argmin(bound[:, cols], axis=1)]] = True
-    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    while need.any():
-        jobs, pts = [], []
-        for col in np.flatnonzero(need.any(axis=0)):
-            b = int(owner[col])
-            patch = parts[b][0]
-            rows = np.flatnonzero(need[:, col])
-            local = model.tool_bodies[b].points[patch == col - first[b]]
-            pts.append((np.einsum("nij,kj->nki", T[rows, :3, :3], local) + T[rows, None, :3, 3]).reshape(-1, 3))
-            jobs.append((col, rows, local.shape[0]))
-        d = solid_distance(model, np.concatenate(pts))
-        at = 0
-        for col, rows, k in jobs:
-            value[rows, col] = d[at : at + rows.size * k].reshape(rows.size, k).min(axis=1)
-            at += rows.size * k
-        best = np.stack([value[:, owner == b].min(axis=1) for b in range(len(sizes))], axis=1)[:, owner]
-        tol = np.clip(0.25 * (best - soft), 0.0, 0.01)
-        need = np.isinf(value) & (bound < best - tol)
-    out = np.empty((len(sizes), T.shape[0]))
-    for b, body in enumerate(model.tool_bodies):
-        out[b] = value[:, owner == b].min(axis=1) - body.radius
-    return out
-
-
-def wrist_centres(machine: Machine, T_mandrel_tcp: FloatArray) -> FloatArray:
-    """Wrist centre of every pose in M [m], ``(N, 3)``: ``length`` behind the nip along z_T."""
-    T = np.asarray(T_mandrel_tcp, dtype=float)
-    out: FloatArray = T[:, :3, 3] - machine.tool.length * T[:, :3, 2]
-    return out
-
-
-def column_up(machine: Machine, psi: FloatArray) -> FloatArray:
-    """World +z written in M at mandrel angles psi, ``(M, 3)``: the ram column's direction."""
-    R = T_world_mandrel(machine, np.asarray(psi, dtype=float))[..., :3, :3]
-    out: FloatArray = np.asarray(R)[..., 2, :]
-    return out
-
-
-def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> FloatArray:
-    """Clearance of the column bodies for wrist centres ``(..., 3)`` and directions ``(..., 3)`` [m], ``(B, ...)``.
-
-    ``wc`` and ``up`` broadcast (``wc[:, None]`` with ``up[None]`` gives the
-    whole grid). Only the samples within the part's bounding cylinder (plus
-    the soft threshold and the body's radius) are measured; a column that
-    stays outside gets its distance from that cylinder, a lower bound that is
-    already above the soft threshold.
-    """
-    wc, up = np.broadcast_arrays(np.asarray(wc, float), np.asarray(up, float))
-    out = np.empty((len(model.column_bodies), *wc.shape[:-1]))
-    for b, body in enumerate(model.column_bodies):
-        t = body.points[:, 2]
-        p = wc[..., None, :] + t[:, None] * up[..., None, :]  # (..., K, 3)
-        r_yz = np.linalg.norm(p[..., 1:], axis=-1)
-        near = r_yz < model.r_bound + body.soft_clearance + body.radius + body.spacing
-        d = r_yz - model.r_bound  # lower bound outside the cylinder
-        if near.any():
-            d[near] = solid_distance(model, p[near])
-        out[b] = d.min(axis=-1) - body.radius
-    return out
 
 
 def clearance_cost(bodies: tuple[ClearanceBody, ...], clear: FloatArray, weight: float) -> FloatArray:
@@ -393,7 +174,11 @@ class RouteClearance:
     dp_passes: int
 
     def report(self) -> dict[str, object]:
-        """The ``plan.clearance`` section of report.json: the minimum, where, which body; per body."""
+        """The ``plan.clearance`` section of report.json: the minimum, where, which body; per body.
+
+        Clearances in mm; ``s_m`` the course arc length; ``below_minimum`` the
+        bodies under their hard minimum (empty for a plan the planner made).
+        """
         per_body = {}
         for b, body in enumerate(self.bodies):
             i = int(np.argmin(self.clear[b]))
@@ -403,6 +188,9 @@ class RouteClearance:
                 "sample": i,
                 "min_allowed_mm": body.min_clearance * 1e3,
                 "soft_mm": body.soft_clearance * 1e3,
+                # below the soft threshold the sampled minimum is measured; above it the arm's is a lower
+                # bound and the head's is within 10 mm (the check spends no time where nothing is close)
+                "exact": bool(self.clear[b, i] < body.soft_clearance),
             }
         worst = min(per_body, key=lambda k: per_body[k]["min_mm"])
         return {
