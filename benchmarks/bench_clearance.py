@@ -9,10 +9,12 @@
    the default mesh at 10k random points within 0.2 m of the part (target:
    within the mesh chordal error + 0.1 mm), and the planner's body proxies
    against MuJoCo's ``mj_geomDistance`` between each robot geom and the
-   mandrel's collision slabs at N random configurations whose head is within
-   0.2 m of the part (boxes: agreement within the slabs' tolerance, their
-   contact margin and the sampling error; capsule and sphere proxies of
-   cylinders and boxes: never above MuJoCo's distance).
+   mandrel's collision slabs and axle stubs at N random configurations whose
+   head is within 0.2 m of the part (boxes: agreement within the slabs'
+   tolerance and the sampling error, the slabs' contact margin added back;
+   capsule and sphere proxies of cylinders and boxes, and the round-ended
+   axles of the planner against MuJoCo's flat-ended ones: never above
+   MuJoCo's distance).
 3. ``--suite``: every course of the benchmark suite planned (lazy clearance)
    and simulated: the smallest clearance of every body and the unplanned
    contacts MuJoCo saw.
@@ -33,7 +35,7 @@ import numpy as np
 
 from afpsim.clearance import part_distance
 from afpsim.config import Config, PlanConfig
-from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, MANDREL_BODY, NOSE_GEOM
+from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, MANDREL_BODY, NOSE_GEOM, SLAB_PREFIX
 from afpsim.machine import machine_for
 from afpsim.mandrel import SDuct
 from afpsim.planning.manifold import ClosedFormIK
@@ -138,9 +140,12 @@ def verify_mujoco(cfg: Config, n: int, rng: np.random.Generator) -> None:
             continue
         kept += 1
         for name, g, c in zip(names, geoms, mine, strict=True):
-            dist = min(mujoco.mj_geomDistance(model, data, g, s, 0.3, fromto) for s in slabs)
-            if dist < 0.3 and c < 0.25:
-                diffs[name].append(c - (dist - margin))  # the slabs sit the contact margin inside the surface
+            dists = [mujoco.mj_geomDistance(model, data, g, s, 0.3, fromto) for s in slabs]
+            k = int(np.argmin(dists))
+            # the slabs sit the contact margin inside the surface; the axles do not
+            true = dists[k] - (margin if model.geom(slabs[k]).name.startswith(SLAB_PREFIX) else 0.0)
+            if dists[k] < 0.3 and c < 0.25:
+                diffs[name].append(c - true)
     spacing = {b.name: b.spacing for b in cm.tool_bodies}
     print(
         f"body proxies vs mj_geomDistance (slabs, margin {margin * 1e3:g} mm added back), {n} configurations "
