@@ -87,12 +87,21 @@ def test_head_hitting_a_concave_stretch_is_refused_with_exit_3(tmp_path: Path) -
     assert plan.report["clearance"]["per_body"]["nose"]["min_mm"] > 2.0
 
 
-def test_default_course_keeps_every_body_above_its_minimum() -> None:
-    plan = plan_course(Config())
+def test_default_course_keeps_every_body_above_its_minimum_and_meets_nothing_in_mujoco() -> None:
+    from afpsim.machine import machine_for
+    from afpsim.scene import build_model
+    from afpsim.sim.simulate import sim_metrics, simulate
+
+    cfg = Config()
+    plan = plan_course(cfg)
     c = plan.report["clearance"]
     assert c["below_minimum"] == []
     for body in c["per_body"].values():
         assert body["min_mm"] >= body["min_allowed_mm"]
+    machine = machine_for(cfg)
+    model, assets = build_model(cfg, machine)
+    metrics = sim_metrics(simulate(model, machine, plan.trajectory, cfg, duct=assets.duct))
+    assert metrics["unplanned_contacts"] == {"count": 0, "pairs": {}}
 
 
 @pytest.mark.slow

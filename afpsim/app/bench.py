@@ -68,6 +68,7 @@ SIM_FIELDS = (
     "sim_max_normal_offset_mm",
     "sim_max_orientation_err_deg",
     "sim_mean_force_n",
+    "sim_unplanned_contacts",
 )
 """Simulated-error fields (course phase); null when the simulation step did not run."""
 
@@ -230,6 +231,7 @@ def find_simulator() -> tuple[Simulator | None, str]:
             "sim_max_normal_offset_mm": m.get("max_normal_offset_mm"),
             "sim_max_orientation_err_deg": m.get("max_orientation_err_deg"),
             "sim_mean_force_n": (m.get("force_n") or {}).get("mean"),
+            "sim_unplanned_contacts": (m.get("unplanned_contacts") or {}).get("count"),
         }
 
     return run, "afpsim.sim.simulate (MuJoCo, course phase)"
