@@ -133,7 +133,9 @@ def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan |
     from afpsim.planning.planner import tightest_pose_manifold
 
     if plan is not None and plan.route is not None:
-        plot_manifold_map(machine, plan, path)
+        from afpsim.planning.clearance import blocked_map
+
+        plot_manifold_map(machine, plan, path, blocked_map(cfg, machine, course))
         return "manifold map of the course with the DP route (Fig. 4 of the tightest pose below)"
     tight = tightest_pose_manifold(cfg, machine, course)
     if plan is not None:

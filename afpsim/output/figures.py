@@ -23,6 +23,7 @@ from afpsim.mandrel import SDuct
 if TYPE_CHECKING:
     from afpsim.machine import Machine
     from afpsim.paths import Course
+    from afpsim.planning.clearance import BlockedMap
     from afpsim.planning.manifold import IKSolutions
     from afpsim.planning.planner import Plan
 
@@ -221,13 +222,15 @@ def plot_pose_manifold(
     _save(fig, path)
 
 
-def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
+def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path, blocked: BlockedMap | None = None) -> None:
     """``manifold.png`` of a plan: the course's manifold map with the chosen route.
 
     Top: over (arc length x psi), the cheapest node penalty of any slot
     (grey where no slot is feasible) with the DP route and the smooth psi(s),
     from the map the plan carries (:attr:`Plan.manifold_map`).
     Bottom: the Fig. 4 curves of the tightest pose with the planned joints.
+    Collision-blocked nodes (an arm body under its minimum clearance) are red:
+    from ``blocked`` when given, else the DP stages the plan evaluated.
     """
     if plan.route is None or plan.psi_grid is None or plan.manifold_map is None or plan.tightest is None:
         raise ValueError("a manifold map needs a manifold plan")
@@ -250,7 +253,7 @@ def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     )
     fig.colorbar(im, ax=ax, label="node penalty (margin + singularity)", pad=0.01)
     stages = plan.route_index if plan.route_index is not None else np.arange(len(s))
-    blocked_note = _clearance_overlay(ax, plan, s, np.degrees(grid))
+    blocked_note = _clearance_overlay(ax, plan, s, np.degrees(grid), blocked)
     route_psi = np.degrees(wrap_angle(route.psi(grid)))
     smooth_psi = np.degrees(wrap_angle(plan.q[:, 0]))
     for x, y, style, label in (
@@ -281,17 +284,23 @@ def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     _save(fig, path)
 
 
-def _clearance_overlay(ax: Any, plan: Plan, s: np.ndarray, deg: np.ndarray) -> str:
+def _clearance_overlay(ax: Any, plan: Plan, s: np.ndarray, deg: np.ndarray, blocked: BlockedMap | None) -> str:
     """Collision-blocked nodes (an arm body under its minimum) in red over the map; the title's note."""
-    c = plan.clearance
-    if c is None or c.stages.size == 0:
+    what = "arm body under its minimum clearance"
+    if blocked is not None:
+        x, y, mask = blocked.s, np.degrees(blocked.psi), blocked.blocked
+        note = f"\nred = collision-blocked ({what}; {mask.shape[0]} x {mask.shape[1]} grid)"
+    elif plan.clearance is not None and plan.clearance.stages.size:
+        c = plan.clearance
+        x, y, mask = s[c.stages], deg, c.blocked
+        note = f"\nred = collision-blocked ({what}; {int(c.evaluated.sum())} of {c.stages.size} stages evaluated)"
+    else:
         return ""
-    blocked = np.ma.masked_where(~c.blocked, np.ones(c.blocked.shape)).T
-    ax.pcolormesh(s[c.stages], deg, blocked, shading="auto", cmap="autumn", vmin=0.0, vmax=1.0, alpha=0.85)
-    rows = int(c.evaluated.sum())
-    return (
-        f"\nred = collision-blocked (arm body under its minimum clearance; {rows} of {c.stages.size} stages evaluated)"
-    )
+    from matplotlib.colors import ListedColormap
+
+    shown = np.ma.masked_where(~mask, np.ones(mask.shape)).T
+    ax.pcolormesh(x, y, shown, shading="auto", cmap=ListedColormap(["tab:red"]), vmin=0.0, vmax=1.0, alpha=0.6)
+    return note + (" - none" if not mask.any() else "")
 
 
 if TYPE_CHECKING:

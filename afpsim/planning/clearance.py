@@ -21,6 +21,7 @@ Two checks (the geometry is in :mod:`afpsim.clearance` and :mod:`afpsim.proxies`
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
@@ -277,3 +278,32 @@ def plan_clearance(cfg: Config, machine: Machine, course: Course, q: FloatArray)
     empty = np.zeros((0, 0), dtype=bool)
     bodies = model.tool_bodies + model.column_bodies
     return RouteClearance(bodies, clear, course.arc_length, cfg.plan.clearance, n, empty, n.astype(bool), 0).report()
+
+
+@dataclass(frozen=True)
+class BlockedMap:
+    """Where the arm column is under a body's minimum, on a coarse (pose x psi) grid, for the manifold map.
+
+    Attributes:
+        s: Arc length of the rows [m], ``(n,)``.
+        psi: Mandrel angle of the columns [rad], ``(m,)``.
+        blocked: Some column body under its minimum, ``(n, m)``.
+    """
+
+    s: FloatArray
+    psi: FloatArray
+    blocked: BoolArray
+
+
+def blocked_map(cfg: Config, machine: Machine, course: Course, rows: int = 48, cols: int = 360) -> BlockedMap:
+    """The collision-blocked nodes of a course on ``rows`` poses x ``cols`` mandrel angles (every slot alike)."""
+    model = clearance_model(machine, SDuct.from_config(cfg.mandrel))
+    idx = np.unique(np.linspace(0, course.n_samples - 1, min(rows, course.n_samples)).round().astype(np.int64))
+    T = np.zeros((idx.size, 4, 4))
+    T[:, :3, :3], T[:, :3, 3], T[:, 3, 3] = course.R_mandrel_tcp[idx], course.p_mandrel_tcp[idx], 1.0
+    psi = np.linspace(-math.pi, math.pi, cols, endpoint=False)
+    clear = column_clearance(model, wrist_centres(machine, T)[:, None], column_up(machine, psi)[None])
+    blocked = np.zeros(clear.shape[1:], dtype=bool)
+    for b, body in enumerate(model.column_bodies):
+        blocked |= clear[b] < body.min_clearance
+    return BlockedMap(course.arc_length[idx], psi, blocked)
