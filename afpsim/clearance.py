@@ -183,3 +183,17 @@ def body_clearance(duct: SDuct, body: ClearanceBody, T_mandrel_frame: FloatArray
     p = np.einsum("...ij,nj->...ni", T[..., :3, :3], body.points) + T[..., None, :3, 3]
     d: FloatArray = part_distance(duct, p).min(axis=-1) - body.radius
     return d
+
+
+def points_near_part(duct: SDuct, n: int, rng: np.random.Generator, reach: float = 0.2) -> FloatArray:
+    """Random points from 0.05 m inside the surface to ``reach`` outside it, past the ends too, ``(n, 3)`` in M [m].
+
+    For checking :func:`part_distance` against another distance (the mesh's).
+    """
+    s = rng.uniform(-0.15, duct.length_m + 0.15, n)
+    phi = rng.uniform(-np.pi, np.pi, n)
+    off = rng.uniform(-0.05, reach, n)
+    sc = np.clip(s, 0.0, duct.length_m)
+    p: FloatArray = duct.point(sc, phi) + off[:, None] * duct.normal(sc, phi)
+    p[:, 0] += s - sc
+    return p

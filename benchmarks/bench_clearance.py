@@ -33,7 +33,7 @@ import warnings
 import mujoco
 import numpy as np
 
-from afpsim.clearance import part_distance
+from afpsim.clearance import part_distance, points_near_part
 from afpsim.config import Config, PlanConfig
 from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, MANDREL_BODY, NOSE_GEOM, SLAB_PREFIX
 from afpsim.machine import machine_for
@@ -64,20 +64,10 @@ def timing(repeat: int) -> None:
     print(f"  with / without (best): {ratio:.2f} x (target <= 1.5: {'met' if ratio <= 1.5 else 'NOT met'})")
 
 
-def _near_points(duct: SDuct, n: int, rng: np.random.Generator) -> np.ndarray:
-    s = rng.uniform(-0.15, duct.length_m + 0.15, n)
-    phi = rng.uniform(-np.pi, np.pi, n)
-    off = rng.uniform(-0.05, 0.2, n)
-    sc = np.clip(s, 0.0, duct.length_m)
-    p = duct.point(sc, phi) + off[:, None] * duct.normal(sc, phi)
-    p[:, 0] += s - sc
-    return p
-
-
 def verify_points(cfg: Config, duct: SDuct, rng: np.random.Generator) -> None:
     import trimesh
 
-    p = _near_points(duct, 10_000, rng)
+    p = points_near_part(duct, 10_000, rng)
     mesh = duct.mesh(cfg.mandrel.chordal_error_m)
     t0 = time.perf_counter()
     d = part_distance(duct, p)
@@ -122,7 +112,7 @@ def verify_mujoco(cfg: Config, n: int, rng: np.random.Generator) -> None:
     names = (NOSE_GEOM, HEAD_BODY_GEOM, "wrist3_housing", "wrist2_housing", HOUSING_GEOMS[0], HOUSING_GEOMS[3])
     geoms = [model.geom(name).id for name in names]
     margin = cfg.sim.contact_margin_m
-    diffs: dict[str, list[float]] = {name: [] for name in names}
+    diffs: dict[tuple[str, str], list[float]] = {(name, kind): [] for name in names for kind in ("slab", "axle")}
     fromto = np.zeros(6)
     kept = 0
     while kept < n:
@@ -143,25 +133,25 @@ def verify_mujoco(cfg: Config, n: int, rng: np.random.Generator) -> None:
             dists = [mujoco.mj_geomDistance(model, data, g, s, 0.3, fromto) for s in slabs]
             k = int(np.argmin(dists))
             # the slabs sit the contact margin inside the surface; the axles do not
-            true = dists[k] - (margin if model.geom(slabs[k]).name.startswith(SLAB_PREFIX) else 0.0)
+            kind = "slab" if model.geom(slabs[k]).name.startswith(SLAB_PREFIX) else "axle"
+            true = dists[k] - (margin if kind == "slab" else 0.0)
             if dists[k] < 0.3 and c < 0.25:
-                diffs[name].append(c - true)
+                diffs[name, kind].append(c - true)
     spacing = {b.name: b.spacing for b in cm.tool_bodies}
     print(
         f"body proxies vs mj_geomDistance (slabs, margin {margin * 1e3:g} mm added back), {n} configurations "
         f"with the head within 0.2 m:"
     )
-    for name in names:
-        d = np.array(diffs[name]) * 1e3
-        if d.size:
-            print(
-                f"  {name:15s} n={d.size:5d}  planner - MuJoCo: min {d.min():8.3f}  max {d.max():8.3f} mm"
-                + (
-                    f"  (|diff| bound {_bound(assets, spacing[name]):.3f} mm)"
-                    if name in names[:2]
-                    else "  (proxy contains the geom: <= 0)"
-                )
-            )
+    for (name, kind), values in diffs.items():
+        d = np.array(values) * 1e3
+        if d.size == 0:
+            continue
+        exact = name in names[:2] and kind == "slab"
+        note = f"|diff| bound {_bound(assets, spacing[name]):.3f} mm" if exact else "proxy contains the geom: <= 0"
+        print(
+            f"  {name:15s} nearest {kind}  n={d.size:5d}  planner - MuJoCo: min {d.min():8.3f}  "
+            f"max {d.max():8.3f} mm  p99 |diff| {np.quantile(np.abs(d), 0.99):.3f} mm  ({note})"
+        )
 
 
 def _bound(assets, spacing: float) -> float:

@@ -9,23 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from afpsim.clearance import part_distance
+from afpsim.clearance import part_distance, points_near_part
 from afpsim.config import Config, CourseConfig, MachineConfig, PlanConfig
 from afpsim.machine import default_machine_path
 from afpsim.mandrel import SDuct
 from afpsim.planning.planner import plan_course
-
-
-def _near_points(duct: SDuct, n: int, seed: int = 0) -> np.ndarray:
-    """Random points within 0.2 m of the part, past the ends too."""
-    rng = np.random.default_rng(seed)
-    s = rng.uniform(-0.15, duct.length_m + 0.15, n)
-    phi = rng.uniform(-np.pi, np.pi, n)
-    off = rng.uniform(-0.05, 0.2, n)
-    sc = np.clip(s, 0.0, duct.length_m)
-    p = duct.point(sc, phi) + off[:, None] * duct.normal(sc, phi)
-    p[:, 0] += s - sc
-    return p
 
 
 @pytest.mark.slow
@@ -33,7 +21,7 @@ def test_part_distance_agrees_with_trimesh_on_the_mesh(cfg: Config, duct: SDuct)
     """10k points within 0.2 m: |analytic - mesh| <= chordal error + 0.1 mm."""
     import trimesh
 
-    p = _near_points(duct, 10_000)
+    p = points_near_part(duct, 10_000, np.random.default_rng(0))
     mesh = duct.mesh(cfg.mandrel.chordal_error_m)
     d_mesh = -trimesh.proximity.signed_distance(mesh, p)  # trimesh: positive inside
     err = np.abs(part_distance(duct, p) - d_mesh)
