@@ -141,18 +141,22 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius)
 
 
-def tool_clearance(model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int = 5) -> FloatArray:
+def tool_clearance(
+    model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int = 5, exact: bool = False
+) -> FloatArray:
     """Clearance of every tool-rigid body at every pose [m], ``(n_bodies, N)``.
 
     Measured at every ``stride``-th pose (and the last), then at every pose
     round each body's smallest, linear in between: the course's samples are
     2 mm apart by default, and a clearance follows the part's curvature,
     which changes over tens of millimetres, not from one 10 mm step to the next.
+    ``exact`` measures every body's sampled minimum exactly, also far above its
+    soft threshold (see :func:`_tool_clearance_at`).
     """
     T = np.asarray(T_mandrel_tcp, dtype=float)
     n = T.shape[0]
     idx = np.unique(np.append(np.arange(0, n, stride), n - 1))
-    coarse = _tool_clearance_at(model, T[idx])
+    coarse = _tool_clearance_at(model, T[idx], exact)
     fine = np.zeros(n, dtype=bool)
     for i in idx[np.argmin(coarse, axis=1)]:
         fine[max(i - stride, 0) : i + stride + 1] = True
@@ -160,7 +164,7 @@ def tool_clearance(model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int
     rows = np.flatnonzero(fine)
     at = np.concatenate([idx, rows])
     order = np.argsort(at)
-    values = np.concatenate([coarse, _tool_clearance_at(model, T[rows])], axis=1)[:, order]
+    values = np.concatenate([coarse, _tool_clearance_at(model, T[rows], exact)], axis=1)[:, order]
     out: FloatArray = np.stack([np.interp(np.arange(n), at[order], v) for v in values])
     return out
 
@@ -175,15 +179,16 @@ def _patches(body: ClearanceBody) -> tuple[NDArray[np.int64], FloatArray, FloatA
     return patch, centres, radii
 
 
-def _tool_clearance_at(model: ClearanceModel, T: FloatArray) -> FloatArray:
+def _tool_clearance_at(model: ClearanceModel, T: FloatArray, exact: bool = False) -> FloatArray:
     """Sampled minimum clearance of every tool-rigid body at poses ``(n, 4, 4)`` [m], ``(n_bodies, n)``.
 
     Each body's samples are grouped in patches, and a patch's centre distance
     minus its radius bounds its samples' from below. A patch is measured point
     by point where that bound is under the soft threshold, or under the
     smallest minimum measured so far less a tolerance that grows with the
-    distance above the soft threshold (0 at it, at most 10 mm): the minimum is
-    exact near the thresholds and within that tolerance above them. One
+    distance above the soft threshold (0 at it, at most 10 mm; 0 everywhere
+    with ``exact``): the minimum is exact near the thresholds and within that
+    tolerance above them. One
     distance call per round for all bodies.
     """
     parts = [_patches(body) for body in model.tool_bodies]
@@ -214,7 +219,7 @@ def _tool_clearance_at(model: ClearanceModel, T: FloatArray) -> FloatArray:
             value[rows, col] = d[at : at + rows.size * k].reshape(rows.size, k).min(axis=1)
             at += rows.size * k
         best = np.stack([value[:, owner == b].min(axis=1) for b in range(len(sizes))], axis=1)[:, owner]
-        tol = np.clip(0.25 * (best - soft), 0.0, 0.01)
+        tol = 0.0 if exact else np.clip(0.25 * (best - soft), 0.0, 0.01)
         need = np.isinf(value) & (bound < best - tol)
     out = np.empty((len(sizes), T.shape[0]))
     for b, body in enumerate(model.tool_bodies):

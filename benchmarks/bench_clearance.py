@@ -122,7 +122,7 @@ def verify_mujoco(cfg: Config, n: int, rng: np.random.Generator) -> None:
         mujoco.mj_forward(model, data)
         mine = np.concatenate(
             [
-                tool_clearance(cm, T[None], stride=1)[:, 0],
+                tool_clearance(cm, T[None], stride=1, exact=True)[:, 0],
                 column_clearance(cm, wrist_centres(machine, T[None]), column_up(machine, q[:1]))[:, 0],
             ]
         )
@@ -191,7 +191,8 @@ def main() -> None:
     parser.add_argument("--suite", action="store_true")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
-    timing(args.repeat)
+    if args.repeat:
+        timing(args.repeat)
     if args.verify:
         cfg = Config()
         rng = np.random.default_rng(0)
