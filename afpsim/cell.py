@@ -29,6 +29,8 @@ class Cell:
         stock_offset: Head/tailstock centre beyond each mandrel end along x.
         stock_half_size: Head/tailstock half extents along x, y (height: the axis height).
         axle_radius: Mandrel axle stubs between the part's ends and the stocks.
+        axle_gap: Gap between the part's end face and its axle stub (the end
+            adapter, not modelled): the head overhangs the trims by up to 15 mm.
         rail_height: Gantry rails above the mandrel axis.
         rail_span: Rails at world y = +-rail_span.
         rail_half_length: Rail half length along x (columns at its ends).
@@ -52,6 +54,7 @@ class Cell:
     stock_offset: float
     stock_half_size: tuple[float, float]
     axle_radius: float
+    axle_gap: float
     rail_height: float
     rail_span: float
     rail_half_length: float
@@ -122,7 +125,9 @@ def parse_section(where: str, table: object, cls: type[Any], *, nonneg: tuple[st
 
 def parse_cell(table: object) -> Cell:
     """The ``[cell]`` table, every length checked."""
-    cell: Cell = parse_section("cell", table, Cell, nonneg=("wrist1_gap", "cross_slide_drop", "carriage_offset"))
+    cell: Cell = parse_section(
+        "cell", table, Cell, nonneg=("wrist1_gap", "cross_slide_drop", "carriage_offset", "axle_gap")
+    )
     return cell
 
 

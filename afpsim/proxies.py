@@ -137,7 +137,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     s = np.linspace(0.0, duct.length_m, 401)
     r_bound = float(np.max(np.linalg.norm(duct.centreline(s)[:, 1:], axis=1) + duct.radius(s)))
     half = 0.5 * duct.length_m
-    axle_x = (half, half + cell.stock_offset - cell.stock_half_size[0])
+    axle_x = (half + cell.axle_gap, half + cell.stock_offset - cell.stock_half_size[0])
     return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius)
 
 

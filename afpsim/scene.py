@@ -205,7 +205,14 @@ def _add_mandrel(world: mujoco.MjsBody, machine: Machine, length: float) -> mujo
             mujoco.mjtGeom.mjGEOM_CYLINDER,
             [cell.axle_radius],
             DARK,
-            fromto=[sign * 0.5 * length, 0.0, 0.0, sign * (x_stock - cell.stock_half_size[0]), 0.0, 0.0],
+            fromto=[
+                sign * (0.5 * length + cell.axle_gap),
+                0.0,
+                0.0,
+                sign * (x_stock - cell.stock_half_size[0]),
+                0.0,
+                0.0,
+            ],
         )
         collide(g, 0, FRAME_CONAFFINITY)
     return mandrel

@@ -132,9 +132,12 @@ def verify_mujoco(cfg: Config, n: int, rng: np.random.Generator) -> None:
         for name, g, c in zip(names, geoms, mine, strict=True):
             dists = [mujoco.mj_geomDistance(model, data, g, s, 0.3, fromto) for s in slabs]
             k = int(np.argmin(dists))
-            # the slabs sit the contact margin inside the surface; the axles do not
+            mujoco.mj_geomDistance(model, data, g, slabs[k], 0.3, fromto)
+            witness = data.xmat[mandrel].reshape(3, 3).T @ (fromto[3:] - data.xpos[mandrel])
+            # the slabs' walls sit the contact margin inside the surface; their end caps and the axles do not
             kind = "slab" if model.geom(slabs[k]).name.startswith(SLAB_PREFIX) else "axle"
-            true = dists[k] - (margin if kind == "slab" else 0.0)
+            on_wall = kind == "slab" and abs(witness[0]) < 0.5 * duct.length_m - 1e-6
+            true = dists[k] - (margin if on_wall else 0.0)
             if dists[k] < 0.3 and c < 0.25:
                 diffs[name, kind].append(c - true)
     spacing = {b.name: b.spacing for b in cm.tool_bodies}

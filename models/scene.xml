@@ -142,8 +142,8 @@
     <body name="mandrel" pos="0.0 0.0 1.2" quat="1.0 0.0 0.0 0.0">
       <joint name="mandrel" range="-3.141592653589793 3.141592653589793" armature="2" axis="1 0 0" limited="true" />
       <geom name="mandrel_visual" pos="-4.02456e-16 -3.83812e-22 1.66533e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" rgba="0.55 0.7 0.85 1" mass="150" mesh="mandrel" />
-      <geom size="0.02 0.175" pos="-0.8608 0 0" quat="0.707107 0 0.707107 0" type="cylinder" contype="0" conaffinity="2" rgba="0.2 0.22 0.25 1" density="0" />
-      <geom size="0.02 0.175" pos="0.8608 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="2" rgba="0.2 0.22 0.25 1" density="0" />
+      <geom size="0.02 0.15" pos="-0.8858 0 0" quat="0.707107 0 0.707107 0" type="cylinder" contype="0" conaffinity="2" rgba="0.2 0.22 0.25 1" density="0" />
+      <geom size="0.02 0.15" pos="0.8858 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="2" rgba="0.2 0.22 0.25 1" density="0" />
       <geom name="mandrel_slab_000" pos="-0.6809 0 0.2057" quat="1 0 0 0" type="mesh" contype="0" conaffinity="3" condim="1" group="3" solref="0.002" solimp="0.95" margin="0.0005" rgba="0.9 0.3 0.3 0.4" density="0" mesh="mandrel_slab_000" />
       <geom name="mandrel_slab_001" pos="-0.6711 0 0.2056" quat="1 0 0 0" type="mesh" contype="0" conaffinity="3" condim="1" group="3" solref="0.002" solimp="0.95" margin="0.0005" rgba="0.9 0.3 0.3 0.4" density="0" mesh="mandrel_slab_001" />
       <geom name="mandrel_slab_002" pos="-0.6614 0 0.2054" quat="1 0 0 0" type="mesh" contype="0" conaffinity="3" condim="1" group="3" solref="0.002" solimp="0.95" margin="0.0005" rgba="0.9 0.3 0.3 0.4" density="0" mesh="mandrel_slab_002" />
