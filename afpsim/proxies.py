@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from afpsim.cell import nose_rotation
 from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, segment_points
+from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.kinematics import T_world_mandrel
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
@@ -77,7 +78,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     z7 = machine.tool.R_flange_tool[2, :]  # z7 in T
     tool = (
         ClearanceBody(
-            "nose",
+            NOSE_GEOM,
             "tool",
             box_surface_points(head.nose_lo, head.nose_hi, h, "underside") @ nose_rotation(head.nose_pitch).T,
             0.0,
@@ -86,7 +87,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
             h,
         ),
         ClearanceBody(
-            "head_body",
+            HEAD_BODY_GEOM,
             "tool",
             box_surface_points(head.body_lo, head.body_hi, 2.0 * h, "lower"),
             0.0,
@@ -95,7 +96,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
             2.0 * h,
         ),
         ClearanceBody(
-            "wrist3_housing",
+            HOUSING_GEOMS[2],
             "tool",
             segment_points(wc, wc + cell.wrist3_length * z7, h),
             cell.wrist3_radius,
@@ -104,7 +105,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
             h,
         ),
         ClearanceBody(
-            "wrist2_housing",
+            HOUSING_GEOMS[1],
             "tool",
             wc[None, :],
             math.hypot(cell.wrist2_radius, cell.wrist2_half_length),
@@ -116,7 +117,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     c = machine.joints[4].d
     column = (
         ClearanceBody(
-            "wrist1_housing",
+            HOUSING_GEOMS[0],
             "ram",
             segment_points([0, 0, cell.wrist1_gap], [0, 0, c], h),
             cell.wrist1_radius,
@@ -125,7 +126,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
             h,
         ),
         ClearanceBody(
-            "ram_housing",
+            HOUSING_GEOMS[3],
             "ram",
             segment_points([0, 0, c], [0, 0, c + cell.ram_length], h),
             math.sqrt(2.0) * cell.ram_half_section,

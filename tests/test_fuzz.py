@@ -56,7 +56,8 @@ def _machine_keys() -> list[tuple[str, int | None, str]]:
     """(table, joint index or None, key) of every numeric machine-file key; ranges on a revolute and a prismatic."""
     data = tomllib.loads(default_machine_path().read_text())
     keys: list[tuple[str, int | None, str]] = [("top", None, k) for k, v in data.items() if isinstance(v, float)]
-    keys += [("tool", None, k) for k, v in data["tool"].items() if isinstance(v, (int, float))]
+    for table in ("tool", "cell", "head"):
+        keys += [(table, None, k) for k, v in data[table].items() if isinstance(v, (int, float))]
     names = sorted({k for j in data["joint"] for k, v in j.items() if isinstance(v, (int, float)) and k != "name"})
     for n, key in enumerate(names):
         joint = next(i for i in range(n, n + 7) if key in data["joint"][i % 7]) % 7
@@ -83,8 +84,10 @@ def _machine_text(table: str, joint: int | None, key: str, raw: str) -> str:
         lines.append("[[joint]]")
         mine = table == "joint" and i == joint
         lines += [f"{k} = {raw if mine and k == key else _toml_value(v)}" for k, v in j.items()]
-    lines.append("[tool]")
-    lines += [f"{k} = {raw if table == 'tool' and k == key else _toml_value(v)}" for k, v in data["tool"].items()]
+    for name, t in data.items():
+        if isinstance(t, dict):
+            lines.append(f"[{name}]")
+            lines += [f"{k} = {raw if table == name and k == key else _toml_value(v)}" for k, v in t.items()]
     return "\n".join(lines) + "\n"
 
 

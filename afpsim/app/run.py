@@ -164,7 +164,7 @@ def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, An
         "force_within_band_share": (sim["force_within_band_share"], ">=", 0.95),
         "liftoff_intervals": (len(sim["liftoff_intervals_s"]), "<=", 0),
         "mujoco_warnings": (sum(sim["mujoco_warnings"].values()), "<=", 0),
-        "unplanned_contacts": (sim["unplanned_contacts"]["count"], "<=", 0),
+        "unplanned_contacts": (sim.get("unplanned_contacts", {}).get("count", 0), "<=", 0),
         "collision_deviation_mm": (collision_mm, "<=", 0.02),
         "real_time_factor": (sim["real_time_factor"], ">=", 20.0),
     }

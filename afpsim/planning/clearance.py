@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from afpsim.clearance import ClearanceBody
 from afpsim.config import Config
+from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.errors import InfeasiblePathError
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
@@ -95,7 +96,7 @@ def check_head(model: ClearanceModel, course: Course, T_mandrel_tcp: FloatArray)
 
 
 def _key(name: str) -> str:
-    return {"nose": "nose", "head_body": "body", "ram_housing": "ram"}.get(name, "wrist")
+    return {NOSE_GEOM: "nose", HEAD_BODY_GEOM: "body", HOUSING_GEOMS[3]: "ram"}.get(name, "wrist")
 
 
 class ColumnGuard:
