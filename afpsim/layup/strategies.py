@@ -268,7 +268,9 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
     first = np.interp(rows, s, phi)
     sign = 0.0
     while len(courses) <= _MAX_COURSES:
-        s, phi, theta = _parallel(duct, courses[-1], band_width(cfg), lo, hi)
+        # mirror-symmetric: -alpha plies offset to the other side, so +-alpha plies are mirror images
+        side = 1.0 if alpha_deg >= 0.0 else -1.0
+        s, phi, theta = _parallel(duct, courses[-1], side * band_width(cfg), lo, hi)
         here = np.interp(rows, s, phi)
         if sign == 0.0:
             sign = math.copysign(1.0, float(np.mean(here - first)))
@@ -284,19 +286,23 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
 def _parallel(
     duct: SDuct, course: Course, distance: float, lo: float, hi: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The geodesic parallel at ``distance`` [m] on the ``y_T`` side, extended or cut to ``lo <= s <= hi``.
+    """The geodesic parallel at ``|distance|`` [m] (on the ``y_T`` side where > 0), extended or cut to ``lo <= s <= hi``.
 
     Returns ``(s, phi, theta)`` sampled every ``course.spacing_m`` of its own arc length.
     """
     steps = 4
-    y = np.stack([np.asarray(course.s), np.asarray(course.phi), np.asarray(course.alpha) - 0.5 * np.pi])
+    turn = math.copysign(0.5 * np.pi, distance)
+    y = np.stack([np.asarray(course.s), np.asarray(course.phi), np.asarray(course.alpha) - turn])
     for _ in range(steps):
-        y = rk4_step(duct, y, distance / steps)
-    y[2] += 0.5 * np.pi
+        y = rk4_step(duct, y, abs(distance) / steps)
+    y[2] += turn
     spacing = course.spacing_m
     head = _extend(duct, y[:, 0], -spacing, lambda s: s > lo)
     tail = _extend(duct, y[:, -1], spacing, lambda s: s < hi)
     y = np.concatenate([head[:, ::-1], y, tail], axis=1)
+    # the parallel may run off the part past the trims; only the stretch on the ply must be a course
+    near = np.flatnonzero((y[0] >= lo - 2.0 * spacing) & (y[0] <= hi + 2.0 * spacing))
+    y = y[:, near[0] : near[-1] + 1]
     if np.any(np.diff(y[0]) <= 0.0):
         raise InfeasiblePathError(
             f"the geodesic parallel of a course at {distance * 1e3:.1f} mm folds (s stops increasing); "
