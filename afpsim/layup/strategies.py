@@ -286,7 +286,7 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
 def _parallel(
     duct: SDuct, course: Course, distance: float, lo: float, hi: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The geodesic parallel at ``|distance|`` [m] (on the ``y_T`` side where > 0), extended or cut to ``lo <= s <= hi``.
+    """The geodesic parallel at ``|distance|`` [m] (``y_T`` side where > 0), extended or cut to ``lo <= s <= hi``.
 
     Returns ``(s, phi, theta)`` sampled every ``course.spacing_m`` of its own arc length.
     """
