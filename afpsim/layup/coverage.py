@@ -148,22 +148,38 @@ def _tow_theta(geom: TowGeometry, cells: TowCells) -> FloatArray:
 
 
 def _max_run(mask: BoolArray, length: FloatArray, axis: int, periodic: bool) -> float:
-    """Longest run of True along ``axis`` [m]; ``length``: each cell's length along it, broadcast to ``mask``."""
+    """Longest run of True along ``axis`` [m].
+
+    Args:
+        mask: ``(rows, cols)`` bool.
+        length: Each cell's length along ``axis`` [m]: ``(lines,)`` where it is
+            constant along each line, else the shape of ``mask``.
+        axis: The axis the runs go along.
+        periodic: Whether runs wrap round the end of a line.
+    """
     if not mask.any():
         return 0.0
     m = np.moveaxis(mask, axis, -1)
-    w = np.moveaxis(np.broadcast_to(length, mask.shape), axis, -1)
-    full = float(np.max(np.sum(w, axis=-1)))
+    lines, n = m.shape
+    per_line = length.ndim == 1
+    w = None if per_line else np.moveaxis(length, axis, -1)
+    full = float(np.max(length * n if w is None else np.sum(w, axis=-1)))
     if periodic:
-        m, w = np.concatenate([m, m], axis=-1), np.concatenate([w, w], axis=-1)
-    pad = np.zeros((m.shape[0], 1), dtype=bool)
-    flags = np.concatenate([pad, m, pad], axis=-1).ravel().astype(np.int8)
-    csum = np.concatenate(
-        [[0.0], np.cumsum(np.concatenate([np.zeros((m.shape[0], 1)), w, np.zeros((m.shape[0], 1))], axis=-1).ravel())]
-    )
-    step = np.diff(flags)
-    starts, ends = np.flatnonzero(step == 1) + 1, np.flatnonzero(step == -1) + 1
-    return min(float(np.max(csum[ends] - csum[starts])), full)
+        m = np.concatenate([m, m], axis=-1)
+        w = None if w is None else np.concatenate([w, w], axis=-1)
+    width = m.shape[1] + 2
+    flags = np.zeros((lines, width), dtype=np.int8)
+    flags[:, 1:-1] = m
+    step = np.diff(flags.ravel())
+    starts, ends = np.flatnonzero(step == 1), np.flatnonzero(step == -1)
+    if w is None:
+        runs = (ends - starts) * length[starts // width]
+    else:
+        padded = np.zeros((lines, width))
+        padded[:, 1:-1] = w
+        csum = np.cumsum(padded.ravel())
+        runs = csum[ends] - csum[starts]
+    return min(float(np.max(runs)), full)
 
 
 def _widths(grid: PlyGrid, layers: NDArray[np.int32], angle_deg: float, edge_m: float) -> tuple[float, float]:
@@ -174,7 +190,7 @@ def _widths(grid: PlyGrid, layers: NDArray[np.int32], angle_deg: float, edge_m: 
     if is_hoop(angle_deg):
         length, axis, periodic, factor = grid.col_length[grid.inside][keep], 0, False, 1.0
     else:
-        length, axis, periodic = grid.row_length[grid.inside][keep][:, None], 1, True
+        length, axis, periodic = grid.row_length[grid.inside][keep], 1, True
         factor = abs(math.cos(math.radians(angle_deg)))
     gap = _max_run(layers == 0, length, axis, periodic) * factor
     over = _max_run(layers >= 2, length, axis, periodic) * factor

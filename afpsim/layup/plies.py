@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -57,10 +58,19 @@ def is_hoop(angle_deg: float) -> bool:
 
 
 def ply_raster(duct: SDuct, cfg: Config, angle_deg: float) -> PlyGrid:
-    """The coverage raster of a ply at this angle (ghost rows wide enough for its courses' overhang)."""
+    """The coverage raster of a ply at this angle (ghost rows wide enough for its courses' overhang).
+
+    Cached: the plies of a book, and a ply's build and its analysis, share one
+    raster (read-only arrays).
+    """
     s_lo, s_hi = ply_limits(duct, cfg)
     ghost = max(trim_margin(cfg, angle_deg), 0.65 * band_width(cfg)) + 2.0 * cfg.part.raster_cell_m
-    return ply_grid(duct, s_lo, s_hi, ghost, cfg.part.raster_cell_m)
+    return _cached_grid(duct, s_lo, s_hi, ghost, cfg.part.raster_cell_m)
+
+
+@lru_cache(maxsize=2)
+def _cached_grid(duct: SDuct, s_lo: float, s_hi: float, ghost: float, cell_m: float) -> PlyGrid:
+    return ply_grid(duct, s_lo, s_hi, ghost, cell_m)
 
 
 def cut_bin_m(cfg: Config) -> float:

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim.errors import InfeasiblePathError
-from afpsim.layup.surface import lateral_fan
+from afpsim.layup.surface import parallels
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course
 
@@ -83,8 +83,19 @@ def ply_grid(duct: SDuct, s_lo: float, s_hi: float, ghost_m: float, cell_m: floa
     E, G, _, _ = duct.metric_arrays(s[:, None], phi[None, :])
     sqrt_e = np.sqrt(E)
     inside = (s > s_lo) & (s < s_hi)
-    area = sqrt_e * np.sqrt(G) * ds * dphi
-    return PlyGrid(s, phi, ds, dphi, inside, area, np.sqrt(G[:, 0]) * dphi, sqrt_e * ds, np.repeat(~inside, cols))
+    arrays = (
+        s,
+        phi,
+        inside,
+        sqrt_e * np.sqrt(G) * ds * dphi,
+        np.sqrt(G[:, 0]) * dphi,
+        sqrt_e * ds,
+        np.repeat(~inside, cols),
+    )
+    for a in arrays:
+        a.setflags(write=False)
+    s, phi, inside, area, row_length, col_length, ghost = arrays
+    return PlyGrid(s, phi, ds, dphi, inside, area, row_length, col_length, ghost)
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,17 +135,23 @@ class TowGeometry:
 
 
 def tow_geometries(duct: SDuct, courses: tuple[Course, ...] | list[Course]) -> list[TowGeometry]:
-    """Geodesic parallels of each course at every half tow width (boundaries and tow centres), all in one march."""
+    """Tow boundaries of each course as geodesic parallels, all courses in one march; tow centres midway."""
     if not courses:
         return []
     process = courses[0].process
-    n = process.tow_count
+    n, w = process.tow_count, process.tow_width_m
     s, phi, theta = (np.concatenate([np.asarray(getattr(c, name)) for c in courses]) for name in ("s", "phi", "alpha"))
-    fan_s, fan_phi, fan_theta = lateral_fan(duct, s, phi, theta, 0.5 * process.tow_width_m, n)
+    bounds = parallels(duct, s, phi, theta, (np.arange(n + 1, dtype=float) - 0.5 * n) * w)
+    rows = []
+    for b in bounds:
+        full = np.empty((2 * n + 1, b.shape[1]))
+        full[0::2] = b
+        full[1::2] = 0.5 * (b[:-1] + b[1:])  # O(w^2 kappa) ~ 0.01 mm from the exact centre parallel
+        rows.append(full)
     out, first = [], 0
     for c in courses:
         part = slice(first, first + c.n_samples)
-        out.append(TowGeometry(fan_s[:, part], fan_phi[:, part], fan_theta[:, part], np.asarray(c.arc_length)))
+        out.append(TowGeometry(rows[0][:, part], rows[1][:, part], rows[2][:, part], np.asarray(c.arc_length)))
         first += c.n_samples
     return out
 

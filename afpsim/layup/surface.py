@@ -80,6 +80,39 @@ def lateral_fan(
     return out[0], out[1], out[2]
 
 
+def parallels(
+    duct: SDuct, s: FloatArray, phi: FloatArray, theta: FloatArray, offsets: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Geodesic parallels of a curve at the given lateral offsets [m] (positive along ``y_T``).
+
+    Each side is marched outward once, one RK4 step from each offset to the
+    next, so the cost is one step per parallel.
+
+    Args:
+        duct: The surface.
+        s, phi, theta: The curve's samples [m, rad, rad], each ``(n,)``.
+        offsets: Ascending offsets [m], ``(k,)``.
+
+    Returns:
+        ``(s, phi, theta)`` of the parallels, each ``(k, n)``; theta is the
+        parallel's fiber direction.
+    """
+    offsets = np.asarray(offsets, dtype=float)
+    out = np.empty((3, len(offsets), len(s)))
+    for side in (1.0, -1.0):
+        y = np.stack([s, phi, theta - side * 0.5 * np.pi])
+        done = 0.0
+        order = np.flatnonzero(side * offsets >= 0.0)
+        for i in order[np.argsort(side * offsets[order])]:
+            step = abs(float(offsets[i])) - done
+            if step > 0.0:
+                y = rk4_step(duct, y, step)
+                done += step
+            out[:, i] = y
+            out[2, i] += side * 0.5 * np.pi
+    return out[0], out[1], out[2]
+
+
 def arc_length(duct: SDuct, s: FloatArray, phi: FloatArray) -> FloatArray:
     """Cumulative arc length [m] of a sampled surface curve (chords in M), shape ``(n,)``."""
     p = duct.point(s, phi)
