@@ -29,6 +29,7 @@ _EXPORTS: dict[str, str] = {
     "PlanConfig": "afpsim.config",
     "BaselineConfig": "afpsim.config",
     "SimConfig": "afpsim.config",
+    "PartConfig": "afpsim.config",
     "load_config": "afpsim.config",
     "config_from_dict": "afpsim.config",
     "config_to_toml": "afpsim.config",
@@ -49,6 +50,13 @@ _EXPORTS: dict[str, str] = {
     "generate_course": "afpsim.paths",
     "course_for": "afpsim.paths",
     "build_model": "afpsim.scene",
+    # plies
+    "PlyLayout": "afpsim.layup",
+    "TowSegments": "afpsim.layup",
+    "PlyCoverage": "afpsim.layup",
+    "build_ply": "afpsim.layup",
+    "build_plies": "afpsim.layup",
+    "analyse_coverage": "afpsim.layup",
     # planning
     "ClosedFormIK": "afpsim.planning.manifold",
     "IKSolutions": "afpsim.planning.manifold",
@@ -97,6 +105,7 @@ if TYPE_CHECKING:
         CourseConfig,
         MachineConfig,
         MandrelConfig,
+        PartConfig,
         PlanConfig,
         ProcessConfig,
         SimConfig,
@@ -107,6 +116,7 @@ if TYPE_CHECKING:
     from afpsim.contracts import JOINT_NAMES
     from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError, MachineFileError, PlanFileError
     from afpsim.kinematics import T_mandrel_tcp
+    from afpsim.layup import PlyCoverage, PlyLayout, TowSegments, analyse_coverage, build_plies, build_ply
     from afpsim.machine import Machine, load_machine, machine_for
     from afpsim.mandrel import SDuct
     from afpsim.output.record import write_recording

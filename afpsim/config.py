@@ -224,7 +224,7 @@ class PartConfig:
 
     def __post_init__(self) -> None:
         if not self.plies_deg:
-            raise ConfigError("part.plies_deg = [] is out of range; allowed: at least one ply angle")
+            raise ConfigError(key="part.plies_deg", value=[], allowed="at least one ply angle")
 
 
 @dataclass(frozen=True)

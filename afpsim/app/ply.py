@@ -76,7 +76,7 @@ def write_ply_outputs(cfg: Config, out_dir: str | Path, ply: int | None = None) 
     """
     count = len(cfg.part.plies_deg)
     if ply is not None and not 0 <= ply < count:
-        raise ConfigError(f"--ply = {ply} is out of range; allowed: 0 <= value <= {count - 1}")
+        raise ConfigError(key="--ply", value=ply, allowed=f"0 <= value <= {count - 1}")
     indices = list(range(count)) if ply is None else [ply]
     t0 = time.perf_counter()
     layouts = [build_ply(cfg, i) for i in indices]

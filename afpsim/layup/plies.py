@@ -114,7 +114,7 @@ def build_ply(cfg: Config, index: int) -> PlyLayout:
     """
     plies = cfg.part.plies_deg
     if not 0 <= index < len(plies):
-        raise ConfigError(f"--ply = {index} is out of range; allowed: 0 <= value <= {len(plies) - 1}")
+        raise ConfigError(key="--ply", value=index, allowed=f"0 <= value <= {len(plies) - 1}")
     angle = plies[index]
     duct = SDuct.from_config(cfg.mandrel)
     strategy, courses = ply_courses(duct, cfg, angle)

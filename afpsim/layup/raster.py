@@ -176,8 +176,8 @@ def _intervals(u_q: FloatArray, U: FloatArray, V: FloatArray, L: FloatArray) -> 
             u, v, arc = u[::-1], v[::-1], arc[::-1]
         if np.any(np.diff(u) <= 0.0):
             raise InfeasiblePathError(
-                "a tow boundary turns back along the scan direction; allowed: courses whose band stays monotone in s "
-                "(|alpha| < 90 deg) or in phi (hoops)"
+                "a tow boundary turns back along the scan direction",
+                hint="allowed: courses whose band stays monotone in s (|alpha| < 90 deg) or in phi (hoops)",
             )
         u_e, v_e, l_e = _extended(u, v, arc)
         v_q[b] = np.interp(u_q, u_e, v_e)

@@ -4,11 +4,15 @@
   entry side; n is the smallest count for which neighbouring centrelines are
   nowhere farther apart across the fiber than one course width (found on a
   fast vectorised integration of the course ODE, then generated exactly).
+- ``steered``: the rotational courses with the angle held only as far as the
+  steering limit allows (98 % of ``1 / process.min_steering_radius_m``): where
+  the constant-angle course would bend tighter it drifts, and returns after.
 - ``geodesic``: geodesic courses started at the same angles with the ply angle
   at the entry side: no in-plane curvature (always steerable), the angle drifts.
 - ``offset``: course 0 is the rotational course at ``phi0``; each next course is
-  the geodesic parallel of its neighbour at one course width on its ``y_T``
-  side (no course-to-course gap), until one closes the circumference.
+  the geodesic parallel of its neighbour at one course width (on its ``y_T``
+  side for alpha >= 0, on the other for alpha < 0, so +-alpha plies mirror;
+  no course-to-course gap), until one closes the circumference.
 - hoops (``|alpha| = 90``): one turn plus a lap of one course width, stepped
   along the part so that neighbouring bands meet on the outer side of the bends
   (where the surface is stretched most); the seams are staggered by the golden angle.
@@ -200,7 +204,11 @@ def course_count(duct: SDuct, cfg: Config, alpha_deg: float, kind: str) -> int:
         theta = (1.0 - f) * fan_theta[:, i] + f * fan_theta[:, i + 1]
         if _widest_spacing(duct, rows, phi, theta) <= width:
             return n
-    raise InfeasiblePathError(f"{kind} courses at {alpha_deg:g} deg need more than {_MAX_COURSES} courses")
+    raise InfeasiblePathError(
+        f"{kind} courses at {alpha_deg:g} deg do not close the circumference",
+        cause=f"more than {_MAX_COURSES} courses would be needed",
+        hint="allowed: part.strategy = 'rotational' or 'steered'",
+    )
 
 
 # -------------------------------------------------------------- strategies
@@ -236,7 +244,7 @@ def hoop_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, ..
         nxt = s + 2.0 * reach(s + reach(s))
         stations.append(min(nxt, s_hi))
         if len(stations) > _MAX_COURSES:
-            raise InfeasiblePathError(f"a hoop ply needs more than {_MAX_COURSES} hoops")
+            raise InfeasiblePathError("a hoop ply does not reach the trim", cause=f"more than {_MAX_COURSES} hoops")
     phi0 = math.radians(cfg.course.phi0_deg)
     courses = []
     for j, s0 in enumerate(stations):
@@ -280,7 +288,11 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
             seed_cfg, s0_m=float(s[0]), phi0_deg=math.degrees(math.remainder(float(phi[0]), 2.0 * math.pi))
         )
         courses.append(course_from_curve(duct, s, phi, theta, course, cfg.process))
-    raise InfeasiblePathError(f"offset courses at {alpha_deg:g} deg do not close the circumference in {_MAX_COURSES}")
+    raise InfeasiblePathError(
+        f"offset courses at {alpha_deg:g} deg do not close the circumference",
+        cause=f"more than {_MAX_COURSES} courses",
+        hint="allowed: part.strategy = 'rotational' or 'steered'",
+    )
 
 
 def _parallel(
@@ -305,8 +317,9 @@ def _parallel(
     y = y[:, near[0] : near[-1] + 1]
     if np.any(np.diff(y[0]) <= 0.0):
         raise InfeasiblePathError(
-            f"the geodesic parallel of a course at {distance * 1e3:.1f} mm folds (s stops increasing); "
-            "allowed: part.strategy = 'rotational' or 'geodesic' for this ply"
+            f"the geodesic parallel of a course at {abs(distance) * 1e3:.1f} mm folds",
+            cause="s stops increasing along it (a focal line of the offsets)",
+            hint="allowed: part.strategy = 'rotational' or 'steered' for this ply",
         )
     arc = arc_length(duct, y[0], y[1])
     l_lo, l_hi = np.interp([lo, hi], y[0], arc)
