@@ -65,7 +65,7 @@ def time_book(cfg: Config, repeat: int) -> dict[str, Any]:
             list(ex.map(ply_job, jobs))
             pool = min(pool, time.perf_counter() - t0)
     return {
-        "courses": sum(c.courses for c in covs),
+        "courses": sum(c.summary.courses for c in covs),
         "serial_wall_s": serial,
         "serial_cpu_s": cpu,
         "pool2_wall_s": pool,

@@ -41,19 +41,19 @@ def test_cylinder_ply_abuts_exactly_and_cuts_no_tow(cylinder: tuple[Config, PlyL
     cfg, layout, cov = cylinder
     assert layout.strategy == "rotational"
     assert len(layout.courses) == 20
-    assert cov.tow_cuts == 0 and cov.tow_adds == 0
+    assert cov.summary.tow_cuts == 0 and cov.summary.tow_adds == 0
     assert len(layout.tows) == 20 * 8  # one segment per tow, trim to trim
     # away from the trims (where square tow ends leave their saw-tooth) nothing is open or doubled
     s_lo, s_hi = cfg.course.trim_start_m, SDuct.from_config(cfg.mandrel).length_m - cfg.course.trim_end_m
     interior = (cov.s_m > s_lo + BAND) & (cov.s_m < s_hi - BAND)
     layers = cov.layers[interior]
     assert np.count_nonzero(layers != 1) == 0
-    assert cov.overlap_area_share == 0.0
+    assert cov.summary.overlap_area_share == 0.0
     # the only gap is the saw-tooth of square tow ends on the trims: with c = 0.5 each end leaves a right
     # triangle of legs w/2 inside the ply (w^2/8); raster resolution ~1 mm along the trims
-    sawtooth = 20 * 8 * 2 * W_TOW**2 / 8.0 / cov.ply_area_m2
-    assert cov.gap_area_share == pytest.approx(sawtooth, rel=0.1)
-    assert cov.max_angle_deviation_deg < 1e-6  # offset tows of a helix keep its angle on a cylinder
+    sawtooth = 20 * 8 * 2 * W_TOW**2 / 8.0 / cov.summary.ply_area_m2
+    assert cov.summary.gap_area_share == pytest.approx(sawtooth, rel=0.1)
+    assert cov.summary.max_angle_deviation_deg < 1e-6  # offset tows of a helix keep its angle on a cylinder
 
 
 def test_ply_area_is_the_analytic_area_between_the_trims(cfg: Config) -> None:
@@ -66,7 +66,7 @@ def test_ply_area_is_the_analytic_area_between_the_trims(cfg: Config) -> None:
     phi = math.pi * (x + 1.0)
     E, G, _, _ = duct.metric_arrays(s[:, None], phi[None, :])
     exact = float(np.einsum("i,j,ij->", w, w, np.sqrt(E * G)) * 0.5 * (s_hi - s_lo) * math.pi)
-    assert cov.ply_area_m2 == pytest.approx(exact, rel=1e-3)
+    assert cov.summary.ply_area_m2 == pytest.approx(exact, rel=1e-3)
     # Pappus for a tube: round a section the bend term of sqrt(E) averages out, so the area is
     # int 2 pi R |c'| ds up to the radius slope (R' <= 0.05 here: a few 1e-4)
     z1 = np.gradient(duct.centreline(s)[:, 2], s)
@@ -80,11 +80,11 @@ def test_coverage_rule_limits(cfg: Config, coverage: float) -> None:
     c = _with_part(cfg, plies_deg=(45.0,), coverage=coverage)
     cov = analyse_coverage(c, build_ply(c, 0))
     if coverage == 0.0:
-        assert cov.overlap_area_share == 0.0
-        assert cov.gap_area_share > 0.02  # the price: every partly covered tow is cut
+        assert cov.summary.overlap_area_share == 0.0
+        assert cov.summary.gap_area_share > 0.02  # the price: every partly covered tow is cut
     else:
-        assert cov.gap_area_share == 0.0
-        assert cov.overlap_area_share > 0.02
+        assert cov.summary.gap_area_share == 0.0
+        assert cov.summary.overlap_area_share > 0.02
 
 
 def _brute_force_layers(cfg: Config, layout: PlyLayout, s: np.ndarray, phi: np.ndarray) -> np.ndarray:
@@ -146,6 +146,6 @@ def test_coverage_agrees_with_brute_force(default_book: dict[int, tuple[PlyLayou
     layers = _brute_force_layers(cfg, layout, s, phi)
     gap = float(np.sum(weight * (layers == 0)) / np.sum(weight))
     overlap = float(np.sum(weight * (layers >= 2)) / np.sum(weight))
-    assert gap == pytest.approx(cov.gap_area_share, abs=0.002)
-    assert overlap == pytest.approx(cov.overlap_area_share, abs=0.002)
+    assert gap == pytest.approx(cov.summary.gap_area_share, abs=0.002)
+    assert overlap == pytest.approx(cov.summary.overlap_area_share, abs=0.002)
     assert 0.005 < gap < 0.1 and 0.005 < overlap < 0.1  # a real ply, not an empty or doubled one

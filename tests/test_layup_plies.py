@@ -112,20 +112,20 @@ def test_default_book_strategies_pass_the_steering_radius(default_book: Book) ->
     strategies = {i: lay.strategy for i, (lay, _) in default_book.items()}
     assert strategies == {0: "rotational", 1: "rotational", 2: "steered", 3: "hoop"}
     for _, cov in default_book.values():
-        assert cov.violations == ()
-        assert cov.min_steering_radius_m >= 1.0
+        assert cov.summary.steering_violations == ()
+        assert cov.summary.min_steering_radius_m >= 1.0
 
 
 def test_default_book_coverage_at_half_coverage(default_book: Book, cfg: Config) -> None:
     """c = 0.5: no gap or overlap wider than one tow; areas as measured (the 2 % target: see README, Plies)."""
     w_mm = 1e3 * cfg.process.tow_width_m
     for _, cov in default_book.values():
-        assert cov.max_gap_width_mm <= w_mm
-        assert cov.max_overlap_width_mm <= w_mm
-        assert cov.gap_area_share <= 0.035 and cov.overlap_area_share <= 0.03
-        assert cov.max_angle_deviation_deg < 1.5
+        assert cov.summary.max_gap_width_mm <= w_mm
+        assert cov.summary.max_overlap_width_mm <= w_mm
+        assert cov.summary.gap_area_share <= 0.035 and cov.summary.overlap_area_share <= 0.03
+        assert cov.summary.max_angle_deviation_deg < 1.5
     hoops = default_book[3][1]
-    assert hoops.gap_area_share <= 0.02 and hoops.overlap_area_share <= 0.02
+    assert hoops.summary.gap_area_share <= 0.02 and hoops.summary.overlap_area_share <= 0.02
 
 
 def test_tow_segments_are_well_formed(default_book: Book, cfg: Config) -> None:
@@ -136,7 +136,7 @@ def test_tow_segments_are_well_formed(default_book: Book, cfg: Config) -> None:
         assert np.all((t.tow >= 0) & (t.tow < cfg.process.tow_count))
         lengths = np.array([c.length_m for c in lay.courses])[t.course]
         assert np.all((t.s_start >= 0.0) & (t.s_end <= lengths + 1e-12))
-        assert cov.tow_cuts == int(t.cut.sum()) and cov.tow_adds == int(t.add.sum())
+        assert cov.summary.tow_cuts == int(t.cut.sum()) and cov.summary.tow_adds == int(t.add.sum())
         # segments of one tow never overlap
         for c in range(len(lay.courses)):
             for k in range(cfg.process.tow_count):

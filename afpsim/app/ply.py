@@ -41,7 +41,7 @@ class PlyOutputs:
     @property
     def violations(self) -> tuple[SteeringViolation, ...]:
         """Every steering violation of every ply."""
-        return tuple(v for c in self.coverages for v in c.violations)
+        return tuple(v for p in self.part.plies for v in p.steering_violations)
 
 
 def courses_table(layouts: list[PlyLayout]) -> NDArray[np.float64]:

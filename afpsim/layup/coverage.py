@@ -48,73 +48,13 @@ class SteeringViolation:
     radius_m: float
 
 
-@dataclass(frozen=True, eq=False)
-class PlyCoverage:
-    """Coverage figures of one ply and the maps behind them.
-
-    Shares are fractions of the ply area between the trims. The maps are on
-    the rows between the trims: ``layers`` (rows, cols) int, the number of tows
-    over each cell; ``deviation_deg`` (rows, cols), the angle deviation of the
-    top tow (last in generation order; NaN where none). ``add_sphi`` /
-    ``cut_sphi`` (k, 2): (s [m], phi [rad] in [0, 2 pi)) of tow adds and cuts
-    inside the ply; ``violation_sphi`` (k, 2): centreline samples of the
-    steering violations.
-    """
-
-    index: int
-    angle_deg: float
-    strategy: str
-    courses: int
-    ply_area_m2: float
-    gap_area_share: float
-    overlap_area_share: float
-    max_gap_width_mm: float
-    max_overlap_width_mm: float
-    max_angle_deviation_deg: float
-    rms_angle_deviation_deg: float
-    tow_cuts: int
-    tow_adds: int
-    tow_segments: int
-    short_dropped: int
-    short_lengthened: int
-    min_steering_radius_m: float
-    violations: tuple[SteeringViolation, ...]
-    s_m: FloatArray
-    phi_rad: FloatArray
-    layers: NDArray[np.int32]
-    deviation_deg: FloatArray
-    add_sphi: FloatArray
-    cut_sphi: FloatArray
-    violation_sphi: FloatArray
-
-    @property
-    def summary(self) -> PlySummary:
-        """The figures without the maps: the ``part.plies`` entry of report.json."""
-        return PlySummary(
-            index=self.index,
-            angle_deg=self.angle_deg,
-            strategy=self.strategy,
-            courses=self.courses,
-            ply_area_m2=self.ply_area_m2,
-            gap_area_share=self.gap_area_share,
-            overlap_area_share=self.overlap_area_share,
-            max_gap_width_mm=self.max_gap_width_mm,
-            max_overlap_width_mm=self.max_overlap_width_mm,
-            max_angle_deviation_deg=self.max_angle_deviation_deg,
-            rms_angle_deviation_deg=self.rms_angle_deviation_deg,
-            tow_cuts=self.tow_cuts,
-            tow_adds=self.tow_adds,
-            tow_segments=self.tow_segments,
-            short_segments_dropped=self.short_dropped,
-            short_segments_lengthened=self.short_lengthened,
-            min_steering_radius_m=self.min_steering_radius_m,
-            steering_violations=self.violations,
-        )
-
-
 @dataclass(frozen=True)
 class PlySummary:
-    """One ply's figures (DESIGN.md section 7, ``part.plies``); the time keys stay None until the part is planned."""
+    """One ply's figures: the ``part.plies`` entry of report.json (DESIGN.md section 7).
+
+    Shares are fractions of the ply area between the trims; the time keys stay
+    None until the part is planned.
+    """
 
     index: int
     angle_deg: float
@@ -136,6 +76,28 @@ class PlySummary:
     steering_violations: tuple[SteeringViolation, ...]
     layup_time_s: float | None = None
     transit_time_s: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class PlyCoverage:
+    """Coverage of one ply: its figures (``summary``) and the maps behind them.
+
+    The maps are on the rows between the trims: ``layers`` (rows, cols) int,
+    the number of tows over each cell; ``deviation_deg`` (rows, cols), the
+    angle deviation of the top tow (last in generation order; NaN where none).
+    ``add_sphi`` / ``cut_sphi`` (k, 2): (s [m], phi [rad] in [0, 2 pi)) of tow
+    adds and cuts inside the ply; ``violation_sphi`` (k, 2): centreline
+    samples of the steering violations.
+    """
+
+    summary: PlySummary
+    s_m: FloatArray
+    phi_rad: FloatArray
+    layers: NDArray[np.int32]
+    deviation_deg: FloatArray
+    add_sphi: FloatArray
+    cut_sphi: FloatArray
+    violation_sphi: FloatArray
 
 
 def _tow_theta(geom: TowGeometry, cells: TowCells) -> FloatArray:
@@ -255,7 +217,7 @@ def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
     ply_area = float(area.sum())
     gap_w, over_w = _widths(grid, layers, layout.angle_deg, cfg.process.tow_width_m)
     radii = [c.min_radius_m for c in layout.courses]
-    return PlyCoverage(
+    summary = PlySummary(
         index=layout.index,
         angle_deg=layout.angle_deg,
         strategy=layout.strategy,
@@ -270,10 +232,13 @@ def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
         tow_cuts=t.tow_cuts,
         tow_adds=t.tow_adds,
         tow_segments=len(t),
-        short_dropped=layout.short_dropped,
-        short_lengthened=layout.short_lengthened,
+        short_segments_dropped=layout.short_dropped,
+        short_segments_lengthened=layout.short_lengthened,
         min_steering_radius_m=min(radii) if radii else math.inf,
-        violations=tuple(violations),
+        steering_violations=tuple(violations),
+    )
+    return PlyCoverage(
+        summary=summary,
         s_m=grid.s[grid.inside],
         phi_rad=grid.phi,
         layers=layers,

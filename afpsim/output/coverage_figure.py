@@ -36,6 +36,7 @@ def plot_coverage(plies: Sequence[PlyCoverage], path: str | Path, dpi: int = 110
     layer_map = colors.ListedColormap(_LAYER_COLOURS)
     layer_norm = colors.BoundaryNorm([-0.5, 0.5, 1.5, 2.5, 3.5], layer_map.N)
     for row, cov in zip(axes, plies, strict=True):
+        p = cov.summary
         extent = (0.0, 360.0, float(cov.s_m[0]), float(cov.s_m[-1]))
         ax = row[0]
         im = ax.imshow(
@@ -55,8 +56,8 @@ def plot_coverage(plies: Sequence[PlyCoverage], path: str | Path, dpi: int = 110
             if len(sphi):
                 ax.scatter(np.degrees(sphi[:, 1]), sphi[:, 0], s=9, marker=marker, c=colour, lw=0.8, label=label)
         ax.set_title(
-            f"ply {cov.index}: {cov.angle_deg:+g} deg {cov.strategy}, {cov.courses} courses; "
-            f"gap {100 * cov.gap_area_share:.2f} %, overlap {100 * cov.overlap_area_share:.2f} %",
+            f"ply {p.index}: {p.angle_deg:+g} deg {p.strategy}, {p.courses} courses; "
+            f"gap {100 * p.gap_area_share:.2f} %, overlap {100 * p.overlap_area_share:.2f} %",
             fontsize=9,
         )
         ax.set_xlabel("phi [deg]")
@@ -66,7 +67,7 @@ def plot_coverage(plies: Sequence[PlyCoverage], path: str | Path, dpi: int = 110
         bar = fig.colorbar(im, ax=ax, ticks=[0, 1, 2, 3])
         bar.ax.set_yticklabels(["gap", "1", "2", "3+"])
         ax = row[1]
-        limit = max(0.5, math.ceil(cov.max_angle_deviation_deg))
+        limit = max(0.5, math.ceil(p.max_angle_deviation_deg))
         im = ax.imshow(
             cov.deviation_deg,
             origin="lower",
@@ -78,8 +79,8 @@ def plot_coverage(plies: Sequence[PlyCoverage], path: str | Path, dpi: int = 110
             interpolation="nearest",
         )
         ax.set_title(
-            f"fiber angle - ply angle (top tow): max {cov.max_angle_deviation_deg:.2f} deg, "
-            f"RMS {cov.rms_angle_deviation_deg:.2f} deg",
+            f"fiber angle - ply angle (top tow): max {p.max_angle_deviation_deg:.2f} deg, "
+            f"RMS {p.rms_angle_deviation_deg:.2f} deg",
             fontsize=9,
         )
         ax.set_xlabel("phi [deg]")
