@@ -151,3 +151,13 @@ def test_build_is_pure_and_picklable(cfg: Config) -> None:
     assert len(a.courses) == len(b.courses)
     for name in ("course", "tow", "s_start", "s_end", "add", "cut"):
         np.testing.assert_array_equal(getattr(a.tows, name), getattr(b.tows, name))
+
+
+def test_coverage_reads_its_summary_through_and_pickles(default_book: Book) -> None:
+    _, cov = default_book[3]
+    again = pickle.loads(pickle.dumps(cov))
+    assert again.gap_area_share == cov.summary.gap_area_share
+    assert again.violations == cov.summary.steering_violations
+    assert again.layers.shape == (len(cov.s_m), len(cov.phi_rad))
+    with pytest.raises(AttributeError):
+        _ = cov.no_such_figure

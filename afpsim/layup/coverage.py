@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,6 +89,9 @@ class PlyCoverage:
     ``add_sphi`` / ``cut_sphi`` (k, 2): (s [m], phi [rad] in [0, 2 pi)) of tow
     adds and cuts inside the ply; ``violation_sphi`` (k, 2): centreline
     samples of the steering violations.
+
+    Every :class:`PlySummary` field reads through (``cov.gap_area_share`` is
+    ``cov.summary.gap_area_share``; ``cov.violations`` its ``steering_violations``).
     """
 
     summary: PlySummary
@@ -98,6 +102,12 @@ class PlyCoverage:
     add_sphi: FloatArray
     cut_sphi: FloatArray
     violation_sphi: FloatArray
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached for names that are not fields; never for 'summary' itself (unpickling asks first)
+        if name.startswith("__") or name == "summary":
+            raise AttributeError(name)
+        return getattr(self.summary, "steering_violations" if name == "violations" else name)
 
 
 def _tow_theta(geom: TowGeometry, cells: TowCells) -> FloatArray:
