@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from afpsim.paths import Course
     from afpsim.planning.manifold import IKSolutions
     from afpsim.planning.planner import Plan
+    from afpsim.planning.topology import CourseTopology
 
 _BAND_QUADS = 400
 """Most quads used to fill the tow band in 3-D (more only slows the render)."""
@@ -234,8 +235,8 @@ def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     route, grid, mmap = plan.route, plan.psi_grid, plan.manifold_map
     s = plan.course.arc_length
 
-    fig = Figure(figsize=(13, 9.5))
-    gs = fig.add_gridspec(3, 3, height_ratios=[1.6, 1, 1])
+    fig = Figure(figsize=(13, 11))
+    gs = fig.add_gridspec(4, 3, height_ratios=[1.6, 0.45, 1, 1])
     ax = fig.add_subplot(gs[0, :])
     shown = np.ma.masked_invalid(np.where(np.isfinite(mmap.cost), mmap.cost, np.nan)).T
     ax.set_facecolor("0.82")
@@ -268,7 +269,9 @@ def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     ax.legend(loc="upper left", fontsize=8)
     tight = plan.tightest
     ax.axvline(tight.s_m, color="w", ls=":", lw=1)
-    axes = [fig.add_subplot(gs[1 + i // 3, i % 3]) for i in range(6)]
+    if plan.topology is not None:
+        _topology_strip(fig.add_subplot(gs[1, :], sharex=ax), s, plan.topology)
+    axes = [fig.add_subplot(gs[2 + i // 3, i % 3]) for i in range(6)]
     _pose_panels(axes, tight.psi, tight.solutions, tight.feasible, machine, plan.q[tight.pose])
     axes[1].set_title(
         f"tightest pose: sample {tight.pose}, s = {tight.s_m:.3f} m (Fig. 4 analogue, star = plan)\n"
@@ -277,6 +280,24 @@ def plot_manifold_map(machine: Machine, plan: Plan, path: str | Path) -> None:
     )
     fig.tight_layout()
     _save(fig, path)
+
+
+def _topology_strip(ax: Any, s: np.ndarray, topology: CourseTopology) -> None:
+    """Disjoint feasible self-motion components per pose (eq. 4) against arc length."""
+    ax.step(s, topology.counts, where="mid", color="tab:purple", lw=1.4)
+    for a, _ in topology.segments[1:]:
+        ax.axvline(s[a], color="tab:purple", ls=":", lw=0.8)
+    ax.set_ylim(-0.2, float(topology.counts.max()) + 0.8)
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    ax.set_ylabel("components", fontsize=8)
+    ax.set_xlabel("course arc length s [m]", fontsize=8)
+    where = "per 2 pi of q1 (continuous mandrel)" if topology.periodic else "mandrel stops at +-180 deg"
+    ax.set_title(
+        f"disjoint feasible self-motion components per pose (eq. 4), {where}: "
+        f"{int(topology.counts.min())}..{int(topology.counts.max())}",
+        fontsize=9,
+    )
+    ax.grid(alpha=0.3)
 
 
 if TYPE_CHECKING:

@@ -52,6 +52,7 @@ from afpsim.planning.selection import (
     route_joints,
 )
 from afpsim.planning.timing import Trajectory, time_parameterize
+from afpsim.planning.topology import CourseTopology, course_topology
 
 FloatArray = NDArray[np.float64]
 
@@ -112,6 +113,7 @@ class Plan:
         metrics: What the plan is judged by (:class:`PlanMetrics` or :class:`MinkMetrics`).
         manifold_map: The course's manifold map for figures (None for a numerical plan).
         tightest: The manifold of the tightest pose, for the Fig. 4 panels.
+        topology: Disjoint feasible self-motion components per pose (None for a numerical plan).
     """
 
     course: Course
@@ -124,6 +126,7 @@ class Plan:
     metrics: PlanMetrics | MinkMetrics
     manifold_map: ManifoldMap | None = None
     tightest: PoseManifold | None = None
+    topology: CourseTopology | None = None
 
     @property
     def report(self) -> dict[str, Any]:
@@ -249,7 +252,10 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
-    metrics = plan_metrics(cfg, machine, course, feasible, route, stages, grid, q, traj, weights, timings)
+    t0 = time.perf_counter()
+    topology = course_topology(sol, feasible, course.arc_length, periodic=continuous)
+    timings["topology_s"] = time.perf_counter() - t0
+    metrics = plan_metrics(cfg, machine, course, feasible, route, stages, grid, q, traj, weights, timings, topology)
     return Plan(
         course,
         q,
@@ -261,6 +267,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         metrics,
         manifold_map=manifold_map(course, grid, node),
         tightest=pose_manifold_of(course, grid, sol, feasible, metrics.tightest_pose.index),
+        topology=topology,
     )
 
 
@@ -401,6 +408,7 @@ def plan_metrics(
     traj: Trajectory,
     weights: CostWeights,
     timings: dict[str, float],
+    topology: CourseTopology | None = None,
 ) -> PlanMetrics:
     """Metrics of a manifold plan for ``report.json``."""
     width = feasible_share(feasible)
@@ -434,6 +442,7 @@ def plan_metrics(
         },
         tightest_pose=TightestPose(tight, float(course.arc_length[tight]), float(width[tight])),
         timings=timings,
+        topology=topology.report() if topology is not None else None,
     )
 
 
