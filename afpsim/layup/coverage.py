@@ -26,6 +26,7 @@ from afpsim.layup.plies import PlyLayout, is_hoop, ply_raster
 from afpsim.layup.raster import PlyGrid, TowCells, TowGeometry, tow_cells, tow_geometries
 from afpsim.layup.tows import laid_mask
 from afpsim.mandrel import SDuct
+from afpsim.paths import Course
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -176,6 +177,17 @@ def _sphi(geom: TowGeometry, tow: int, arc: float) -> tuple[float, float]:
     )
 
 
+def _violations(ply: int, index: int, course: Course) -> list[tuple[SteeringViolation, FloatArray]]:
+    """The course's steering violations with their centreline samples ``(k, 2)`` of (s [m], phi [rad])."""
+    out = []
+    for lo, hi in course.violations:
+        sel = (course.arc_length >= lo) & (course.arc_length <= hi)
+        kappa = float(np.max(np.abs(course.kappa_g[sel]))) if sel.any() else 1.0 / course.min_radius_m
+        mark = np.stack([course.s[sel], np.mod(course.phi[sel], 2.0 * math.pi)], axis=-1)
+        out.append((SteeringViolation(ply, index, lo, hi, 1.0 / kappa), mark))
+    return out
+
+
 def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
     """Rasterise the laid tows of a ply and measure gaps, overlaps, angle deviation and steering.
 
@@ -208,18 +220,13 @@ def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
         sum_area += float(np.sum(w))
         if np.any(in_ply[flat]):
             dev_max = max(dev_max, float(np.max(np.abs(dev[in_ply[flat]]))))
-        for k, a, e, is_add, is_cut in zip(
-            t.tow[mine], t.s_start[mine], t.s_end[mine], t.add[mine], t.cut[mine], strict=True
-        ):
-            if is_add:
-                adds.append(_sphi(geom, int(k), float(a)))
-            if is_cut:
-                cuts.append(_sphi(geom, int(k), float(e)))
-        for lo, hi in course.violations:
-            sel = (course.arc_length >= lo) & (course.arc_length <= hi)
-            kappa = float(np.max(np.abs(course.kappa_g[sel]))) if sel.any() else 1.0 / course.min_radius_m
-            violations.append(SteeringViolation(layout.index, c, lo, hi, 1.0 / kappa))
-            marks.append(np.stack([course.s[sel], np.mod(course.phi[sel], 2.0 * math.pi)], axis=-1))
+        adds += [
+            _sphi(geom, int(k), float(a)) for k, a in zip(t.tow[mine & t.add], t.s_start[mine & t.add], strict=True)
+        ]
+        cuts += [_sphi(geom, int(k), float(e)) for k, e in zip(t.tow[mine & t.cut], t.s_end[mine & t.cut], strict=True)]
+        for v, mark in _violations(layout.index, c, course):
+            violations.append(v)
+            marks.append(mark)
     rows = grid.shape
     counts = np.bincount(np.concatenate(laid_flat), minlength=grid.size) if laid_flat else np.zeros(grid.size, int)
     layers = counts.reshape(rows)[grid.inside].astype(np.int32)
