@@ -29,6 +29,11 @@ COURSE_FIGURE = "course.png"
 BENCH_JSON = "bench.json"
 BENCH_MARKDOWN = "bench.md"
 BENCH_FIGURE = "bench.png"
+PROGRAM_FILE = "course.nc"
+"""The NC program of one course (``afpsim post``, DESIGN.md section 8)."""
+PART_PROGRAM_FILE = "part.nc"
+"""The NC program of a part (once ``afpsim part`` lands)."""
+POST_REPORT_FILE = "post.json"
 
 # ------------------------------------------------------------ plies (DESIGN.md 7)
 COURSES_FILE = "courses.csv"
