@@ -1,6 +1,6 @@
 """Whole plies: time of the default ply book, and the course strategies side by side.
 
-Run: ``python benchmarks/bench_ply.py [--repeat N] [--strategies] [--json FILE]``.
+Run: ``python benchmarks/bench_ply.py [--repeat N] [--strategies] [--counts] [--json FILE]``.
 
 1. Course generation + coverage analysis of the default four-ply book
    [45, -45, 0, 90] (~125 courses), target <= 5 s on 2 cores: wall time
@@ -8,7 +8,9 @@ Run: ``python benchmarks/bench_ply.py [--repeat N] [--strategies] [--json FILE]`
    of the serial run, and a one-course reference (``generate_course`` of the
    default course, ~17 ms on an idle machine) measured in the same run, so a
    loaded machine shows as a slow reference.
-2. ``--strategies``: every ply angle with every course strategy (rotational,
+2. ``--counts``: the share a +45 deg rotational ply of n - 5 .. n courses leaves
+   bare before any tow is cut (n the rotational count: the first with none).
+3. ``--strategies``: every ply angle with every course strategy (rotational,
    steered, offset, geodesic; hoops for 90 deg) at c = 0.5: courses, tow cuts
    and adds, gap and overlap shares and widths, fiber-angle deviation, steering.
 """
@@ -26,6 +28,8 @@ from typing import Any
 
 from afpsim.config import Config
 from afpsim.layup import PlyCoverage, analyse_coverage, build_ply
+from afpsim.layup.plies import lay_courses
+from afpsim.layup.strategies import course_count, rotational_courses
 from afpsim.mandrel import SDuct
 from afpsim.paths import SteeringRadiusWarning, generate_course
 
@@ -88,6 +92,18 @@ def strategies(cfg: Config) -> list[dict[str, Any]]:
     return rows
 
 
+def raw_gaps(cfg: Config, angle_deg: float, below: int) -> list[tuple[int, float]]:
+    """Share of the ply left bare before any cut (c = 1) by rotational plies of n - below .. n courses."""
+    duct = SDuct.from_config(cfg.mandrel)
+    c = dataclasses.replace(cfg, part=dataclasses.replace(cfg.part, plies_deg=(angle_deg,), coverage=1.0))
+    n = course_count(duct, c, angle_deg, "constant_angle")
+    out = []
+    for m in range(n - below, n + 1):
+        courses = rotational_courses(duct, c, angle_deg, "constant_angle", count=m)
+        out.append((m, analyse_coverage(c, lay_courses(c, 0, "rotational", courses)).summary.gap_area_share))
+    return out
+
+
 def _table(rows: list[dict[str, Any]]) -> str:
     head = (
         "| ply [deg] | strategy | courses | cuts / adds | gap % | overlap % | max gap / overlap [mm] "
@@ -109,6 +125,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=2, help="timed runs of the book (best is reported)")
     parser.add_argument("--strategies", action="store_true", help="also run every strategy on every ply angle")
+    parser.add_argument("--counts", action="store_true", help="also the bare share of +45 deg plies of n-5..n courses")
     parser.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     args = parser.parse_args()
 
@@ -130,6 +147,12 @@ def main() -> None:
         print("\nstrategies side by side (c = 0.5):")
         print(_table(rows))
         out["strategies"] = rows
+    if args.counts:
+        out["raw_gaps_45"] = raw_gaps(cfg, 45.0, 5)
+        print(
+            "\n+45 deg rotational, bare before any cut: "
+            + ", ".join(f"n = {m}: {100 * g:.3f} %" for m, g in out["raw_gaps_45"])
+        )
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
             json.dump(out, f, indent=2, default=str)

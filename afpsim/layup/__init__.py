@@ -4,7 +4,7 @@ Layer: imports core modules (config, errors, mandrel, paths, ...) and itself onl
 """
 
 from afpsim.layup.coverage import PlyCoverage, PlySummary, SteeringViolation, analyse_coverage
-from afpsim.layup.plies import PlyLayout, build_plies, build_ply
+from afpsim.layup.plies import PlyLayout, build_plies, build_ply, lay_courses
 from afpsim.layup.strategies import STRATEGIES
 from afpsim.layup.tows import TowSegments
 
@@ -18,4 +18,5 @@ __all__ = [
     "analyse_coverage",
     "build_plies",
     "build_ply",
+    "lay_courses",
 ]

@@ -115,9 +115,14 @@ def build_ply(cfg: Config, index: int) -> PlyLayout:
     plies = cfg.part.plies_deg
     if not 0 <= index < len(plies):
         raise ConfigError(key="--ply", value=index, allowed=f"0 <= value <= {len(plies) - 1}")
-    angle = plies[index]
+    strategy, courses = ply_courses(SDuct.from_config(cfg.mandrel), cfg, plies[index])
+    return lay_courses(cfg, index, strategy, courses)
+
+
+def lay_courses(cfg: Config, index: int, strategy: str, courses: tuple[Course, ...]) -> PlyLayout:
+    """Cut the tows of the given courses (in this order) as ply ``index`` of the book; see :func:`build_ply`."""
+    angle = cfg.part.plies_deg[index]
     duct = SDuct.from_config(cfg.mandrel)
-    strategy, courses = ply_courses(duct, cfg, angle)
     grid = ply_raster(duct, cfg, angle)
     occupied = np.zeros(grid.size, dtype=bool)
     s_lo, s_hi = ply_limits(duct, cfg)

@@ -212,9 +212,11 @@ def course_count(duct: SDuct, cfg: Config, alpha_deg: float, kind: str) -> int:
 
 
 # -------------------------------------------------------------- strategies
-def rotational_courses(duct: SDuct, cfg: Config, alpha_deg: float, kind: str = "constant_angle") -> tuple[Course, ...]:
-    """Courses of one kind from ``phi0 + k 2 pi / n`` at the entry side, n from :func:`course_count`."""
-    n = course_count(duct, cfg, alpha_deg, kind)
+def rotational_courses(
+    duct: SDuct, cfg: Config, alpha_deg: float, kind: str = "constant_angle", count: int | None = None
+) -> tuple[Course, ...]:
+    """Courses of one kind from ``phi0 + k 2 pi / n`` at the entry side, n from :func:`course_count` unless given."""
+    n = course_count(duct, cfg, alpha_deg, kind) if count is None else count
     alpha = math.radians(alpha_deg)
     lo, hi = course_span(duct, cfg, alpha_deg)
     kappa_max = _KAPPA_SHARE / cfg.process.min_steering_radius_m
