@@ -29,6 +29,7 @@ _EXPORTS: dict[str, str] = {
     "PlanConfig": "afpsim.config",
     "BaselineConfig": "afpsim.config",
     "SimConfig": "afpsim.config",
+    "PartConfig": "afpsim.config",
     "load_config": "afpsim.config",
     "config_from_dict": "afpsim.config",
     "config_to_toml": "afpsim.config",
@@ -49,6 +50,13 @@ _EXPORTS: dict[str, str] = {
     "generate_course": "afpsim.paths",
     "course_for": "afpsim.paths",
     "build_model": "afpsim.scene",
+    # plies
+    "PlyLayout": "afpsim.layup",
+    "TowSegments": "afpsim.layup",
+    "PlyCoverage": "afpsim.layup",
+    "build_ply": "afpsim.layup",
+    "build_plies": "afpsim.layup",
+    "analyse_coverage": "afpsim.layup",
     # planning
     "ClosedFormIK": "afpsim.planning.manifold",
     "IKSolutions": "afpsim.planning.manifold",
@@ -60,6 +68,11 @@ _EXPORTS: dict[str, str] = {
     "PlanMetrics": "afpsim.planning.metrics",
     "MinkMetrics": "afpsim.planning.metrics",
     "plan_course_mink": "afpsim.planning.baseline",
+    "CourseTopology": "afpsim.planning.topology",
+    "course_topology": "afpsim.planning.topology",
+    "TraceSettings": "afpsim.planning.numerical_ik",
+    "SelfMotionComparison": "afpsim.planning.selfmotion",
+    "compare_self_motion": "afpsim.planning.selfmotion",
     # simulation and outputs
     "simulate": "afpsim.sim.simulate",
     "sim_metrics": "afpsim.sim.simulate",
@@ -97,6 +110,7 @@ if TYPE_CHECKING:
         CourseConfig,
         MachineConfig,
         MandrelConfig,
+        PartConfig,
         PlanConfig,
         ProcessConfig,
         SimConfig,
@@ -107,6 +121,7 @@ if TYPE_CHECKING:
     from afpsim.contracts import JOINT_NAMES
     from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError, MachineFileError, PlanFileError
     from afpsim.kinematics import T_mandrel_tcp
+    from afpsim.layup import PlyCoverage, PlyLayout, TowSegments, analyse_coverage, build_plies, build_ply
     from afpsim.machine import Machine, load_machine, machine_for
     from afpsim.mandrel import SDuct
     from afpsim.output.record import write_recording
@@ -114,6 +129,9 @@ if TYPE_CHECKING:
     from afpsim.planning.baseline import plan_course_mink
     from afpsim.planning.manifold import ClosedFormIK, IKSolutions
     from afpsim.planning.metrics import MinkMetrics, PlanMetrics, course_poses
+    from afpsim.planning.numerical_ik import TraceSettings
     from afpsim.planning.planner import Plan, plan_course, pose_manifold, psi_grid
+    from afpsim.planning.selfmotion import SelfMotionComparison, compare_self_motion
+    from afpsim.planning.topology import CourseTopology, course_topology
     from afpsim.scene import build_model
     from afpsim.sim.simulate import SimResult, sim_metrics, simulate

@@ -50,6 +50,8 @@ class ClearanceModel:
         axle_x: The axle stubs on the rotation axis (M's x axis) span
             ``|x|`` in ``axle_x`` [m], ``(2,)``: from the part's ends to the stocks.
         axle_radius: Their radius [m].
+        axis_z: Where the rotation axis crosses M's z axis [m]: Table 1's a0
+            (0 unless the part is mounted off-axis).
     """
 
     duct: SDuct
@@ -58,6 +60,7 @@ class ClearanceModel:
     r_bound: float
     axle_x: tuple[float, float]
     axle_radius: float
+    axis_z: float = 0.0
 
 
 def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
@@ -66,7 +69,7 @@ def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     lo, hi = model.axle_x
     ax = np.abs(p[..., 0])
     along = np.maximum(np.maximum(lo - ax, ax - hi), 0.0)
-    axle = np.sqrt(along**2 + p[..., 1] ** 2 + p[..., 2] ** 2) - model.axle_radius
+    axle = np.sqrt(along**2 + p[..., 1] ** 2 + (p[..., 2] - model.axis_z) ** 2) - model.axle_radius
     out: FloatArray = np.minimum(part_distance(model.duct, p), axle)
     return out
 
@@ -136,10 +139,11 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
         ),
     )
     s = np.linspace(0.0, duct.length_m, 401)
-    r_bound = float(np.max(np.linalg.norm(duct.centreline(s)[:, 1:], axis=1) + duct.radius(s)))
+    a0 = machine.joints[0].a_prev
+    r_bound = float(np.max(np.hypot(duct.centreline(s)[:, 1], duct.centreline(s)[:, 2] - a0) + duct.radius(s)))
     half = 0.5 * duct.length_m
     axle_x = (half + cell.axle_gap, half + cell.stock_offset - cell.stock_half_size[0])
-    return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius)
+    return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius, a0)
 
 
 def tool_clearance(
@@ -256,7 +260,7 @@ def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> F
     for b, body in enumerate(model.column_bodies):
         t = body.points[:, 2]
         p = wc[..., None, :] + t[:, None] * up[..., None, :]  # (..., K, 3)
-        r_yz = np.linalg.norm(p[..., 1:], axis=-1)
+        r_yz = np.hypot(p[..., 1], p[..., 2] - model.axis_z)  # from the rotation axis
         near = r_yz < model.r_bound + body.soft_clearance + body.radius + body.spacing
         d = r_yz - model.r_bound  # lower bound outside the cylinder
         if near.any():

@@ -184,13 +184,19 @@ def _rail_z(machine: Machine) -> float:
 
 
 def _add_mandrel(world: mujoco.MjsBody, machine: Machine, length: float) -> mujoco.MjsBody:
-    """The mandrel body: frame M on the rotation axis at mid-length, hinge about x, visual mesh and axles."""
+    """The mandrel body, visual mesh and axles; the hinge about x on the rotation axis.
+
+    Frame M is at mid-length, a0 below the rotation axis at q1 = 0 (Table 1's a0,
+    a part mounted off-axis); the hinge sits on the axis, a0 along z_M.
+    """
     cell = machine.cell
+    a0 = machine.joints[0].a_prev
     mandrel = world.add_body(name=MANDREL_BODY)
-    mandrel.pos = [0.0, 0.0, machine.axis_height]
+    mandrel.pos = [0.0, 0.0, machine.axis_height - a0]
     hinge = mandrel.add_joint(name=JOINT_NAMES[0])
     hinge.type = mujoco.mjtJoint.mjJNT_HINGE
     hinge.axis = [1.0, 0.0, 0.0]
+    hinge.pos = [0.0, 0.0, a0]
     g = mandrel.add_geom(name="mandrel_visual")
     g.type = mujoco.mjtGeom.mjGEOM_MESH
     g.meshname = MANDREL_MESH
@@ -208,10 +214,10 @@ def _add_mandrel(world: mujoco.MjsBody, machine: Machine, length: float) -> mujo
             fromto=[
                 sign * (0.5 * length + cell.axle_gap),
                 0.0,
-                0.0,
+                a0,
                 sign * (x_stock - cell.stock_half_size[0]),
                 0.0,
-                0.0,
+                a0,
             ],
         )
         collide(g, 0, FRAME_CONAFFINITY)

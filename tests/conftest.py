@@ -52,3 +52,15 @@ def duct(cfg: Config) -> SDuct:
 def short_cfg() -> Config:
     """The default configuration with the short course."""
     return Config(course=short_course())
+
+
+@pytest.fixture(scope="session")
+def default_book(cfg: Config) -> dict[int, tuple[object, object]]:
+    """The default ply book built and analysed once (layup tests share it)."""
+    from afpsim.layup import analyse_coverage, build_ply
+
+    out = {}
+    for i in range(len(cfg.part.plies_deg)):
+        layout = build_ply(cfg, i)
+        out[i] = (layout, analyse_coverage(cfg, layout))
+    return out

@@ -25,7 +25,7 @@ from typing import Any, NoReturn
 
 from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
-from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE
+from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE, SELFMOTION_FIGURE
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 from afpsim.files import Interrupted, install_signal_handlers, restore_signal_handlers, signals_deferred
 
@@ -116,14 +116,46 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_selfmotion(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.selfmotion import write_selfmotion
+
+    summary = write_selfmotion(cfg, args.out, args.pose, args.seeds)
+    dev = [v for v in summary.max_deviation.values() if v is not None]
+    _say(
+        args,
+        f"wrote {Path(args.out) / SELFMOTION_FIGURE} for sample {summary.pose} (s = {summary.s_m:.3f} m): "
+        f"{summary.numerical_points} numerical points, max deviation {max(dev, default=float('nan')):.1e}",
+    )
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.app.run import run_pipeline, summary_table
 
     if args.plan:
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, plan_file=args.plan))
 
-    report = run_pipeline(cfg, args.out, ik=args.ik, quiet=args.quiet or not sys.stderr.isatty(), spawn=args.spawn)
+    if args.plan and args.program:
+        raise ConfigError("--plan and --program are not allowed together; allowed: one of them")
+    report = run_pipeline(
+        cfg, args.out, ik=args.ik, quiet=args.quiet or not sys.stderr.isatty(), spawn=args.spawn, program=args.program
+    )
     _say(args, summary_table(report))
+    return 0
+
+
+def _cmd_post(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.post import write_post_outputs
+    from afpsim.contracts import PROGRAM_FILE
+
+    report = write_post_outputs(cfg, args.out, plan_file=args.plan)
+    prog, ad, fixed = report["program"], report["adaptive"], report["fixed_interval"]
+    _say(
+        args,
+        f"wrote {Path(args.out) / PROGRAM_FILE}: {prog['layup_blocks']} lay-up blocks ({fixed['blocks']} at a fixed "
+        f"interval), {prog['bytes']} bytes; worst chord {ad['worst_chord_mm']:.4f} mm, "
+        f"{ad['worst_chord_tool_axis_deg']:.4f} deg",
+    )
     return 0
 
 
@@ -135,14 +167,45 @@ def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_ply(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.ply import write_ply_outputs
+
+    result = write_ply_outputs(cfg, args.out, args.ply)
+    for p in result.part.plies:
+        _say(
+            args,
+            f"ply {p.index} {p.angle_deg:+g} deg {p.strategy}: {p.courses} courses, "
+            f"gap {100 * p.gap_area_share:.2f} %, overlap {100 * p.overlap_area_share:.2f} %, "
+            f"{p.tow_cuts} cuts / {p.tow_adds} adds, max angle deviation {p.max_angle_deviation_deg:.2f} deg, "
+            f"{len(p.steering_violations)} steering violations",
+        )
+    if args.strict and result.violations:
+        v = min(result.violations, key=lambda item: item.radius_m)
+        print(
+            f"afpsim: error: {len(result.violations)} course stretches bend below process.min_steering_radius_m = "
+            f"{cfg.process.min_steering_radius_m:g} m; tightest: ply {v.ply} course {v.course} "
+            f"l = {v.l_start_m:.3f}..{v.l_end_m:.3f} m, radius {v.radius_m:.3f} m",
+            file=sys.stderr,
+        )
+        return EXIT_INFEASIBLE
+    return 0
+
+
 _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, bool]] = {
     "config": (_cmd_config, "print the configuration (default: the embedded demo) as TOML", False),
     "scene": (_cmd_scene, "write the MuJoCo scene (scene.xml + mandrel mesh)", True),
     "path": (_cmd_path, "write the desired course (desired_path.csv + course.png)", True),
     "manifold": (_cmd_manifold, "draw the self-motion manifold of one course sample (Fig. 4)", True),
+    "selfmotion": (
+        _cmd_selfmotion,
+        "trace one course sample's self-motion numerically and compare it with the closed form (Fig. 4)",
+        True,
+    ),
     "plan": (_cmd_plan, "plan the course through the self-motion manifold (joint_trajectory.csv, report.json)", True),
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
+    "post": (_cmd_post, "write the course as an NC program through the machine profile (course.nc, post.json)", True),
     "bench": (_cmd_bench, "compare the manifold planner with mink differential IK (bench.json/.md/.png)", True),
+    "ply": (_cmd_ply, "build the ply book: courses, tow cuts, coverage (courses.csv, tows.csv, coverage.png)", True),
 }
 
 
@@ -157,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
         if has_out:
             p.add_argument("--out", metavar="DIR", default="out", help="output folder (default: out)")
         p.add_argument("--quiet", action="store_true", help="no progress or summary output")
+        if name == "selfmotion":
+            p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
+            p.add_argument("--seeds", type=int, default=None, metavar="N", help="random starts (default 16)")
         if name == "manifold":
             p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
         if name == "run":
@@ -165,6 +231,13 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument(
                 "--plan", metavar="FILE", help="simulate this joint_trajectory.csv instead of planning (sim.plan_file)"
             )
+        if name == "run":
+            p.add_argument("--program", metavar="FILE", help="replay this NC program (afpsim post) instead of planning")
+        if name == "post":
+            p.add_argument("--plan", metavar="FILE", help="post this joint_trajectory.csv instead of planning")
+        if name == "ply":
+            p.add_argument("--ply", type=int, default=None, metavar="K", help="only ply K of part.plies_deg")
+            p.add_argument("--strict", action="store_true", help="exit 3 when a course breaks the steering radius")
         if name == "bench":
             p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser

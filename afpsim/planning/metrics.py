@@ -21,6 +21,7 @@ from afpsim.kinematics import T_mandrel_tcp, pose_error
 from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.timing import Trajectory
+from afpsim.planning.topology import TopologyReport
 
 FloatArray = NDArray[np.float64]
 
@@ -142,6 +143,7 @@ class PlanMetrics(TimedPathMetrics):
     cost_weights: dict[str, Any]
     tightest_pose: TightestPose
     timings: dict[str, float] = field(default_factory=dict)
+    topology: TopologyReport | None = None
     clearance: dict[str, Any] | None = None
 
 

@@ -54,6 +54,7 @@ from afpsim.planning.selection import (
     route_joints,
 )
 from afpsim.planning.timing import Trajectory, time_parameterize
+from afpsim.planning.topology import CourseTopology, course_topology
 
 FloatArray = NDArray[np.float64]
 
@@ -114,6 +115,7 @@ class Plan:
         metrics: What the plan is judged by (:class:`PlanMetrics` or :class:`MinkMetrics`).
         manifold_map: The course's manifold map for figures (None for a numerical plan).
         tightest: The manifold of the tightest pose, for the Fig. 4 panels.
+        topology: Disjoint feasible self-motion components per pose (None for a numerical plan).
         clearance: Machine-part clearance along the plan and the blocked nodes (None for a numerical plan).
     """
 
@@ -127,6 +129,7 @@ class Plan:
     metrics: PlanMetrics | MinkMetrics
     manifold_map: ManifoldMap | None = None
     tightest: PoseManifold | None = None
+    topology: CourseTopology | None = None
     clearance: RouteClearance | None = None
 
     @property
@@ -268,7 +271,10 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     t0 = time.perf_counter()
     clearance = guard.along(q)
     timings["clearance_s"] += time.perf_counter() - t0
-    metrics = plan_metrics(cfg, machine, course, feasible, route, stages, grid, q, traj, weights, timings)
+    t0 = time.perf_counter()
+    topology = course_topology(sol, feasible, course.arc_length, periodic=continuous)
+    timings["topology_s"] = time.perf_counter() - t0
+    metrics = plan_metrics(cfg, machine, course, feasible, route, stages, grid, q, traj, weights, timings, topology)
     if clearance is not None:
         metrics = dataclasses.replace(metrics, clearance=clearance.report())
     return Plan(
@@ -282,6 +288,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         metrics,
         manifold_map=manifold_map(course, grid, node),
         tightest=pose_manifold_of(course, grid, sol, feasible, metrics.tightest_pose.index),
+        topology=topology,
         clearance=clearance,
     )
 
@@ -423,6 +430,7 @@ def plan_metrics(
     traj: Trajectory,
     weights: CostWeights,
     timings: dict[str, float],
+    topology: CourseTopology | None = None,
 ) -> PlanMetrics:
     """Metrics of a manifold plan for ``report.json``."""
     width = feasible_share(feasible)
@@ -456,6 +464,7 @@ def plan_metrics(
         },
         tightest_pose=TightestPose(tight, float(course.arc_length[tight]), float(width[tight])),
         timings=timings,
+        topology=topology.report() if topology is not None else None,
     )
 
 
