@@ -33,6 +33,7 @@ from afpsim.clearance import ClearanceBody
 from afpsim.config import Config
 from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.errors import InfeasiblePathError
+from afpsim.intervals import true_runs
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course
@@ -66,11 +67,6 @@ def clearance_cost(bodies: tuple[ClearanceBody, ...], clear: FloatArray, weight:
     return pen
 
 
-def _interval(course: Course, i0: int, i1: int) -> str:
-    s = course.arc_length
-    return f"s = {s[i0]:.3f}..{s[i1]:.3f} m (samples {i0}..{i1})"
-
-
 def check_head(model: ClearanceModel, course: Course, T_mandrel_tcp: FloatArray) -> FloatArray:
     """Clearance of the tool-rigid bodies along the course ``(B, N)``; refuse a colliding pose.
 
@@ -82,15 +78,17 @@ def check_head(model: ClearanceModel, course: Course, T_mandrel_tcp: FloatArray)
     for b, body in enumerate(model.tool_bodies):
         bad = clear[b] < body.min_clearance
         if bad.any():
-            i0 = int(np.argmax(bad))
-            i1 = i0
-            while i1 + 1 < bad.size and bad[i1 + 1]:
-                i1 += 1
+            i0, i1 = true_runs(bad)[0]
             worst = i0 + int(np.argmin(clear[b, i0 : i1 + 1]))
+            s = course.arc_length
             raise InfeasiblePathError(
-                f"the head collides with the part for {_interval(course, i0, i1)}: body {body.name!r} "
-                f"clearance {clear[b, worst] * 1e3:.1f} mm at s = {course.arc_length[worst]:.3f} m; allowed: >= "
-                f"{body.min_clearance * 1e3:g} mm (head.{_key(body.name)}_min_clearance_m); no mandrel angle changes it"
+                "the head collides with the part for",
+                interval_m=(float(s[i0]), float(s[i1])),
+                samples=(i0, i1),
+                blockers=(body.name,),
+                cause=f"body {body.name!r} clearance {clear[b, worst] * 1e3:.1f} mm at s = {s[worst]:.3f} m; "
+                f"allowed: >= {body.min_clearance * 1e3:g} mm (head.{_key(body.name)}_min_clearance_m); "
+                "no mandrel angle changes it",
             )
     return clear
 
