@@ -124,7 +124,11 @@ class PlanConfig:
     plan.dp_stages). ``smoothing_m`` is the
     Gaussian width, in arc length, that turns the grid route into a smooth
     psi(s); ``limit_fraction`` the share of the velocity and acceleration
-    limits the time parameterization may use.
+    limits the time parameterization may use. ``clearance`` sets how the
+    machine-part clearance enters (afpsim.planning.clearance): ``lazy``
+    evaluates the arm's clearance where the route needs it, ``full`` on every
+    node (the same route), ``off`` ignores the part (the head's per-pose check
+    stays); ``clearance_weight`` is the soft penalty at a body's minimum.
     """
 
     psi_samples: int = field(default=720, metadata=_bounds(8, 100_000))
@@ -137,6 +141,8 @@ class PlanConfig:
     min_band: int = field(default=4, metadata=_bounds(1, 1000))
     limit_fraction: float = field(default=0.95, metadata=_bounds(0.0, 1.0, lo_open=True))
     control_rate_hz: float = field(default=1000.0, metadata=_bounds(1.0, 100_000.0))
+    clearance: str = field(default="lazy", metadata=_bounds(choices=("lazy", "full", "off")))
+    clearance_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
 
 
 @dataclass(frozen=True)
@@ -264,7 +270,7 @@ class PartConfig:
 
     def __post_init__(self) -> None:
         if not self.plies_deg:
-            raise ConfigError("part.plies_deg = [] is out of range; allowed: at least one ply angle")
+            raise ConfigError(key="part.plies_deg", value=[], allowed="at least one ply angle")
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import dataclasses
 import pytest
 
 from afpsim.config import Config, CourseConfig, MandrelConfig
-from afpsim.machine import Machine, load_machine
+from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 
 SHORT_S0_M = 0.6
@@ -40,7 +40,7 @@ def cfg() -> Config:
 
 @pytest.fixture(scope="session")
 def machine() -> Machine:
-    return load_machine()
+    return machine_for(Config())
 
 
 @pytest.fixture(scope="session")

@@ -247,13 +247,13 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--workers", type=int, metavar="N", help="planning processes (part.workers; 0: per CPU)")
             p.add_argument("--executor", choices=("serial", "pool", "ray"), help="where courses are planned")
             p.add_argument("--no-sim", action="store_true", help="plan and program only (no simulation or recording)")
-        if name == "ply":
-            p.add_argument("--ply", type=int, default=None, metavar="K", help="only ply K of part.plies_deg")
-            p.add_argument("--strict", action="store_true", help="exit 3 when a course breaks the steering radius")
         if name == "run":
             p.add_argument("--program", metavar="FILE", help="replay this NC program (afpsim post) instead of planning")
         if name == "post":
             p.add_argument("--plan", metavar="FILE", help="post this joint_trajectory.csv instead of planning")
+        if name == "ply":
+            p.add_argument("--ply", type=int, default=None, metavar="K", help="only ply K of part.plies_deg")
+            p.add_argument("--strict", action="store_true", help="exit 3 when a course breaks the steering radius")
         if name == "bench":
             p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser

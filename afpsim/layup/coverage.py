@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +26,7 @@ from afpsim.layup.plies import PlyLayout, is_hoop, ply_raster
 from afpsim.layup.raster import PlyGrid, TowCells, TowGeometry, tow_cells, tow_geometries
 from afpsim.layup.tows import laid_mask
 from afpsim.mandrel import SDuct
+from afpsim.paths import Course
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -48,73 +50,13 @@ class SteeringViolation:
     radius_m: float
 
 
-@dataclass(frozen=True, eq=False)
-class PlyCoverage:
-    """Coverage figures of one ply and the maps behind them.
-
-    Shares are fractions of the ply area between the trims. The maps are on
-    the rows between the trims: ``layers`` (rows, cols) int, the number of tows
-    over each cell; ``deviation_deg`` (rows, cols), the angle deviation of the
-    top tow (last in generation order; NaN where none). ``add_sphi`` /
-    ``cut_sphi`` (k, 2): (s [m], phi [rad] in [0, 2 pi)) of tow adds and cuts
-    inside the ply; ``violation_sphi`` (k, 2): centreline samples of the
-    steering violations.
-    """
-
-    index: int
-    angle_deg: float
-    strategy: str
-    courses: int
-    ply_area_m2: float
-    gap_area_share: float
-    overlap_area_share: float
-    max_gap_width_mm: float
-    max_overlap_width_mm: float
-    max_angle_deviation_deg: float
-    rms_angle_deviation_deg: float
-    tow_cuts: int
-    tow_adds: int
-    tow_segments: int
-    short_dropped: int
-    short_lengthened: int
-    min_steering_radius_m: float
-    violations: tuple[SteeringViolation, ...]
-    s_m: FloatArray
-    phi_rad: FloatArray
-    layers: NDArray[np.int32]
-    deviation_deg: FloatArray
-    add_sphi: FloatArray
-    cut_sphi: FloatArray
-    violation_sphi: FloatArray
-
-    @property
-    def summary(self) -> PlySummary:
-        """The figures without the maps: the ``part.plies`` entry of report.json."""
-        return PlySummary(
-            index=self.index,
-            angle_deg=self.angle_deg,
-            strategy=self.strategy,
-            courses=self.courses,
-            ply_area_m2=self.ply_area_m2,
-            gap_area_share=self.gap_area_share,
-            overlap_area_share=self.overlap_area_share,
-            max_gap_width_mm=self.max_gap_width_mm,
-            max_overlap_width_mm=self.max_overlap_width_mm,
-            max_angle_deviation_deg=self.max_angle_deviation_deg,
-            rms_angle_deviation_deg=self.rms_angle_deviation_deg,
-            tow_cuts=self.tow_cuts,
-            tow_adds=self.tow_adds,
-            tow_segments=self.tow_segments,
-            short_segments_dropped=self.short_dropped,
-            short_segments_lengthened=self.short_lengthened,
-            min_steering_radius_m=self.min_steering_radius_m,
-            steering_violations=self.violations,
-        )
-
-
 @dataclass(frozen=True)
 class PlySummary:
-    """One ply's figures (DESIGN.md section 7, ``part.plies``); the time keys stay None until the part is planned."""
+    """One ply's figures: the ``part.plies`` entry of report.json (DESIGN.md section 7).
+
+    Shares are fractions of the ply area between the trims; the time keys stay
+    None until the part is planned.
+    """
 
     index: int
     angle_deg: float
@@ -138,6 +80,37 @@ class PlySummary:
     transit_time_s: float | None = None
 
 
+@dataclass(frozen=True, eq=False)
+class PlyCoverage:
+    """Coverage of one ply: its figures (``summary``) and the maps behind them.
+
+    The maps are on the rows between the trims: ``layers`` (rows, cols) int,
+    the number of tows over each cell; ``deviation_deg`` (rows, cols), the
+    angle deviation of the top tow (last in generation order; NaN where none).
+    ``add_sphi`` / ``cut_sphi`` (k, 2): (s [m], phi [rad] in [0, 2 pi)) of tow
+    adds and cuts inside the ply; ``violation_sphi`` (k, 2): centreline
+    samples of the steering violations.
+
+    Every :class:`PlySummary` field reads through (``cov.gap_area_share`` is
+    ``cov.summary.gap_area_share``; ``cov.violations`` its ``steering_violations``).
+    """
+
+    summary: PlySummary
+    s_m: FloatArray
+    phi_rad: FloatArray
+    layers: NDArray[np.int32]
+    deviation_deg: FloatArray
+    add_sphi: FloatArray
+    cut_sphi: FloatArray
+    violation_sphi: FloatArray
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached for names that are not fields; never for 'summary' itself (unpickling asks first)
+        if name.startswith("__") or name == "summary":
+            raise AttributeError(name)
+        return getattr(self.summary, "steering_violations" if name == "violations" else name)
+
+
 def _tow_theta(geom: TowGeometry, cells: TowCells) -> FloatArray:
     """Fiber direction [rad] of each cell's tow at the cell's arc length."""
     theta = np.empty(len(cells.arc))
@@ -148,22 +121,38 @@ def _tow_theta(geom: TowGeometry, cells: TowCells) -> FloatArray:
 
 
 def _max_run(mask: BoolArray, length: FloatArray, axis: int, periodic: bool) -> float:
-    """Longest run of True along ``axis`` [m]; ``length``: each cell's length along it, broadcast to ``mask``."""
+    """Longest run of True along ``axis`` [m].
+
+    Args:
+        mask: ``(rows, cols)`` bool.
+        length: Each cell's length along ``axis`` [m]: ``(lines,)`` where it is
+            constant along each line, else the shape of ``mask``.
+        axis: The axis the runs go along.
+        periodic: Whether runs wrap round the end of a line.
+    """
     if not mask.any():
         return 0.0
     m = np.moveaxis(mask, axis, -1)
-    w = np.moveaxis(np.broadcast_to(length, mask.shape), axis, -1)
-    full = float(np.max(np.sum(w, axis=-1)))
+    lines, n = m.shape
+    per_line = length.ndim == 1
+    w = None if per_line else np.moveaxis(length, axis, -1)
+    full = float(np.max(length * n if w is None else np.sum(w, axis=-1)))
     if periodic:
-        m, w = np.concatenate([m, m], axis=-1), np.concatenate([w, w], axis=-1)
-    pad = np.zeros((m.shape[0], 1), dtype=bool)
-    flags = np.concatenate([pad, m, pad], axis=-1).ravel().astype(np.int8)
-    csum = np.concatenate(
-        [[0.0], np.cumsum(np.concatenate([np.zeros((m.shape[0], 1)), w, np.zeros((m.shape[0], 1))], axis=-1).ravel())]
-    )
-    step = np.diff(flags)
-    starts, ends = np.flatnonzero(step == 1) + 1, np.flatnonzero(step == -1) + 1
-    return min(float(np.max(csum[ends] - csum[starts])), full)
+        m = np.concatenate([m, m], axis=-1)
+        w = None if w is None else np.concatenate([w, w], axis=-1)
+    width = m.shape[1] + 2
+    flags = np.zeros((lines, width), dtype=np.int8)
+    flags[:, 1:-1] = m
+    step = np.diff(flags.ravel())
+    starts, ends = np.flatnonzero(step == 1), np.flatnonzero(step == -1)
+    if w is None:
+        runs = (ends - starts) * length[starts // width]
+    else:
+        padded = np.zeros((lines, width))
+        padded[:, 1:-1] = w
+        csum = np.cumsum(padded.ravel())
+        runs = csum[ends] - csum[starts]
+    return min(float(np.max(runs)), full)
 
 
 def _widths(grid: PlyGrid, layers: NDArray[np.int32], angle_deg: float, edge_m: float) -> tuple[float, float]:
@@ -174,7 +163,7 @@ def _widths(grid: PlyGrid, layers: NDArray[np.int32], angle_deg: float, edge_m: 
     if is_hoop(angle_deg):
         length, axis, periodic, factor = grid.col_length[grid.inside][keep], 0, False, 1.0
     else:
-        length, axis, periodic = grid.row_length[grid.inside][keep][:, None], 1, True
+        length, axis, periodic = grid.row_length[grid.inside][keep], 1, True
         factor = abs(math.cos(math.radians(angle_deg)))
     gap = _max_run(layers == 0, length, axis, periodic) * factor
     over = _max_run(layers >= 2, length, axis, periodic) * factor
@@ -186,6 +175,17 @@ def _sphi(geom: TowGeometry, tow: int, arc: float) -> tuple[float, float]:
     return float(np.interp(arc, geom.arc, geom.s[row])), float(
         np.interp(arc, geom.arc, geom.phi[row]) % (2.0 * math.pi)
     )
+
+
+def _violations(ply: int, index: int, course: Course) -> list[tuple[SteeringViolation, FloatArray]]:
+    """The course's steering violations with their centreline samples ``(k, 2)`` of (s [m], phi [rad])."""
+    out = []
+    for lo, hi in course.violations:
+        sel = (course.arc_length >= lo) & (course.arc_length <= hi)
+        kappa = float(np.max(np.abs(course.kappa_g[sel]))) if sel.any() else 1.0 / course.min_radius_m
+        mark = np.stack([course.s[sel], np.mod(course.phi[sel], 2.0 * math.pi)], axis=-1)
+        out.append((SteeringViolation(ply, index, lo, hi, 1.0 / kappa), mark))
+    return out
 
 
 def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
@@ -220,18 +220,13 @@ def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
         sum_area += float(np.sum(w))
         if np.any(in_ply[flat]):
             dev_max = max(dev_max, float(np.max(np.abs(dev[in_ply[flat]]))))
-        for k, a, e, is_add, is_cut in zip(
-            t.tow[mine], t.s_start[mine], t.s_end[mine], t.add[mine], t.cut[mine], strict=True
-        ):
-            if is_add:
-                adds.append(_sphi(geom, int(k), float(a)))
-            if is_cut:
-                cuts.append(_sphi(geom, int(k), float(e)))
-        for lo, hi in course.violations:
-            sel = (course.arc_length >= lo) & (course.arc_length <= hi)
-            kappa = float(np.max(np.abs(course.kappa_g[sel]))) if sel.any() else 1.0 / course.min_radius_m
-            violations.append(SteeringViolation(layout.index, c, lo, hi, 1.0 / kappa))
-            marks.append(np.stack([course.s[sel], np.mod(course.phi[sel], 2.0 * math.pi)], axis=-1))
+        adds += [
+            _sphi(geom, int(k), float(a)) for k, a in zip(t.tow[mine & t.add], t.s_start[mine & t.add], strict=True)
+        ]
+        cuts += [_sphi(geom, int(k), float(e)) for k, e in zip(t.tow[mine & t.cut], t.s_end[mine & t.cut], strict=True)]
+        for v, mark in _violations(layout.index, c, course):
+            violations.append(v)
+            marks.append(mark)
     rows = grid.shape
     counts = np.bincount(np.concatenate(laid_flat), minlength=grid.size) if laid_flat else np.zeros(grid.size, int)
     layers = counts.reshape(rows)[grid.inside].astype(np.int32)
@@ -239,7 +234,7 @@ def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
     ply_area = float(area.sum())
     gap_w, over_w = _widths(grid, layers, layout.angle_deg, cfg.process.tow_width_m)
     radii = [c.min_radius_m for c in layout.courses]
-    return PlyCoverage(
+    summary = PlySummary(
         index=layout.index,
         angle_deg=layout.angle_deg,
         strategy=layout.strategy,
@@ -254,10 +249,13 @@ def analyse_coverage(cfg: Config, layout: PlyLayout) -> PlyCoverage:
         tow_cuts=t.tow_cuts,
         tow_adds=t.tow_adds,
         tow_segments=len(t),
-        short_dropped=layout.short_dropped,
-        short_lengthened=layout.short_lengthened,
+        short_segments_dropped=layout.short_dropped,
+        short_segments_lengthened=layout.short_lengthened,
         min_steering_radius_m=min(radii) if radii else math.inf,
-        violations=tuple(violations),
+        steering_violations=tuple(violations),
+    )
+    return PlyCoverage(
+        summary=summary,
         s_m=grid.s[grid.inside],
         phi_rad=grid.phi,
         layers=layers,

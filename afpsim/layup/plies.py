@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -57,10 +58,19 @@ def is_hoop(angle_deg: float) -> bool:
 
 
 def ply_raster(duct: SDuct, cfg: Config, angle_deg: float) -> PlyGrid:
-    """The coverage raster of a ply at this angle (ghost rows wide enough for its courses' overhang)."""
+    """The coverage raster of a ply at this angle (ghost rows wide enough for its courses' overhang).
+
+    Cached: the plies of a book, and a ply's build and its analysis, share one
+    raster (read-only arrays).
+    """
     s_lo, s_hi = ply_limits(duct, cfg)
     ghost = max(trim_margin(cfg, angle_deg), 0.65 * band_width(cfg)) + 2.0 * cfg.part.raster_cell_m
-    return ply_grid(duct, s_lo, s_hi, ghost, cfg.part.raster_cell_m)
+    return _cached_grid(duct, s_lo, s_hi, ghost, cfg.part.raster_cell_m)
+
+
+@lru_cache(maxsize=2)
+def _cached_grid(duct: SDuct, s_lo: float, s_hi: float, ghost: float, cell_m: float) -> PlyGrid:
+    return ply_grid(duct, s_lo, s_hi, ghost, cell_m)
 
 
 def cut_bin_m(cfg: Config) -> float:
@@ -104,10 +114,15 @@ def build_ply(cfg: Config, index: int) -> PlyLayout:
     """
     plies = cfg.part.plies_deg
     if not 0 <= index < len(plies):
-        raise ConfigError(f"--ply = {index} is out of range; allowed: 0 <= value <= {len(plies) - 1}")
-    angle = plies[index]
+        raise ConfigError(key="--ply", value=index, allowed=f"0 <= value <= {len(plies) - 1}")
+    strategy, courses = ply_courses(SDuct.from_config(cfg.mandrel), cfg, plies[index])
+    return lay_courses(cfg, index, strategy, courses)
+
+
+def lay_courses(cfg: Config, index: int, strategy: str, courses: tuple[Course, ...]) -> PlyLayout:
+    """Cut the tows of the given courses (in this order) as ply ``index`` of the book; see :func:`build_ply`."""
+    angle = cfg.part.plies_deg[index]
     duct = SDuct.from_config(cfg.mandrel)
-    strategy, courses = ply_courses(duct, cfg, angle)
     grid = ply_raster(duct, cfg, angle)
     occupied = np.zeros(grid.size, dtype=bool)
     s_lo, s_hi = ply_limits(duct, cfg)

@@ -4,11 +4,15 @@
   entry side; n is the smallest count for which neighbouring centrelines are
   nowhere farther apart across the fiber than one course width (found on a
   fast vectorised integration of the course ODE, then generated exactly).
+- ``steered``: the rotational courses with the angle held only as far as the
+  steering limit allows (98 % of ``1 / process.min_steering_radius_m``): where
+  the constant-angle course would bend tighter it drifts, and returns after.
 - ``geodesic``: geodesic courses started at the same angles with the ply angle
   at the entry side: no in-plane curvature (always steerable), the angle drifts.
 - ``offset``: course 0 is the rotational course at ``phi0``; each next course is
-  the geodesic parallel of its neighbour at one course width on its ``y_T``
-  side (no course-to-course gap), until one closes the circumference.
+  the geodesic parallel of its neighbour at one course width (on its ``y_T``
+  side for alpha >= 0, on the other for alpha < 0, so +-alpha plies mirror;
+  no course-to-course gap), until one closes the circumference.
 - hoops (``|alpha| = 90``): one turn plus a lap of one course width, stepped
   along the part so that neighbouring bands meet on the outer side of the bends
   (where the surface is stretched most); the seams are staggered by the golden angle.
@@ -200,13 +204,19 @@ def course_count(duct: SDuct, cfg: Config, alpha_deg: float, kind: str) -> int:
         theta = (1.0 - f) * fan_theta[:, i] + f * fan_theta[:, i + 1]
         if _widest_spacing(duct, rows, phi, theta) <= width:
             return n
-    raise InfeasiblePathError(f"{kind} courses at {alpha_deg:g} deg need more than {_MAX_COURSES} courses")
+    raise InfeasiblePathError(
+        f"{kind} courses at {alpha_deg:g} deg do not close the circumference",
+        cause=f"more than {_MAX_COURSES} courses would be needed",
+        hint="allowed: part.strategy = 'rotational' or 'steered'",
+    )
 
 
 # -------------------------------------------------------------- strategies
-def rotational_courses(duct: SDuct, cfg: Config, alpha_deg: float, kind: str = "constant_angle") -> tuple[Course, ...]:
-    """Courses of one kind from ``phi0 + k 2 pi / n`` at the entry side, n from :func:`course_count`."""
-    n = course_count(duct, cfg, alpha_deg, kind)
+def rotational_courses(
+    duct: SDuct, cfg: Config, alpha_deg: float, kind: str = "constant_angle", count: int | None = None
+) -> tuple[Course, ...]:
+    """Courses of one kind from ``phi0 + k 2 pi / n`` at the entry side, n from :func:`course_count` unless given."""
+    n = course_count(duct, cfg, alpha_deg, kind) if count is None else count
     alpha = math.radians(alpha_deg)
     lo, hi = course_span(duct, cfg, alpha_deg)
     kappa_max = _KAPPA_SHARE / cfg.process.min_steering_radius_m
@@ -236,7 +246,7 @@ def hoop_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, ..
         nxt = s + 2.0 * reach(s + reach(s))
         stations.append(min(nxt, s_hi))
         if len(stations) > _MAX_COURSES:
-            raise InfeasiblePathError(f"a hoop ply needs more than {_MAX_COURSES} hoops")
+            raise InfeasiblePathError("a hoop ply does not reach the trim", cause=f"more than {_MAX_COURSES} hoops")
     phi0 = math.radians(cfg.course.phi0_deg)
     courses = []
     for j, s0 in enumerate(stations):
@@ -268,7 +278,9 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
     first = np.interp(rows, s, phi)
     sign = 0.0
     while len(courses) <= _MAX_COURSES:
-        s, phi, theta = _parallel(duct, courses[-1], band_width(cfg), lo, hi)
+        # mirror-symmetric: -alpha plies offset to the other side, so +-alpha plies are mirror images
+        side = 1.0 if alpha_deg >= 0.0 else -1.0
+        s, phi, theta = _parallel(duct, courses[-1], side * band_width(cfg), lo, hi)
         here = np.interp(rows, s, phi)
         if sign == 0.0:
             sign = math.copysign(1.0, float(np.mean(here - first)))
@@ -278,29 +290,38 @@ def offset_courses(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[Course, 
             seed_cfg, s0_m=float(s[0]), phi0_deg=math.degrees(math.remainder(float(phi[0]), 2.0 * math.pi))
         )
         courses.append(course_from_curve(duct, s, phi, theta, course, cfg.process))
-    raise InfeasiblePathError(f"offset courses at {alpha_deg:g} deg do not close the circumference in {_MAX_COURSES}")
+    raise InfeasiblePathError(
+        f"offset courses at {alpha_deg:g} deg do not close the circumference",
+        cause=f"more than {_MAX_COURSES} courses",
+        hint="allowed: part.strategy = 'rotational' or 'steered'",
+    )
 
 
 def _parallel(
     duct: SDuct, course: Course, distance: float, lo: float, hi: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The geodesic parallel at ``distance`` [m] on the ``y_T`` side, extended or cut to ``lo <= s <= hi``.
+    """The geodesic parallel at ``|distance|`` [m] (``y_T`` side where > 0), extended or cut to ``lo <= s <= hi``.
 
     Returns ``(s, phi, theta)`` sampled every ``course.spacing_m`` of its own arc length.
     """
     steps = 4
-    y = np.stack([np.asarray(course.s), np.asarray(course.phi), np.asarray(course.alpha) - 0.5 * np.pi])
+    turn = math.copysign(0.5 * np.pi, distance)
+    y = np.stack([np.asarray(course.s), np.asarray(course.phi), np.asarray(course.alpha) - turn])
     for _ in range(steps):
-        y = rk4_step(duct, y, distance / steps)
-    y[2] += 0.5 * np.pi
+        y = rk4_step(duct, y, abs(distance) / steps)
+    y[2] += turn
     spacing = course.spacing_m
     head = _extend(duct, y[:, 0], -spacing, lambda s: s > lo)
     tail = _extend(duct, y[:, -1], spacing, lambda s: s < hi)
     y = np.concatenate([head[:, ::-1], y, tail], axis=1)
+    # the parallel may run off the part past the trims; only the stretch on the ply must be a course
+    near = np.flatnonzero((y[0] >= lo - 2.0 * spacing) & (y[0] <= hi + 2.0 * spacing))
+    y = y[:, near[0] : near[-1] + 1]
     if np.any(np.diff(y[0]) <= 0.0):
         raise InfeasiblePathError(
-            f"the geodesic parallel of a course at {distance * 1e3:.1f} mm folds (s stops increasing); "
-            "allowed: part.strategy = 'rotational' or 'geodesic' for this ply"
+            f"the geodesic parallel of a course at {abs(distance) * 1e3:.1f} mm folds",
+            cause="s stops increasing along it (a focal line of the offsets)",
+            hint="allowed: part.strategy = 'rotational' or 'steered' for this ply",
         )
     arc = arc_length(duct, y[0], y[1])
     l_lo, l_hi = np.interp([lo, hi], y[0], arc)

@@ -144,6 +144,7 @@ class PlanMetrics(TimedPathMetrics):
     tightest_pose: TightestPose
     timings: dict[str, float] = field(default_factory=dict)
     topology: TopologyReport | None = None
+    clearance: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)

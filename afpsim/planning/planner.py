@@ -17,6 +17,7 @@ batch of courses can run on a process pool:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ from afpsim.contracts import TRAJECTORY_HEADER
 from afpsim.files import jsonable, write_csv
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
+from afpsim.planning.clearance import ClearancePlan, RouteClearance
 from afpsim.planning.diagnose import diagnose, feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK, IKSolutions
 from afpsim.planning.metrics import (
@@ -114,6 +116,7 @@ class Plan:
         manifold_map: The course's manifold map for figures (None for a numerical plan).
         tightest: The manifold of the tightest pose, for the Fig. 4 panels.
         topology: Disjoint feasible self-motion components per pose (None for a numerical plan).
+        clearance: Machine-part clearance along the plan and the blocked nodes (None for a numerical plan).
     """
 
     course: Course
@@ -127,6 +130,7 @@ class Plan:
     manifold_map: ManifoldMap | None = None
     tightest: PoseManifold | None = None
     topology: CourseTopology | None = None
+    clearance: RouteClearance | None = None
 
     @property
     def report(self) -> dict[str, Any]:
@@ -203,6 +207,10 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     dt = step_times(course, cfg.process.layup_speed_m_s)
 
     t0 = time.perf_counter()
+    guard = ClearancePlan(cfg, machine, course, T, grid)  # refuses a pose where the head hits the part
+    timings["clearance_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
     sol, feasible = pose_manifold(cfg, machine, T)
     node = node_costs(sol, feasible, weights)
     timings["manifold_s"] = time.perf_counter() - t0
@@ -213,8 +221,16 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         t0 = time.perf_counter()
         sub = take_poses(sol, stages)
         dt_stages = np.diff(course.arc_length[stages]) / speed
-        route = banded_dp(
-            sub, node[:, stages], dt_stages, machine.velocity_limits, machine.cost_weights, continuous=continuous
+        route = guard.route(
+            stages,
+            lambda extra: banded_dp(
+                sub,
+                node[:, stages] + extra,
+                dt_stages,
+                machine.velocity_limits,
+                machine.cost_weights,
+                continuous=continuous,
+            ),
         )
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
@@ -253,9 +269,14 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["total_s"] = time.perf_counter() - t_start
 
     t0 = time.perf_counter()
+    clearance = guard.along(q)
+    timings["clearance_s"] += time.perf_counter() - t0
+    t0 = time.perf_counter()
     topology = course_topology(sol, feasible, course.arc_length, periodic=continuous)
     timings["topology_s"] = time.perf_counter() - t0
     metrics = plan_metrics(cfg, machine, course, feasible, route, stages, grid, q, traj, weights, timings, topology)
+    if clearance is not None:
+        metrics = dataclasses.replace(metrics, clearance=clearance.report())
     return Plan(
         course,
         q,
@@ -268,6 +289,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         manifold_map=manifold_map(course, grid, node),
         tightest=pose_manifold_of(course, grid, sol, feasible, metrics.tightest_pose.index),
         topology=topology,
+        clearance=clearance,
     )
 
 
