@@ -121,6 +121,16 @@ class PlanConfig:
     Gaussian width, in arc length, that turns the grid route into a smooth
     psi(s); ``limit_fraction`` the share of the velocity and acceleration
     limits the time parameterization may use.
+
+    ``time_weight`` [1/s] adds, per DP stage, the time the slowest joint needs
+    for the stage's move at its velocity limit (0 gives the pure travel cost
+    of earlier versions). ``search``: ``coarse_to_fine`` runs the DP on a
+    ``coarse_psi_samples`` grid, then on grids twice as fine up to
+    ``psi_samples``, each in a window of +-``search_window`` samples of the
+    coarser level around its route; ``full`` runs it on the whole grid,
+    streamed by blocks of stages (with ``time_weight = 0`` that is the route of
+    earlier versions). A plan whose estimated peak memory or DP time exceeds
+    ``memory_budget_gb`` / ``time_budget_s`` is refused before it starts.
     """
 
     psi_samples: int = field(default=720, metadata=_bounds(8, 100_000))
@@ -133,6 +143,12 @@ class PlanConfig:
     min_band: int = field(default=4, metadata=_bounds(1, 1000))
     limit_fraction: float = field(default=0.95, metadata=_bounds(0.0, 1.0, lo_open=True))
     control_rate_hz: float = field(default=1000.0, metadata=_bounds(1.0, 100_000.0))
+    time_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
+    search: str = field(default="coarse_to_fine", metadata=_bounds(choices=("coarse_to_fine", "full")))
+    coarse_psi_samples: int = field(default=90, metadata=_bounds(8, 100_000))
+    search_window: int = field(default=3, metadata=_bounds(1, 1000))
+    memory_budget_gb: float = field(default=4.0, metadata=_bounds(0.0, None, lo_open=True))
+    time_budget_s: float = field(default=120.0, metadata=_bounds(0.0, None, lo_open=True))
 
 
 @dataclass(frozen=True)
@@ -147,6 +163,9 @@ class BaselineConfig:
     ``free_mandrel`` leaves the mandrel out of the posture task, so it turns
     wherever the arm stays nearest home. ``limit_margin`` [rad or m] keeps the
     IK that far inside every joint range (mink's ``min_distance_from_limits``).
+    ``multistart_seeds``: seeds of ``mink-multistart``, spread over the
+    mandrel's range. ``ladder_psi_samples``: mandrel angles per pose of the
+    ``ladder`` baseline (numerical IK per sample, dense DP).
     """
 
     position_tolerance_m: float = field(default=1.0e-7, metadata=_bounds(0.0, 0.01, lo_open=True))
@@ -158,6 +177,8 @@ class BaselineConfig:
     stall_iterations: int = field(default=10, metadata=_bounds(1, 100_000))
     free_mandrel: bool = True
     limit_margin: float = field(default=0.01, metadata=_bounds(0.0, 0.1))
+    multistart_seeds: int = field(default=8, metadata=_bounds(1, 64))
+    ladder_psi_samples: int = field(default=72, metadata=_bounds(4, 720))
 
 
 @dataclass(frozen=True)

@@ -30,21 +30,14 @@ from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
 from afpsim.contracts import JOINT_NAMES, TRAJECTORY_HEADER
-from afpsim.errors import InfeasiblePathError
+from afpsim.errors import ConfigError, InfeasiblePathError
 from afpsim.files import write_csv
 from afpsim.kinematics import T_mandrel_tcp, pose_error
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
-from afpsim.planning.manifold import N_SLOTS, ClosedFormIK, IKSolutions
-from afpsim.planning.selection import (
-    CostWeights,
-    Route,
-    band_width,
-    banded_dp,
-    node_costs,
-    reachable_until,
-    route_joints,
-)
+from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK, IKSolutions
+from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, layer, levels
+from afpsim.planning.selection import CostWeights, Route, band_width, node_costs, reachable_until
 from afpsim.planning.timing import Trajectory, time_parameterize
 
 FloatArray = NDArray[np.float64]
@@ -63,6 +56,7 @@ class Plan:
         psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
         trajectory: The time parameterization.
         report: Metrics and timings (JSON-serialisable).
+        node_map: The downsampled manifold map the route was chosen on (None for a numerical plan).
     """
 
     course: Course
@@ -73,6 +67,7 @@ class Plan:
     psi_grid: FloatArray | None
     trajectory: Trajectory
     report: dict[str, Any]
+    node_map: NodeMap | None = None
 
 
 def course_poses(course: Course) -> FloatArray:
@@ -131,6 +126,19 @@ def tightest_pose(feasible: NDArray[np.bool_]) -> int:
     return int(np.argmin(feasible_share(feasible)))
 
 
+def search_problem(cfg: Config, machine: Machine) -> Problem:
+    """The route search's weights and limits for a configuration."""
+    return Problem(
+        ClosedFormIK(machine),
+        cost_weights(cfg, machine),
+        machine.velocity_limits,
+        machine.cost_weights,
+        cfg.plan.time_weight,
+        cfg.plan.min_sin_theta6,
+        not machine.joints[0].limited,
+    )
+
+
 def plan_course(cfg: Config, machine: Machine | None = None, course: Course | None = None) -> Plan:
     """Plan one course with the parameterized self-motion manifold.
 
@@ -140,6 +148,8 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         course: The desired course; default: generated from ``cfg``.
 
     Raises:
+        ConfigError: the search would exceed ``plan.memory_budget_gb`` or
+            ``plan.time_budget_s`` (estimated before it starts).
         InfeasiblePathError: no route meets the limits; the message names the
             arc-length interval and the joint that blocks it.
     """
@@ -150,56 +160,40 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         t0 = time.perf_counter()
         course = course_for(cfg)
         timings["course_s"] = time.perf_counter() - t0
+    check_budget(cfg, machine, course)
     T = course_poses(course)
-    ik = ClosedFormIK(machine)
+    problem = search_problem(cfg, machine)
     grid = psi_grid(cfg.plan.psi_samples)
-    continuous = not machine.joints[0].limited
-    weights = cost_weights(cfg, machine)
-    dt = step_times(course, cfg.process.layup_speed_m_s)
 
     t0 = time.perf_counter()
-    sol, feasible = pose_manifold(cfg, machine, T)
-    node = node_costs(sol, feasible, weights)
+    node_map = manifold_map(cfg, problem, T)
     timings["manifold_s"] = time.perf_counter() - t0
 
-    speed = cfg.process.layup_speed_m_s
-
-    def route_on(stages: NDArray[np.int64]) -> tuple[Route | None, tuple[FloatArray, FloatArray] | None]:
+    def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], tuple[FloatArray, FloatArray] | None]:
         t0 = time.perf_counter()
-        sub = take_poses(sol, stages)
-        dt_stages = np.diff(course.arc_length[stages]) / speed
-        route = banded_dp(
-            sub, node[:, stages], dt_stages, machine.velocity_limits, machine.cost_weights, continuous=continuous
-        )
+        route, stages = search_route(cfg, machine, course, problem, T, every_sample)
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
-            return None, None
+            return None, stages, None
         t0 = time.perf_counter()
+        q_route = route_q(problem.ik, T[stages], route.psi(grid), route.slot)
         refined = refine(
-            ik,
-            T,
-            course,
-            stages,
-            route,
-            route_joints(sub, route),
-            cfg.plan.smoothing_m,
-            machine,
-            cfg.plan.min_sin_theta6,
+            problem.ik, T, course, stages, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6
         )
         timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t0
-        return route, refined
+        return route, stages, refined
 
     # Spaced stages keep the mandrel's speed quantum small; should the joints between
     # them leave the limits, every sample becomes a stage (feasible wherever the DP is).
-    for stages in (
-        dp_stages(course, grid, machine.velocity_limits[0], speed, cfg.plan.min_band),
-        np.arange(course.n_samples),
-    ):
-        route, refined = route_on(stages)
+    for every_sample in (False, True):
+        route, stages, refined = route_on(every_sample)
         if route is None or refined is not None:
             break
     if route is None or refined is None:
-        raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, continuous))
+        sol, feasible = pose_manifold(cfg, machine, T)
+        node = node_costs(sol, feasible, problem.cost)
+        dt = step_times(course, cfg.process.layup_speed_m_s)
+        raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, problem.continuous))
     q, sin6 = refined
 
     t0 = time.perf_counter()
@@ -207,8 +201,121 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
-    report = plan_report(cfg, machine, course, sol, feasible, route, stages, grid, q, sin6, traj, weights, timings)
-    return Plan(course, q, sin6, route, stages, grid, traj, report)
+    report = plan_report(cfg, machine, course, node_map, route, stages, grid, q, sin6, traj, problem.cost, timings)
+    return Plan(course, q, sin6, route, stages, grid, traj, report, node_map)
+
+
+@dataclass(frozen=True)
+class NodeMap:
+    """A downsampled map of the course's manifold, for the report and the figures.
+
+    Attributes:
+        index: Course samples of the rows, ``(n,)``.
+        psi: Mandrel angles of the columns [rad], ``(m,)``.
+        feasible: Feasible nodes per slot, ``(N_SLOTS, n, m)``.
+        cost: Cheapest node penalty over the slots, inf where none is feasible, ``(n, m)``.
+    """
+
+    index: NDArray[np.int64]
+    psi: FloatArray
+    feasible: NDArray[np.bool_]
+    cost: FloatArray
+
+
+MAP_ROWS = 2000
+"""At most this many course samples in the :class:`NodeMap`."""
+
+
+def manifold_map(cfg: Config, problem: Problem, T: FloatArray) -> NodeMap:
+    """The manifold of (at most :data:`MAP_ROWS`) course samples on the coarse grid."""
+    n = T.shape[0]
+    index = np.arange(0, n, max(1, math.ceil(n / MAP_ROWS)))
+    grid = Grid(levels(cfg.plan.psi_samples, cfg.plan.coarse_psi_samples)[0])
+    L = layer(problem, T[index], grid, np.zeros(len(index), dtype=np.int64), grid.samples)
+    feasible = np.isfinite(L.node)
+    return NodeMap(index, grid.psi, feasible, L.node.min(axis=0))
+
+
+def search_route(
+    cfg: Config, machine: Machine, course: Course, problem: Problem, T: FloatArray, every_sample: bool
+) -> tuple[Route | None, NDArray[np.int64]]:
+    """The DP route (``plan.search``) and the course samples of its stages.
+
+    ``every_sample`` puts a stage on every sample of the finest level.
+    A coarse-to-fine search that loses the route at some level falls back to
+    the full grid.
+    """
+    speed, v0, M = cfg.process.layup_speed_m_s, float(machine.velocity_limits[0]), cfg.plan.psi_samples
+
+    def stages_of(grid: Grid) -> NDArray[np.int64]:
+        if every_sample and grid.samples == M:
+            return np.arange(course.n_samples)
+        return dp_stages(course, grid.psi, v0, speed, cfg.plan.min_band)
+
+    s = course.arc_length
+    found: Found | None = None
+    if cfg.plan.search == "coarse_to_fine":
+        sizes = levels(M, cfg.plan.coarse_psi_samples)
+        last = list(coarse_to_fine(problem, T, s, speed, sizes, stages_of, cfg.plan.search_window))[-1]
+        grid, stages, found = last
+        if grid.samples != M:
+            found = None
+    if found is None:
+        grid = Grid(M)
+        stages = stages_of(grid)
+        found = full_search(problem, T[stages], grid, np.diff(s[stages]) / speed)
+    if found is None:
+        return None, stages
+    turns, j = np.divmod(found.j, M)
+    return Route(j, found.slot, turns, found.cost), stages
+
+
+def route_q(ik: ClosedFormIK, T: FloatArray, psi: FloatArray, slot: NDArray[np.int64]) -> FloatArray:
+    """Joint vectors of route nodes, ``(n, 7)``: poses ``(n, 4, 4)``, unwrapped psi [rad] and slots, each ``(n,)``."""
+    sol = ik.solve(T, psi[:, None])
+    w = sol.branch_wrist()[..., 0]  # (2, 3, n)
+    bi = slot // len(WRAPS)
+    idx = np.arange(len(psi))
+    q = np.empty((len(psi), 7))
+    q[:, 0] = psi
+    q[:, 1:4] = sol.gantry[..., 0].T
+    q[:, 4] = w[bi, 0, idx]
+    q[:, 5] = w[bi, 1, idx]
+    q[:, 6] = w[bi, 2, idx] + TWO_PI * np.asarray(WRAPS)[slot % len(WRAPS)]
+    return q
+
+
+def check_budget(cfg: Config, machine: Machine, course: Course) -> None:
+    """Refuse, before any work, a search whose estimated memory or time exceeds the budgets.
+
+    Raises:
+        ConfigError: naming ``plan.psi_samples``, the estimates, the budget and
+            the largest grid that fits.
+    """
+    p = cfg.plan
+
+    def cost(samples: int) -> tuple[float, float]:
+        grid = psi_grid(samples)
+        v0, speed = float(machine.velocity_limits[0]), cfg.process.layup_speed_m_s
+        stages = dp_stages(course, grid, v0, speed, p.min_band)
+        dt = np.diff(course.arc_length[stages]) / speed
+        band = min(band_width(float(grid[1] - grid[0]), dt, v0), samples // 2) if len(stages) > 1 else 0
+        return estimate(course.n_samples, len(stages), samples, band, p.search, p.search_window)
+
+    memory, seconds = cost(p.psi_samples)
+    if memory <= p.memory_budget_gb * 1e9 and seconds <= p.time_budget_s:
+        return
+    lo, hi = 8, p.psi_samples
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        m, t = cost(mid)
+        lo, hi = (mid, hi) if m <= p.memory_budget_gb * 1e9 and t <= p.time_budget_s else (lo, mid)
+    raise ConfigError(
+        f"plan.psi_samples = {p.psi_samples} on {course.n_samples} course samples (plan.search = {p.search!r}) "
+        f"needs about {memory / 1e9:.3g} GB and {seconds:.3g} s, beyond plan.memory_budget_gb = "
+        f"{p.memory_budget_gb:g} / plan.time_budget_s = {p.time_budget_s:g}; allowed: psi_samples <= {lo} "
+        "(or raise the budgets)"
+    )
 
 
 def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -> Trajectory:
@@ -418,8 +525,7 @@ def plan_report(
     cfg: Config,
     machine: Machine,
     course: Course,
-    sol: IKSolutions,
-    feasible: NDArray[np.bool_],
+    node_map: NodeMap,
     route: Route,
     stages: NDArray[np.int64],
     grid: FloatArray,
@@ -429,10 +535,10 @@ def plan_report(
     weights: CostWeights,
     timings: dict[str, float],
 ) -> dict[str, Any]:
-    """Metrics of a plan for ``report.json``."""
-    width = feasible_share(feasible)
-    tight = int(np.argmin(width))
-    slot_share = feasible.mean(axis=(1, 2))
+    """Metrics of a plan for ``report.json``; feasible shares from the node map's grid."""
+    width = feasible_share(node_map.feasible)
+    tight = int(node_map.index[int(np.argmin(width))])
+    slot_share = node_map.feasible.mean(axis=(1, 2))
     return {
         "method": "manifold",
         "n_poses": int(course.n_samples),
@@ -461,7 +567,15 @@ def plan_report(
         "tightest_pose": {
             "index": tight,
             "s_m": float(course.arc_length[tight]),
-            "feasible_psi_share": float(width[tight]),
+            "feasible_psi_share": float(np.min(width)),
+        },
+        "search": {
+            "kind": cfg.plan.search,
+            "levels": levels(grid.size, cfg.plan.coarse_psi_samples) if cfg.plan.search == "coarse_to_fine" else [],
+            "window": cfg.plan.search_window,
+            "time_weight": cfg.plan.time_weight,
+            "map_psi_samples": int(node_map.psi.size),
+            "map_rows": int(node_map.index.size),
         },
         "timings": timings,
     }

@@ -113,6 +113,10 @@ def node_costs(sol: IKSolutions, feasible: BoolArray, weights: CostWeights) -> F
         part = IKSolutions(psi, sol.gantry[:, a:b], sol.wrist[:, a:b], sol.sin_theta6[a:b], sol.lower, sol.upper)
         _node_costs_into(part, feasible[:, a:b], weights, out[:, a:b])
 
+    if len(starts) < 4:
+        for a in starts:
+            block(a)
+        return out
     with ThreadPoolExecutor(min(os.cpu_count() or 1, 8)) as pool:
         list(pool.map(block, starts))
     return out

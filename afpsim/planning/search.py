@@ -1,0 +1,369 @@
+"""Route search on the (DP stage x mandrel angle) grid, streamed by blocks of stages.
+
+:func:`afpsim.planning.selection.banded_dp` holds the whole manifold of a
+course in memory and visits every grid sample. Here the closed-form nodes are
+computed block by block of stages (:class:`Layer`), fed to the same banded
+recursion and dropped; what stays is one compact back-pointer per node (an
+int16 code: source slot x band offset), O(stages x samples) small integers.
+
+Two searches use the one kernel (:func:`layer_dp`):
+
+- :func:`full_search`: every sample of the grid at every stage (with the time
+  weight 0 it returns the route of ``banded_dp``, node for node);
+- :func:`coarse_to_fine`: the DP on a coarse grid (every sample), then on grids
+  twice as fine, each only in a window of +-``window`` samples of the coarser
+  level around the coarser route. The finest level's work is stages x window x
+  band, so the search grows linearly with the grid instead of with its square.
+  A window can cut off the global optimum where two far-apart corridors cost
+  nearly the same; ``benchmarks/bench_search.py`` measures the loss against
+  the full grid on the bench suite.
+
+Cost of an edge, as in :mod:`afpsim.planning.selection`: the weighted joint
+travel plus ``time_weight`` x the time the slowest joint needs for the move at
+its velocity limit, ``max_j |dq_j| / v_j`` [s].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK
+from afpsim.planning.selection import CostWeights, band_width, node_costs
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+_NW = len(WRAPS)
+BLOCK_EDGES = 1 << 21
+"""Edges (stage steps x slots x band x samples) per block: the block's temporaries stay near 100 MB."""
+
+
+@dataclass(frozen=True)
+class Layer:
+    """Closed-form nodes of consecutive DP stages on a window of the psi grid.
+
+    Attributes:
+        psi: Unwrapped mandrel angle of every node [rad], ``(n, C)``.
+        gantry: Joints x, y, z [m], ``(3, n, C)``.
+        bw: Wrist joints of both branches [rad], ``(2, 3, n, C)``.
+        node: Node penalties, inf where infeasible, ``(N_SLOTS, n, C)``.
+        lo: Global grid index of column 0 per stage (unwrapped), ``(n,)``.
+    """
+
+    psi: FloatArray
+    gantry: FloatArray
+    bw: FloatArray
+    node: FloatArray
+    lo: IntArray
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A level of the search: M samples over one turn, ``psi_j = grid[j mod M] + 2 pi floor(j / M)``."""
+
+    samples: int
+
+    @property
+    def psi(self) -> FloatArray:
+        return np.linspace(-math.pi, math.pi, self.samples, endpoint=False)
+
+    @property
+    def step(self) -> float:
+        return TWO_PI / self.samples
+
+    def at(self, j: IntArray) -> FloatArray:
+        """Unwrapped angle of global indices ``j`` [rad]."""
+        turns, jj = np.divmod(j, self.samples)
+        out: FloatArray = self.psi[jj] + TWO_PI * turns
+        return out
+
+
+@dataclass(frozen=True)
+class Problem:
+    """What every search level reads.
+
+    Attributes:
+        ik: Closed form of the cell.
+        cost: Node-penalty weights.
+        v_max: Joint velocity limits ``(7,)``.
+        weights: Joint-motion weights ``(7,)``.
+        time_weight: Weight of the stage time [1/s].
+        min_sin_theta6: Singularity floor of a feasible node.
+        continuous: Mandrel without limits.
+    """
+
+    ik: ClosedFormIK
+    cost: CostWeights
+    v_max: FloatArray
+    weights: FloatArray
+    time_weight: float
+    min_sin_theta6: float
+    continuous: bool
+
+
+@dataclass(frozen=True)
+class Found:
+    """A route on one level: global (unwrapped) sample and slot per stage, and its cost."""
+
+    j: IntArray
+    slot: IntArray
+    cost: float
+
+
+def layer(problem: Problem, T: FloatArray, grid: Grid, lo: IntArray, width: int) -> Layer:
+    """Nodes of stages with poses ``T`` ``(n, 4, 4)`` on columns ``lo[i] .. lo[i] + width - 1``."""
+    lo = np.asarray(lo, dtype=np.int64)
+    if width == grid.samples and not np.any(lo):
+        sol, feasible = problem.ik.manifold(T, grid.psi)
+        inside = None
+    else:
+        j = lo[:, None] + np.arange(width)[None, :]
+        sol = problem.ik.solve(T, grid.at(j))
+        feasible = sol.feasible()
+        inside = None if problem.continuous else (j >= 0) & (j < grid.samples)
+    feasible &= (sol.sin_theta6 >= problem.min_sin_theta6)[None]
+    if inside is not None:
+        feasible &= inside[None]
+    node = node_costs(sol, feasible, problem.cost)
+    return Layer(np.asarray(sol.psi_grid), sol.gantry, sol.branch_wrist(), node, lo)
+
+
+def _edges(
+    L: Layer, dt: FloatArray, problem: Problem, deltas: IntArray, wrap: bool
+) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int16]]:
+    """Banded edges of a layer's steps: cost, flat source node and back-pointer code.
+
+    For step r (stage r to r + 1), target slot s, offset index di and target
+    column c the source column is ``c + lo[r + 1] - lo[r] - deltas[di]``;
+    returns ``(cost, source, code)`` each ``(n - 1, N_SLOTS, D, C)`` with
+    ``source = slot_s * C + col_s`` and ``code = slot_s * D + di``.
+    """
+    n, C = L.psi.shape
+    D = len(deltas)
+    lim = dt[:, None] * problem.v_max[None, :]  # (n-1, 7)
+    w, inv_v = problem.weights, 1.0 / problem.v_max
+    shift = (L.lo[1:] - L.lo[:-1])[:, None, None]
+    cs = np.arange(C)[None, None, :] + shift - deltas[None, :, None]  # (n-1, D, C)
+    if wrap:
+        valid = np.ones(cs.shape, dtype=bool)
+        cs %= C
+    else:
+        valid = (cs >= 0) & (cs < C)
+        np.clip(cs, 0, C - 1, out=cs)
+    rows = np.arange(n - 1)[:, None, None]
+    dpsi = L.psi[1:, None, :] - L.psi[rows, cs]
+    if wrap and problem.continuous:
+        dpsi -= TWO_PI * np.rint(dpsi / TWO_PI)
+    adpsi = np.abs(dpsi)
+    ok = valid & (adpsi <= lim[:, 0, None, None])
+    cost = w[0] * adpsi
+    slow = adpsi * inv_v[0] if problem.time_weight > 0.0 else None
+    for k in range(3):
+        g = L.gantry[k]
+        d = np.abs(g[1:, None, :] - g[rows, cs])
+        ok &= d <= lim[:, 1 + k, None, None]
+        cost += w[1 + k] * d
+        if slow is not None:
+            np.maximum(slow, d * inv_v[1 + k], out=slow)
+    now = L.bw[:, :, 1:, None, :]  # (2, 3, n-1, 1, C)
+    prev = L.bw[:, :, rows, cs]  # (2, 3, n-1, D, C)
+    d1 = np.abs(now[:, 0] - prev[:, 0])
+    d2 = np.abs(now[:, 1] - prev[:, 1])
+    raw3 = now[:, 2] - prev[:, 2]
+    # continuity: k_source = k_target + n_wrap (see selection._edges)
+    n_wrap = np.rint(raw3 / TWO_PI)
+    d3 = np.abs(raw3 - TWO_PI * n_wrap)
+    shift3 = n_wrap.astype(np.int64)
+    edge_ok = ok[None] & (d1 <= lim[None, :, 4, None, None]) & (d2 <= lim[None, :, 5, None, None])
+    edge_ok &= d3 <= lim[None, :, 6, None, None]
+    edge_cost = cost[None] + w[4] * d1 + w[5] * d2 + w[6] * d3
+    if slow is not None:
+        wrist_slow = np.maximum(np.maximum(d1 * inv_v[4], d2 * inv_v[5]), d3 * inv_v[6])
+        edge_cost += problem.time_weight * np.maximum(slow[None], wrist_slow)
+    out_cost = np.empty((n - 1, N_SLOTS, D, C))
+    out_src = np.empty((n - 1, N_SLOTS, D, C), dtype=np.int32)
+    out_code = np.empty((n - 1, N_SLOTS, D, C), dtype=np.int16)
+    di = np.arange(D, dtype=np.int64)[None, :, None]
+    for b in range(2):
+        for kt in range(_NW):
+            ks = kt + shift3[b]
+            good = edge_ok[b] & (ks >= 0) & (ks < _NW)
+            src_slot = b * _NW + np.clip(ks, 0, _NW - 1)
+            s = b * _NW + kt
+            out_cost[:, s] = np.where(good, edge_cost[b], np.inf)
+            out_src[:, s] = src_slot * C + cs
+            out_code[:, s] = src_slot * D + di
+    return out_cost, out_src, out_code
+
+
+def layer_dp(
+    layers: Callable[[int, int], Layer],
+    n_stages: int,
+    width: int,
+    dt: FloatArray,
+    problem: Problem,
+    k: int,
+    wrap: bool,
+) -> Found | None:
+    """Banded DP over stages whose nodes come block by block from ``layers(i0, i1)`` (stages i0..i1).
+
+    Args:
+        layers: Builds the :class:`Layer` of stages ``i0..i1`` inclusive.
+        n_stages: Number of stages.
+        width: Columns per stage, C.
+        dt: Time between consecutive stages at lay-up speed [s], ``(n_stages - 1,)``.
+        problem: Weights, limits and the cell.
+        k: Band half-width: a step moves the mandrel at most k samples.
+        wrap: Columns are the whole grid, wrapping round (continuous mandrel, full grid).
+
+    Returns:
+        The cheapest route, or None when none is feasible.
+    """
+    deltas = np.arange(-k, k + 1)
+    D = len(deltas)
+    block = max(1, BLOCK_EDGES // (N_SLOTS * D * width))
+    back = np.zeros((n_stages, N_SLOTS, width), dtype=np.int16)
+    lo_all = np.zeros(n_stages, dtype=np.int64)
+    cost: FloatArray | None = None
+    slots = np.arange(N_SLOTS)[:, None]
+    cols = np.arange(width)[None, :]
+    for i0 in range(0, max(n_stages - 1, 1), block):
+        i1 = min(i0 + block, n_stages - 1)
+        L = layers(i0, i1)
+        lo_all[i0 : i1 + 1] = L.lo
+        if cost is None:
+            cost = L.node[:, 0].reshape(-1).copy()
+        if i1 == i0:
+            break
+        edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
+        for r in range(i1 - i0):
+            cand = cost[source[r]] + edge_cost[r]  # (S, D, C)
+            pick = np.argmin(cand, axis=1)  # (S, C)
+            cost = (cand[slots, pick, cols] + L.node[:, r + 1]).reshape(-1)
+            back[i0 + r + 1] = code[r][slots, pick, cols]
+        if not np.isfinite(cost).any():
+            return None
+    assert cost is not None
+    end = int(np.argmin(cost))
+    total = float(cost[end])
+    if not math.isfinite(total):
+        return None
+    slot = np.empty(n_stages, dtype=np.int64)
+    col = np.empty(n_stages, dtype=np.int64)
+    slot[-1], col[-1] = divmod(end, width)
+    for i in range(n_stages - 1, 0, -1):
+        ss, di = divmod(int(back[i, slot[i], col[i]]), D)
+        c = col[i] + lo_all[i] - lo_all[i - 1] - deltas[di]
+        slot[i - 1], col[i - 1] = ss, (c % width if wrap else c)
+    return Found(lo_all + col, slot, total)
+
+
+def _band(grid: Grid, dt: FloatArray, v_mandrel: float) -> int:
+    return min(band_width(grid.step, dt, v_mandrel), grid.samples // 2)
+
+
+def full_search(problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray) -> Found | None:
+    """The DP on every sample of ``grid`` at every stage of ``T`` ``(n, 4, 4)``, streamed by blocks."""
+    n, M = T.shape[0], grid.samples
+    zeros = np.zeros(n, dtype=np.int64)
+
+    def layers(i0: int, i1: int) -> Layer:
+        return layer(problem, T[i0 : i1 + 1], grid, zeros[i0 : i1 + 1], M)
+
+    found = layer_dp(layers, n, M, dt, problem, _band(grid, dt, float(problem.v_max[0])), problem.continuous)
+    if found is None or not problem.continuous:
+        return found
+    # unwrap: whole turns that keep psi continuous along the route
+    raw = grid.psi[found.j]
+    turns = np.concatenate([[0], np.cumsum(-np.rint(np.diff(raw) / TWO_PI))]).astype(np.int64)
+    return Found(found.j + M * turns, found.slot, found.cost)
+
+
+def window_search(
+    problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray, center: FloatArray, half: int
+) -> Found | None:
+    """The DP on ``grid`` within +-``half`` samples of ``center`` [rad] ``(n,)`` (unwrapped) per stage."""
+    n = T.shape[0]
+    lo = np.rint((center + math.pi) / grid.step).astype(np.int64) - half
+    width = 2 * half + 1
+
+    def layers(i0: int, i1: int) -> Layer:
+        return layer(problem, T[i0 : i1 + 1], grid, lo[i0 : i1 + 1], width)
+
+    return layer_dp(layers, n, width, dt, problem, _band(grid, dt, float(problem.v_max[0])), False)
+
+
+def levels(samples: int, coarse: int) -> list[int]:
+    """Grid sizes from about ``coarse`` up to ``samples``, each twice the one before."""
+    out = [samples]
+    while out[-1] // 2 >= max(coarse, 8) and out[-1] % 2 == 0:
+        out.append(out[-1] // 2)
+    return out[::-1]
+
+
+Stages = Callable[[Grid], IntArray]
+"""The course samples the DP stages of a level sit on."""
+
+
+def coarse_to_fine(
+    problem: Problem,
+    T_all: FloatArray,
+    s: FloatArray,
+    layup_speed: float,
+    sizes: list[int],
+    stages_of: Stages,
+    window: int,
+) -> Iterator[tuple[Grid, IntArray, Found | None]]:
+    """The levels of the coarse-to-fine search, coarsest first: ``(grid, stages, route)``.
+
+    Args:
+        problem: Weights, limits and the cell.
+        T_all: Every course pose ``(N, 4, 4)``.
+        s: Arc length of every course sample [m], ``(N,)``.
+        layup_speed: Lay-up speed [m/s].
+        sizes: Grid sizes, coarsest first (:func:`levels`).
+        stages_of: Stage samples of a level's grid.
+        window: Half-width of a level's window, in samples of the coarser level.
+
+    Yields after every level; stops after the first level without a route.
+    """
+    center: FloatArray | None = None
+    prev: tuple[FloatArray, Grid] | None = None
+    for M in sizes:
+        grid = Grid(M)
+        stages = stages_of(grid)
+        dt = np.diff(s[stages]) / layup_speed
+        if prev is None:
+            found = full_search(problem, T_all[stages], grid, dt)
+        else:
+            s_prev, g_prev = prev
+            assert center is not None
+            psi_c = np.interp(s[stages], s_prev, center)
+            half = int(math.ceil(window * g_prev.step / grid.step))
+            found = window_search(problem, T_all[stages], grid, dt, psi_c, half)
+        yield grid, stages, found
+        if found is None:
+            return
+        center, prev = grid.at(found.j), (s[stages], grid)
+
+
+def estimate(n_poses: int, n_stages: int, samples: int, band: int, search: str, window: int) -> tuple[float, float]:
+    """Peak memory [bytes] and time [s] of a search, before it starts (upper estimates).
+
+    Memory: back-pointers (2 bytes per node), one block of edges in flight
+    (~24 bytes and ~10 temporaries per edge) and the report's map. Time:
+    ~40 ns per edge on one core.
+    """
+    D = 2 * band + 1
+    width = samples if search == "full" else 2 * window * 2 + 1
+    nodes = n_stages * N_SLOTS * width
+    edges = nodes * D
+    in_flight = min(edges, BLOCK_EDGES) * 8 * 12
+    memory = 2.0 * nodes + in_flight + n_poses * 180 * 64
+    levels_factor = 1.0 if search == "full" else 2.0
+    return memory, levels_factor * edges * 40e-9 + n_poses * 2e-6
