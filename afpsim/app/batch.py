@@ -16,6 +16,7 @@ from typing import Any
 
 from afpsim.config import Config
 from afpsim.errors import AfpsimError
+from afpsim.planning.registry import get_planner, plan_with
 
 
 @dataclass(frozen=True)
@@ -36,16 +37,7 @@ class BatchResult:
 def plan_one(cfg: Config, method: str = "manifold") -> BatchResult:
     """Plan one course; errors a user can cause become a result, not an exception."""
     try:
-        if method == "manifold":
-            from afpsim.planning.planner import plan_course
-
-            plan = plan_course(cfg)
-        elif method == "mink":
-            from afpsim.planning.baseline import plan_course_mink
-
-            plan = plan_course_mink(cfg)
-        else:
-            raise ValueError(f"method = {method!r}; allowed: 'manifold', 'mink'")
+        plan = plan_with(method, cfg)
     except AfpsimError as exc:
         return BatchResult(False, None, str(exc).splitlines()[0])
     return BatchResult(True, plan.report, None)
@@ -62,11 +54,12 @@ def plan_batch(
 
     Args:
         configs: One configuration per course.
-        method: ``"manifold"`` or ``"mink"``.
+        method: A planner name of :data:`afpsim.planning.registry.METHODS`.
         workers: Pool size (default: the CPU count).
         map_fn: Another executor's map, e.g. a Ray pool's; the function it
             receives is picklable.
     """
+    get_planner(method)  # an unknown name fails here, once, not once per course
     job = _Job(method)
     if map_fn is not None:
         return list(map_fn(job, configs))

@@ -18,6 +18,7 @@ from typing import Any, NoReturn
 from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError, UnreachableError
+from afpsim.planning.registry import METHODS
 
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
@@ -129,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "manifold":
             p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
         if name == "run":
-            p.add_argument("--ik", choices=("manifold", "mink"), default="manifold", help="planner (default manifold)")
+            p.add_argument("--ik", choices=METHODS, default="manifold", help="planner (default manifold)")
             p.add_argument("--spawn", action="store_true", help="open the rerun viewer when one is available")
             p.add_argument(
                 "--plan", metavar="FILE", help="simulate this joint_trajectory.csv instead of planning (sim.plan_file)"

@@ -41,8 +41,8 @@ from afpsim.files import OutputDir, write_csv, write_json
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course
 from afpsim.planning.planner import Plan
-
-IK_METHODS = ("manifold", "mink")
+from afpsim.planning.registry import METHODS as IK_METHODS
+from afpsim.planning.registry import plan_with
 
 
 def versions() -> dict[str, str]:
@@ -85,14 +85,6 @@ class Progress:
         if self.enabled:
             self.stream.write("\n")
             self.stream.flush()
-
-
-def _mink_plan(cfg: Config, machine: Machine, course: Course) -> Plan:
-    try:
-        from afpsim.planning.baseline import plan_course_mink
-    except ImportError as exc:
-        raise ConfigError(f"--ik mink is not available: {exc}") from None
-    return plan_course_mink(cfg, machine, course)
 
 
 def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan | None, q_file: Any, path: Path) -> str:
@@ -172,7 +164,7 @@ def run_pipeline(
     from afpsim.output.figures import plot_paths
     from afpsim.output.record import open_viewer, write_recording
     from afpsim.paths import course_summary, generate_course, write_desired_path_csv
-    from afpsim.planning.planner import plan_course, write_trajectory_csv
+    from afpsim.planning.planner import write_trajectory_csv
     from afpsim.scene import slab_deviation, stage_scene
     from afpsim.sim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
 
@@ -224,7 +216,7 @@ def run_pipeline(
             write_csv(out.path(TRAJECTORY_FILE), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
             report["plan"] = {"method": "plan file", "source": plan_file.source, "layup_time_s": plan_file.duration}
         else:
-            plan = plan_course(cfg, machine, course) if ik == "manifold" else _mink_plan(cfg, machine, course)
+            plan = plan_with(ik, cfg, machine, course)
             trajectory = plan.trajectory
             write_trajectory_csv(out.path(TRAJECTORY_FILE), trajectory, cfg.plan.control_rate_hz)
             report["plan"] = plan.report

@@ -337,6 +337,7 @@ def plan_course_mink(
     *,
     model: mujoco.MjModel | None = None,
     strict: bool = True,
+    **_: Any,
 ) -> Plan:
     """Plan one course with mink differential IK, pose by pose.
 

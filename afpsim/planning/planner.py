@@ -250,7 +250,7 @@ def search_route(
     def stages_of(grid: Grid) -> NDArray[np.int64]:
         if every_sample and grid.samples == M:
             return np.arange(course.n_samples)
-        return dp_stages(course, grid.psi, v0, speed, cfg.plan.min_band)
+        return dp_stages(course, grid.psi, v0, speed, cfg.plan.min_band, even_end=grid.samples != M)
 
     s = course.arc_length
     found: Found | None = None
@@ -331,7 +331,7 @@ def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -
 
 
 def dp_stages(
-    course: Course, grid: FloatArray, v_mandrel: float, layup_speed: float, min_band: int
+    course: Course, grid: FloatArray, v_mandrel: float, layup_speed: float, min_band: int, *, even_end: bool = False
 ) -> NDArray[np.int64]:
     """Course samples the DP stages sit on: every m-th sample, and the last.
 
@@ -341,6 +341,10 @@ def dp_stages(
     Stages m samples apart give a band of at least ``min_band`` samples, so
     the speed quantum is at most 1/min_band of the limit; the refinement puts
     the joints of the samples in between on the same closed form.
+
+    ``even_end``: a last step shorter than half the stride is merged into the
+    one before it (on a coarse grid a short last step allows the mandrel no
+    move at all).
     """
     n = course.n_samples
     if n < 3:
@@ -350,7 +354,10 @@ def dp_stages(
     m = max(1, math.ceil(min_band * dpsi / (v_mandrel * dt) - 1e-9))
     idx = np.arange(0, n, m)
     if idx[-1] != n - 1:
-        idx = np.append(idx, n - 1)
+        if even_end and len(idx) > 1 and 2 * (n - 1 - idx[-1]) < m:
+            idx[-1] = n - 1
+        else:
+            idx = np.append(idx, n - 1)
     return idx
 
 

@@ -403,6 +403,7 @@ def dense_ladder_dp(
     weights: FloatArray,
     *,
     continuous: bool = False,
+    time_weight: float = 0.0,
 ) -> Route | None:
     """Reference: the dense ladder graph, every (j, s) to every (j', s'), O(N M^2 S^2).
 
@@ -411,33 +412,90 @@ def dense_ladder_dp(
     """
     inst = _instance(sol, node, dt, v_max, weights, continuous)
     N, M = node.shape[1], node.shape[2]
-    psi = inst.psi
-    q = _slot_joints(inst)
-    cost = node[:, 0].reshape(-1)  # (S*M,)
-    back = np.zeros((N, N_SLOTS * M), dtype=np.int64)
+    q = _slot_joints(inst).reshape(N, N_SLOTS * M, 7)
+    found = dense_dp(
+        q, node.transpose(1, 0, 2).reshape(N, -1), inst.dq_max, inst.weights, 1.0 / v_max, time_weight, continuous
+    )
+    if found is None:
+        return None
+    slots, js = np.divmod(found[0], M)
+    return Route(js, slots, _turns(inst.psi, js, continuous), found[1])
+
+
+def dense_dp(
+    q: FloatArray,
+    node: FloatArray,
+    dq_max: FloatArray,
+    weights: FloatArray,
+    inv_v: FloatArray,
+    time_weight: float,
+    continuous: bool,
+) -> tuple[IntArray, float] | None:
+    """Cheapest path through explicit nodes, every node of a stage to every node of the next.
+
+    Args:
+        q: Joint vector of every node ``(N, K, 7)``.
+        node: Node penalty ``(N, K)``, inf where infeasible.
+        dq_max: Largest joint change per step ``(N - 1, 7)``.
+        weights: Joint-motion weights ``(7,)``.
+        inv_v: Inverse velocity limits ``(7,)`` [s/rad or s/m] for the time term.
+        time_weight: Weight of the step's time at the velocity limits [1/s].
+        continuous: The mandrel wraps round.
+
+    Returns:
+        ``(node index per stage (N,), cost)``, or None when no path is feasible.
+    """
+    N = q.shape[0]
+    cost = node[0].copy()
+    back = np.zeros(q.shape[:2], dtype=np.int64)
     for i in range(N - 1):
-        a = q[i].reshape(-1, 7)
-        b = q[i + 1].reshape(-1, 7)
-        d = b[None, :, :] - a[:, None, :]  # (src, dst, 7)
+        # only nodes that exist: reached sources, feasible targets
+        src = np.flatnonzero(np.isfinite(cost))
+        dst = np.flatnonzero(np.isfinite(node[i + 1]))
+        d = q[i + 1, dst][None, :, :] - q[i, src][:, None, :]  # (src, dst, 7)
         if continuous:
             d[..., 0] = (d[..., 0] + math.pi) % TWO_PI - math.pi
         ad = np.abs(d)
-        ok = np.all(ad <= inst.dq_max[i], axis=-1)
-        edge = np.where(ok, ad @ inst.weights, np.inf)
-        total = cost[:, None] + edge
-        back[i + 1] = np.argmin(total, axis=0)
-        cost = total[back[i + 1], np.arange(total.shape[1])] + node[:, i + 1].reshape(-1)
+        ok = np.all(ad <= dq_max[i], axis=-1)
+        edge = ad @ weights
+        if time_weight > 0.0:
+            edge += time_weight * np.max(ad * inv_v, axis=-1)
+        total = cost[src, None] + np.where(ok, edge, np.inf)
+        new = np.full(q.shape[1], np.inf)
+        if src.size and dst.size:
+            pick = np.argmin(total, axis=0)
+            back[i + 1, dst] = src[pick]
+            new[dst] = total[pick, np.arange(dst.size)] + node[i + 1, dst]
+        cost = new
         if not np.isfinite(cost).any():
             return None
     end = int(np.argmin(cost))
     if not math.isfinite(cost[end]):
         return None
-    nodes = np.empty(N, dtype=np.int64)
-    nodes[-1] = end
+    idx = np.empty(N, dtype=np.int64)
+    idx[-1] = end
     for i in range(N - 1, 0, -1):
-        nodes[i - 1] = back[i, nodes[i]]
-    slots, js = np.divmod(nodes, M)
-    return Route(js, slots, _turns(psi, js, continuous), float(cost[end]))
+        idx[i - 1] = back[i, idx[i]]
+    return idx, float(cost[end])
+
+
+def joint_penalties(
+    q: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    margin: float,
+    margin_threshold: float,
+    singularity: float,
+    singularity_threshold: float,
+) -> FloatArray:
+    """The node penalty of :func:`node_costs` for explicit joint vectors ``(..., 7)``, ``(...)``."""
+    out = singularity * _ramp(np.abs(np.sin(q[..., 5])), singularity_threshold)
+    for j in range(7):
+        if math.isfinite(lower[j]) and math.isfinite(upper[j]):
+            rng = upper[j] - lower[j]
+            m = np.minimum(q[..., j] - lower[j], upper[j] - q[..., j]) / rng
+            out = out + margin * _ramp(m, margin_threshold)
+    return out
 
 
 def exhaustive_search(
