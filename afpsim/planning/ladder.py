@@ -195,6 +195,8 @@ def plan_course_ladder(cfg: Config, machine: Machine | None = None, course: Cour
         raise InfeasiblePathError(f"ladder: no route through {grid.size} mandrel samples at {len(stages)} stages")
     idx, route_cost = found
     q_route = lad.q[np.arange(len(stages)), idx]
+    if not machine.joints[0].limited:
+        q_route[:, 0] = np.unwrap(q_route[:, 0])  # the DP's mandrel steps wrap round; the path must not
     t0 = time.perf_counter()
     q = _densify(cfg, machine, course, T, stages, q_route)
     timings["densify_s"] = time.perf_counter() - t0

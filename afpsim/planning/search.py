@@ -301,8 +301,8 @@ def window_search(
 def levels(samples: int, coarse: int) -> list[int]:
     """Grid sizes from about ``coarse`` up to ``samples``, each twice the one before."""
     out = [samples]
-    while out[-1] // 2 >= max(coarse, 8) and out[-1] % 2 == 0:
-        out.append(out[-1] // 2)
+    while (out[-1] + 1) // 2 >= max(coarse, 8):
+        out.append((out[-1] + 1) // 2)
     return out[::-1]
 
 
@@ -357,7 +357,7 @@ def estimate(n_poses: int, n_stages: int, samples: int, band: int, search: str, 
 
     Memory: back-pointers (2 bytes per node), one block of edges in flight
     (~24 bytes and ~10 temporaries per edge) and the report's map. Time:
-    ~40 ns per edge on one core.
+    ~100 ns per edge (measured 60-200 ns on a shared 2-core machine).
     """
     D = 2 * band + 1
     width = samples if search == "full" else 2 * window * 2 + 1
@@ -366,4 +366,4 @@ def estimate(n_poses: int, n_stages: int, samples: int, band: int, search: str, 
     in_flight = min(edges, BLOCK_EDGES) * 8 * 12
     memory = 2.0 * nodes + in_flight + n_poses * 180 * 64
     levels_factor = 1.0 if search == "full" else 2.0
-    return memory, levels_factor * edges * 40e-9 + n_poses * 2e-6
+    return memory, levels_factor * edges * 100e-9 + n_poses * 2e-6
