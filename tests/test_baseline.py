@@ -142,3 +142,39 @@ def test_a_home_outside_the_joint_ranges_is_bad_input(machine: Machine) -> None:
         track_poses(model, machine, T, np.array([0.01]), bc)
     with pytest.raises(ConfigError, match="7"):
         track_poses(model, machine, T, np.array([0.01]), BaselineConfig(home=(0.0,) * 6))
+
+
+def test_multistart_seeds_spread_over_the_mandrel_range_and_count_every_seed(
+    easy_cfg: Config, machine: Machine
+) -> None:
+    from afpsim.planning.multistart import plan_course_mink_multistart, seed_angles
+
+    psi = seed_angles(machine, 4)
+    assert np.allclose(np.degrees(psi), [-135.0, -45.0, 45.0, 135.0])
+    cfg = dataclasses.replace(easy_cfg, baseline=dataclasses.replace(easy_cfg.baseline, multistart_seeds=3))
+    plan = plan_course_mink_multistart(cfg)
+    r = plan.report
+    assert r["method"] == "mink-multistart" and len(r["seeds"]) == 3
+    assert r["timings"]["track_s"] == pytest.approx(sum(s["track_s"] for s in r["seeds"]))
+    ok = [s for s in r["seeds"] if s["success"]]
+    assert ok and plan.trajectory.duration == pytest.approx(min(s["layup_time_s"] for s in ok))
+
+
+def test_seeded_mink_starts_at_the_given_configuration(easy_cfg: Config) -> None:
+    from afpsim.planning.multistart import plan_course_mink_seeded
+    from afpsim.planning.planner import plan_course
+
+    seed = plan_course(easy_cfg).q[0]
+    plan = plan_course_mink_seeded(easy_cfg, seed=seed)
+    assert plan.report["method"] == "mink-seeded"
+    assert plan.report["iterations"]["first_pose"] <= 2  # the seed already sits on the first pose
+    assert np.allclose(plan.q[0], seed, atol=1e-6)
+
+
+def test_the_registry_names_every_planner_and_refuses_others() -> None:
+    from afpsim.planning.registry import METHODS, get_planner
+
+    assert METHODS == ("manifold", "mink", "mink-multistart", "mink-seeded", "ladder")
+    assert all(callable(get_planner(m)) for m in METHODS)
+    with pytest.raises(ConfigError, match="'ladder'"):
+        get_planner("descartes")

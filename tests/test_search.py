@@ -39,7 +39,8 @@ def _stages(course, cfg: Config, M: int) -> np.ndarray:
 
 
 def _problem(cfg: Config, machine: Machine, time_weight: float) -> search.Problem:
-    return search_problem(dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, time_weight=time_weight)), machine)
+    plan = dataclasses.replace(cfg.plan, time_weight=time_weight)
+    return search_problem(dataclasses.replace(cfg, plan=plan), machine)
 
 
 def test_streamed_full_search_returns_the_banded_dp_route_node_for_node(
