@@ -10,15 +10,21 @@
    faster with the same optimum.
 3. The whole plan (course + manifold + DP + refinement + time
    parameterization) of the default course; target: under 1 s on 2 cores.
+4. Scaling with the grid (issue 14): DP time, peak traced memory, route cost
+   and lay-up time for psi_samples 360 .. 2880, coarse-to-fine search and
+   (up to --full-max) the full grid; target: DP time <= 2.2x per doubling
+   from 720 to 2880.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import statistics
 import time
+import tracemalloc
 from collections.abc import Callable
 from typing import Any
 
@@ -53,7 +59,12 @@ def best_of(fn: Callable[[], Any], repeat: int) -> tuple[float, float, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--full-max", type=int, default=1440, help="largest grid the full search is timed on")
+    parser.add_argument("--only-scaling", action="store_true", help="section 4 only")
     args = parser.parse_args()
+    if args.only_scaling:
+        scaling(args.repeat, args.full_max)
+        return
     cfg = Config()
     machine = machine_for(cfg)
     course = course_for(cfg)
@@ -113,6 +124,36 @@ def main() -> None:
     stages_t = {k: round(v * 1e3, 1) for k, v in plan.report["timings"].items()}
     print(f"   stages [ms]: {stages_t}")
     del first
+    scaling(args.repeat, args.full_max)
+
+
+def scaling(repeat: int, full_max: int) -> None:
+    """Section 4: the search on grids of 360 .. 2880 samples, side by side in one run."""
+    cfg = Config()
+    machine = machine_for(cfg)
+    course = course_for(cfg)
+    print(f"\n4. scaling on the default course ({course.n_samples} samples); DP = search incl. its closed forms")
+    print("   search          M     stages  DP best [s]  DP ratio  peak [MB]  route cost    lay-up [s]")
+    for search in ("coarse_to_fine", "full"):
+        prev = None
+        for M in (360, 720, 1440, 2880):
+            if search == "full" and M > full_max:
+                continue
+            c = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, psi_samples=M, search=search))
+            plan = plan_course(c, machine, course)
+            dp = min(plan_course(c, machine, course).report["timings"]["dp_s"] for _ in range(max(1, repeat // 2)))
+            tracemalloc.start()
+            plan_course(c, machine, course)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            r = plan.report
+            ratio = f"{dp / prev:8.2f}x" if prev else "        -"
+            print(
+                f"   {search:14s} {M:5d}  {r['dp_stages']:6d}  {dp:11.4f}  {ratio}  {peak / 1e6:9.1f}  "
+                f"{r['route_cost']:10.6f}  {r['layup_time_s']:10.4f}"
+            )
+            prev = dp
+    print("   target: coarse_to_fine DP ratio <= 2.2x per doubling from 720 to 2880")
 
 
 if __name__ == "__main__":

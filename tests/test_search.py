@@ -96,7 +96,7 @@ def test_coarse_to_fine_finds_the_full_grid_optimum_on_the_default_course(
     sizes = search.levels(M, 90)
     assert sizes == [90, 180, 360]
     T = course_poses(course)
-    *_, (grid, stages, found) = search.coarse_to_fine(problem, T, s, speed, sizes, stages_of, 3)
+    grid, stages, found = search.coarse_to_fine(problem, T, s, speed, sizes, stages_of, 3)
     full = search.full_search(problem, T[stages], grid, np.diff(s[stages]) / speed)
     assert found is not None and full is not None and grid.samples == M
     assert found.cost == pytest.approx(full.cost, rel=1e-12)

@@ -256,10 +256,7 @@ def search_route(
     found: Found | None = None
     if cfg.plan.search == "coarse_to_fine":
         sizes = levels(M, cfg.plan.coarse_psi_samples)
-        last = list(coarse_to_fine(problem, T, s, speed, sizes, stages_of, cfg.plan.search_window))[-1]
-        grid, stages, found = last
-        if grid.samples != M:
-            found = None
+        grid, stages, found = coarse_to_fine(problem, T, s, speed, sizes, stages_of, cfg.plan.search_window)
     if found is None:
         grid = Grid(M)
         stages = stages_of(grid)

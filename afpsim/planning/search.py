@@ -26,7 +26,7 @@ its velocity limit, ``max_j |dq_j| / v_j`` [s].
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,8 +39,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _NW = len(WRAPS)
-BLOCK_EDGES = 1 << 21
-"""Edges (stage steps x slots x band x samples) per block: the block's temporaries stay near 100 MB."""
+BLOCK_EDGES = 1 << 16
+"""Edges (stage steps x slots x band x samples) per block (at least 4 steps): the block's ~20 temporaries
+stay in the CPU caches (measured: 2^16 beats 2^21 by 1.5x at 2880 samples)."""
 
 
 @dataclass(frozen=True)
@@ -210,6 +211,23 @@ def layer_dp(
     k: int,
     wrap: bool,
 ) -> Found | None:
+    """The cheapest route of :func:`layer_table`, or None when none is feasible."""
+    table = layer_table(layers, n_stages, width, dt, problem, k, wrap)
+    if table is None:
+        return None
+    end = int(np.argmin(table.cost))
+    return table.route(end) if math.isfinite(table.cost[end]) else None
+
+
+def layer_table(
+    layers: Callable[[int, int], Layer],
+    n_stages: int,
+    width: int,
+    dt: FloatArray,
+    problem: Problem,
+    k: int,
+    wrap: bool,
+) -> _Table | None:
     """Banded DP over stages whose nodes come block by block from ``layers(i0, i1)`` (stages i0..i1).
 
     Args:
@@ -222,11 +240,11 @@ def layer_dp(
         wrap: Columns are the whole grid, wrapping round (continuous mandrel, full grid).
 
     Returns:
-        The cheapest route, or None when none is feasible.
+        The final costs and back-pointers, or None when no route is feasible.
     """
     deltas = np.arange(-k, k + 1)
     D = len(deltas)
-    block = max(1, BLOCK_EDGES // (N_SLOTS * D * width))
+    block = max(4, BLOCK_EDGES // (N_SLOTS * D * width))
     back = np.zeros((n_stages, N_SLOTS, width), dtype=np.int16)
     lo_all = np.zeros(n_stages, dtype=np.int64)
     cost: FloatArray | None = None
@@ -249,18 +267,52 @@ def layer_dp(
         if not np.isfinite(cost).any():
             return None
     assert cost is not None
-    end = int(np.argmin(cost))
-    total = float(cost[end])
-    if not math.isfinite(total):
-        return None
-    slot = np.empty(n_stages, dtype=np.int64)
-    col = np.empty(n_stages, dtype=np.int64)
-    slot[-1], col[-1] = divmod(end, width)
-    for i in range(n_stages - 1, 0, -1):
-        ss, di = divmod(int(back[i, slot[i], col[i]]), D)
-        c = col[i] + lo_all[i] - lo_all[i - 1] - deltas[di]
-        slot[i - 1], col[i - 1] = ss, (c % width if wrap else c)
-    return Found(lo_all + col, slot, total)
+    return _Table(cost, back, lo_all, deltas, width, wrap)
+
+
+@dataclass(frozen=True)
+class _Table:
+    """The DP's final costs and back-pointers: any end node's cheapest route."""
+
+    cost: FloatArray  # (N_SLOTS * C,)
+    back: NDArray[np.int16]  # (n, N_SLOTS, C)
+    lo: IntArray  # (n,)
+    deltas: IntArray  # (D,)
+    width: int
+    wrap: bool
+
+    def route(self, end: int) -> Found:
+        n, D = self.back.shape[0], len(self.deltas)
+        slot = np.empty(n, dtype=np.int64)
+        col = np.empty(n, dtype=np.int64)
+        slot[-1], col[-1] = divmod(end, self.width)
+        for i in range(n - 1, 0, -1):
+            ss, di = divmod(int(self.back[i, slot[i], col[i]]), D)
+            c = col[i] + self.lo[i] - self.lo[i - 1] - self.deltas[di]
+            slot[i - 1], col[i - 1] = ss, (c % self.width if self.wrap else c)
+        return Found(self.lo + col, slot, float(self.cost[end]))
+
+    def candidates(self, count: int, separation: int, within: float) -> list[Found]:
+        """Up to ``count`` routes ending apart: each end at least ``separation`` columns from the ones
+        before it (or on another wrist branch) and within ``within`` (relative) of the best cost."""
+        order = np.argsort(self.cost, kind="stable")
+        best = float(self.cost[order[0]])
+        picked: list[tuple[int, int]] = []
+        out: list[Found] = []
+        for end in order:
+            c = float(self.cost[end])
+            if not math.isfinite(c) or c > best + within * abs(best) or len(out) == count:
+                break
+            slot, col = divmod(int(end), self.width)
+            branch = slot // _NW
+            far = all(
+                b != branch or min(abs(col - k), self.width - abs(col - k) if self.wrap else abs(col - k)) >= separation
+                for b, k in picked
+            )
+            if far:
+                picked.append((branch, col))
+                out.append(self.route(int(end)))
+        return out
 
 
 def _band(grid: Grid, dt: FloatArray, v_mandrel: float) -> int:
@@ -269,19 +321,34 @@ def _band(grid: Grid, dt: FloatArray, v_mandrel: float) -> int:
 
 def full_search(problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray) -> Found | None:
     """The DP on every sample of ``grid`` at every stage of ``T`` ``(n, 4, 4)``, streamed by blocks."""
+    found = full_candidates(problem, T, grid, dt, 1, 0, 0.0)
+    return found[0] if found else None
+
+
+def full_candidates(
+    problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray, count: int, separation: int, within: float
+) -> list[Found]:
+    """The full-grid DP's cheapest route and up to ``count - 1`` others ending elsewhere (``_Table.candidates``)."""
     n, M = T.shape[0], grid.samples
     zeros = np.zeros(n, dtype=np.int64)
 
     def layers(i0: int, i1: int) -> Layer:
         return layer(problem, T[i0 : i1 + 1], grid, zeros[i0 : i1 + 1], M)
 
-    found = layer_dp(layers, n, M, dt, problem, _band(grid, dt, float(problem.v_max[0])), problem.continuous)
-    if found is None or not problem.continuous:
+    k = _band(grid, dt, float(problem.v_max[0]))
+    table = layer_table(layers, n, M, dt, problem, k, problem.continuous)
+    if table is None:
+        return []
+    found = table.candidates(count, separation, within)
+    if not problem.continuous:
         return found
     # unwrap: whole turns that keep psi continuous along the route
-    raw = grid.psi[found.j]
-    turns = np.concatenate([[0], np.cumsum(-np.rint(np.diff(raw) / TWO_PI))]).astype(np.int64)
-    return Found(found.j + M * turns, found.slot, found.cost)
+    out = []
+    for f in found:
+        raw = grid.psi[f.j]
+        turns = np.concatenate([[0], np.cumsum(-np.rint(np.diff(raw) / TWO_PI))]).astype(np.int64)
+        out.append(Found(f.j + M * turns, f.slot, f.cost))
+    return out
 
 
 def window_search(
@@ -309,6 +376,11 @@ def levels(samples: int, coarse: int) -> list[int]:
 Stages = Callable[[Grid], IntArray]
 """The course samples the DP stages of a level sit on."""
 
+CANDIDATES = 3
+"""Coarse routes refined: the cheapest and up to two more that end elsewhere..."""
+CANDIDATE_WITHIN = 0.05
+"""...if they cost within this share of the cheapest (near ties, where the coarse grid cannot tell)."""
+
 
 def coarse_to_fine(
     problem: Problem,
@@ -318,8 +390,12 @@ def coarse_to_fine(
     sizes: list[int],
     stages_of: Stages,
     window: int,
-) -> Iterator[tuple[Grid, IntArray, Found | None]]:
-    """The levels of the coarse-to-fine search, coarsest first: ``(grid, stages, route)``.
+) -> tuple[Grid, IntArray, Found | None]:
+    """The coarse-to-fine search: ``(finest grid, its stages, route or None)``.
+
+    The full DP on the coarsest grid gives up to :data:`CANDIDATES` near-tied
+    routes ending apart; each is refined level by level in a window of
+    +-``window`` samples of the coarser level; the cheapest finest route wins.
 
     Args:
         problem: Weights, limits and the cell.
@@ -329,27 +405,32 @@ def coarse_to_fine(
         sizes: Grid sizes, coarsest first (:func:`levels`).
         stages_of: Stage samples of a level's grid.
         window: Half-width of a level's window, in samples of the coarser level.
-
-    Yields after every level; stops after the first level without a route.
     """
-    center: FloatArray | None = None
-    prev: tuple[FloatArray, Grid] | None = None
-    for M in sizes:
-        grid = Grid(M)
-        stages = stages_of(grid)
-        dt = np.diff(s[stages]) / layup_speed
-        if prev is None:
-            found = full_search(problem, T_all[stages], grid, dt)
-        else:
-            s_prev, g_prev = prev
-            assert center is not None
-            psi_c = np.interp(s[stages], s_prev, center)
-            half = int(math.ceil(window * g_prev.step / grid.step))
-            found = window_search(problem, T_all[stages], grid, dt, psi_c, half)
-        yield grid, stages, found
-        if found is None:
-            return
-        center, prev = grid.at(found.j), (s[stages], grid)
+    grid0 = Grid(sizes[0])
+    st0 = stages_of(grid0)
+    cands = full_candidates(
+        problem, T_all[st0], grid0, np.diff(s[st0]) / layup_speed, CANDIDATES, 2 * window + 1, CANDIDATE_WITHIN
+    )
+    if len(sizes) == 1:
+        return grid0, st0, cands[0] if cands else None
+    best: Found | None = None
+    for cand in cands:
+        found: Found | None = cand
+        prev_grid, prev_s = grid0, s[st0]
+        for M in sizes[1:]:
+            assert found is not None
+            grid = Grid(M)
+            stages = stages_of(grid)
+            psi_c = np.interp(s[stages], prev_s, prev_grid.at(found.j))
+            half = int(math.ceil(window * prev_grid.step / grid.step))
+            found = window_search(problem, T_all[stages], grid, np.diff(s[stages]) / layup_speed, psi_c, half)
+            if found is None:
+                break
+            prev_grid, prev_s = grid, s[stages]
+        if found is not None and (best is None or found.cost < best.cost):
+            best = found
+    finest = Grid(sizes[-1])
+    return finest, stages_of(finest), best
 
 
 def estimate(n_poses: int, n_stages: int, samples: int, band: int, search: str, window: int) -> tuple[float, float]:
@@ -363,7 +444,7 @@ def estimate(n_poses: int, n_stages: int, samples: int, band: int, search: str, 
     width = samples if search == "full" else 2 * window * 2 + 1
     nodes = n_stages * N_SLOTS * width
     edges = nodes * D
-    in_flight = min(edges, BLOCK_EDGES) * 8 * 12
+    in_flight = min(edges, max(BLOCK_EDGES, 4 * N_SLOTS * D * width)) * 8 * 24
     memory = 2.0 * nodes + in_flight + n_poses * 180 * 64
     levels_factor = 1.0 if search == "full" else 2.0
     return memory, levels_factor * edges * 100e-9 + n_poses * 2e-6
