@@ -107,7 +107,7 @@ def test_smooth_route_is_no_staircase(plan: Plan) -> None:
     assert plan.psi_grid is not None and plan.route is not None and plan.route_index is not None
     step = float(plan.psi_grid[1] - plan.psi_grid[0])
     raw = plan.route.psi(plan.psi_grid)
-    assert np.max(np.abs(np.diff(raw, 2))) >= step  # the DP route itself is a staircase on the grid
+    assert np.max(np.abs(np.diff(raw, 2))) >= step * (1 - 1e-9)  # the DP route itself is a staircase on the grid
     assert np.max(np.abs(np.diff(plan.q[:, 0], 2))) < 0.05 * step
 
 

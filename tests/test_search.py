@@ -160,3 +160,26 @@ def test_psi_samples_10000_runs_within_the_memory_budget_or_is_refused_within_a_
     else:
         assert outcome[0] == "refused" and "plan.time_budget_s" in " ".join(outcome)
         assert float(seconds) < 1.0
+
+
+def test_the_old_route_is_one_setting_away(cfg: Config, machine: Machine, course) -> None:
+    """plan.search = 'full', time_weight = 0, smoothing_m = 0.02: the in-memory banded DP's route
+    and joints of earlier versions, node for node."""
+    from afpsim.planning.planner import plan_course, pose_manifold, refine, take_poses
+
+    old = dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, search="full", time_weight=0.0, smoothing_m=0.02))
+    plan = plan_course(old, machine, course)
+    T = course_poses(course)
+    sol, feasible = pose_manifold(old, machine, T)
+    node = sel.node_costs(sol, feasible, cost_weights(old, machine))
+    stages = _stages(course, old, old.plan.psi_samples)
+    sub = take_poses(sol, stages)
+    dt = np.diff(course.arc_length[stages]) / old.process.layup_speed_m_s
+    route = sel.banded_dp(sub, node[:, stages], dt, machine.velocity_limits, machine.cost_weights)
+    assert route is not None and plan.route is not None
+    assert np.array_equal(plan.route.j, route.j) and np.array_equal(plan.route.slot, route.slot)
+    assert plan.route.cost == route.cost
+    ik = ClosedFormIK(machine)
+    refined = refine(ik, T, course, stages, route, sel.route_joints(sub, route), 0.02, machine, 0.05)
+    assert refined is not None
+    assert np.max(np.abs(plan.q - refined[0])) <= 1e-12
