@@ -222,7 +222,7 @@ class NodeMap:
     cost: FloatArray
 
 
-MAP_ROWS = 2000
+MAP_ROWS = 500
 """At most this many course samples in the :class:`NodeMap`."""
 
 

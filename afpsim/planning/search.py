@@ -171,8 +171,10 @@ def _edges(
         cost += w[1 + k] * d
         if slow is not None:
             np.maximum(slow, d * inv_v[1 + k], out=slow)
-    now = L.bw[:, :, 1:, None, :]  # (2, 3, n-1, 1, C)
-    prev = L.bw[:, :, rows, cs]  # (2, 3, n-1, D, C)
+    # a wrist branch without a feasible node in the layer has no edge worth computing
+    live = [b for b in range(2) if np.isfinite(L.node[b * _NW : (b + 1) * _NW]).any()] or [0]
+    now = L.bw[live][:, :, 1:, None, :]  # (B, 3, n-1, 1, C)
+    prev = L.bw[live][:, :, rows, cs]  # (B, 3, n-1, D, C)
     d1 = np.abs(now[:, 0] - prev[:, 0])
     d2 = np.abs(now[:, 1] - prev[:, 1])
     raw3 = now[:, 2] - prev[:, 2]
@@ -191,12 +193,18 @@ def _edges(
     out_code = np.empty((n - 1, N_SLOTS, D, C), dtype=np.int16)
     di = np.arange(D, dtype=np.int64)[None, :, None]
     for b in range(2):
+        if b not in live:
+            out_cost[:, b * _NW : (b + 1) * _NW] = np.inf
+            out_src[:, b * _NW : (b + 1) * _NW] = b * _NW * C + cs[:, None]
+            out_code[:, b * _NW : (b + 1) * _NW] = b * _NW * D + di[:, None]
+            continue
+        i = live.index(b)
         for kt in range(_NW):
-            ks = kt + shift3[b]
-            good = edge_ok[b] & (ks >= 0) & (ks < _NW)
+            ks = kt + shift3[i]
+            good = edge_ok[i] & (ks >= 0) & (ks < _NW)
             src_slot = b * _NW + np.clip(ks, 0, _NW - 1)
             s = b * _NW + kt
-            out_cost[:, s] = np.where(good, edge_cost[b], np.inf)
+            out_cost[:, s] = np.where(good, edge_cost[i], np.inf)
             out_src[:, s] = src_slot * C + cs
             out_code[:, s] = src_slot * D + di
     return out_cost, out_src, out_code
@@ -379,7 +387,8 @@ Stages = Callable[[Grid], IntArray]
 CANDIDATES = 3
 """Coarse routes refined: the cheapest and up to two more that end elsewhere..."""
 CANDIDATE_WITHIN = 0.05
-"""...if they cost within this share of the cheapest (near ties, where the coarse grid cannot tell)."""
+"""...if they cost within this share of the cheapest (near ties, where the coarse grid cannot tell); the
+share shrinks 4x per level, so mostly one candidate reaches the finest grids."""
 
 
 def coarse_to_fine(
@@ -394,8 +403,9 @@ def coarse_to_fine(
     """The coarse-to-fine search: ``(finest grid, its stages, route or None)``.
 
     The full DP on the coarsest grid gives up to :data:`CANDIDATES` near-tied
-    routes ending apart; each is refined level by level in a window of
-    +-``window`` samples of the coarser level; the cheapest finest route wins.
+    routes ending apart; level by level each is refined in a window of
+    +-``window`` samples of the coarser level, and those no longer near the
+    cheapest are dropped; the cheapest finest route wins.
 
     Args:
         problem: Weights, limits and the cell.
@@ -406,31 +416,38 @@ def coarse_to_fine(
         stages_of: Stage samples of a level's grid.
         window: Half-width of a level's window, in samples of the coarser level.
     """
-    grid0 = Grid(sizes[0])
-    st0 = stages_of(grid0)
-    cands = full_candidates(
-        problem, T_all[st0], grid0, np.diff(s[st0]) / layup_speed, CANDIDATES, 2 * window + 1, CANDIDATE_WITHIN
+    prev_grid = Grid(sizes[0])
+    stages = stages_of(prev_grid)
+    beam = full_candidates(
+        problem,
+        T_all[stages],
+        prev_grid,
+        np.diff(s[stages]) / layup_speed,
+        CANDIDATES,
+        2 * window + 1,
+        CANDIDATE_WITHIN,
     )
-    if len(sizes) == 1:
-        return grid0, st0, cands[0] if cands else None
-    best: Found | None = None
-    for cand in cands:
-        found: Found | None = cand
-        prev_grid, prev_s = grid0, s[st0]
-        for M in sizes[1:]:
-            assert found is not None
-            grid = Grid(M)
-            stages = stages_of(grid)
-            psi_c = np.interp(s[stages], prev_s, prev_grid.at(found.j))
-            half = int(math.ceil(window * prev_grid.step / grid.step))
-            found = window_search(problem, T_all[stages], grid, np.diff(s[stages]) / layup_speed, psi_c, half)
-            if found is None:
-                break
-            prev_grid, prev_s = grid, s[stages]
-        if found is not None and (best is None or found.cost < best.cost):
-            best = found
-    finest = Grid(sizes[-1])
-    return finest, stages_of(finest), best
+    within = CANDIDATE_WITHIN
+    for M in sizes[1:]:
+        grid = Grid(M)
+        prev_s, stages = s[stages], stages_of(grid)
+        dt = np.diff(s[stages]) / layup_speed
+        half = int(math.ceil(window * prev_grid.step / grid.step))
+        refined = [
+            window_search(problem, T_all[stages], grid, dt, np.interp(s[stages], prev_s, prev_grid.at(f.j)), half)
+            for f in beam
+        ]
+        within /= 4.0
+        found = [f for f in refined if f is not None]
+        best = min((f.cost for f in found), default=math.inf)
+        beam = []
+        for f in sorted(found, key=lambda f: f.cost):
+            # refined from different coarse ends, two candidates may have met: keep the cheaper
+            apart = all(abs(int(f.j[-1] - g.j[-1])) > half or f.slot[-1] // _NW != g.slot[-1] // _NW for g in beam)
+            if f.cost <= best + within * abs(best) and apart:
+                beam.append(f)
+        prev_grid = grid
+    return prev_grid, stages, min(beam, key=lambda f: f.cost) if beam else None
 
 
 def estimate(n_poses: int, n_stages: int, samples: int, band: int, search: str, window: int) -> tuple[float, float]:
