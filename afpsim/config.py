@@ -19,6 +19,10 @@ from typing import Any
 
 from afpsim._toml import tomllib
 from afpsim.errors import ConfigError
+from afpsim.files import read_text_file
+
+MAX_INPUT_BYTES = 1_000_000
+"""Largest configuration or machine file read [bytes]; a TOML input is a few kB."""
 
 
 def _bounds(
@@ -198,7 +202,11 @@ class SimConfig:
     ``approach_time_s``; ``settle_time_s`` holds at the first pose in contact.
     ``record_rate_hz`` is the rate of the body poses and paths in the rerun
     recording. ``plan_file``: a joint_trajectory.csv to simulate instead of
-    planning the course (empty: plan it).
+    planning the course (empty: plan it); it is verified first
+    (:mod:`afpsim.sim.verify`): every course pose within
+    ``plan_position_tolerance_m`` and ``plan_angle_tolerance_deg`` of the
+    plan, in order, and the finite-difference joint rates within the
+    machine's limits plus the share ``plan_limit_tolerance``.
     """
 
     compaction_stroke_m: float = field(default=0.02, metadata=_bounds(0.0, 0.2, lo_open=True))
@@ -213,6 +221,9 @@ class SimConfig:
     contact_margin_m: float = field(default=5.0e-4, metadata=_bounds(0.0, 0.01))
     record_rate_hz: float = field(default=50.0, metadata=_bounds(1.0, 1000.0))
     plan_file: str = ""
+    plan_position_tolerance_m: float = field(default=1.0e-5, metadata=_bounds(0.0, 0.01, lo_open=True))
+    plan_angle_tolerance_deg: float = field(default=0.01, metadata=_bounds(0.0, 10.0, lo_open=True))
+    plan_limit_tolerance: float = field(default=0.05, metadata=_bounds(0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -239,30 +250,30 @@ class Config:
 def _coerce(key: str, value: Any, tp: Any) -> Any:
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key} = {value!r} must be true or false")
+            raise ConfigError(key=key, value=value, problem="must be true or false")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} = {value!r} must be an integer")
+            raise ConfigError(key=key, value=value, problem="must be an integer")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} = {value!r} must be a number")
+            raise ConfigError(key=key, value=value, problem="must be a number")
         if not math.isfinite(value):
-            raise ConfigError(f"{key} = {value!r} must be finite")
+            raise ConfigError(key=key, value=value, problem="must be finite")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key} = {value!r} must be a string")
+            raise ConfigError(key=key, value=value, problem="must be a string")
         return value
     if typing.get_origin(tp) is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key} = {value!r} must be a list")
+            raise ConfigError(key=key, value=value, problem="must be a list")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_coerce(f"{key}[{i}]", v, args[0]) for i, v in enumerate(value))
         if len(value) != len(args):
-            raise ConfigError(f"{key} = {value!r} must have {len(args)} entries")
+            raise ConfigError(key=key, value=value, problem=f"must have {len(args)} entries")
         return tuple(_coerce(f"{key}[{i}]", v, a) for i, (v, a) in enumerate(zip(value, args, strict=True)))
     raise TypeError(f"unsupported config field type {tp!r} for {key}")
 
@@ -272,7 +283,7 @@ def _check_range(key: str, value: Any, meta: dict[str, Any]) -> None:
         return
     if meta.get("choices"):
         if value not in meta["choices"]:
-            raise ConfigError(f"{key} = {value!r} is not allowed; allowed: {_describe(meta)}")
+            raise ConfigError(key=key, value=value, problem="is not allowed", allowed=_describe(meta))
         return
     if isinstance(value, tuple):
         for i, v in enumerate(value):
@@ -282,7 +293,7 @@ def _check_range(key: str, value: Any, meta: dict[str, Any]) -> None:
     bad_lo = lo is not None and (value <= lo if meta["lo_open"] else value < lo)
     bad_hi = hi is not None and (value >= hi if meta["hi_open"] else value > hi)
     if bad_lo or bad_hi:
-        raise ConfigError(f"{key} = {value!r} is out of range; allowed: {_describe(meta)}")
+        raise ConfigError(key=key, value=value, allowed=_describe(meta))
 
 
 def _build(cls: type[Any], data: dict[str, Any], prefix: str) -> Any:
@@ -293,11 +304,13 @@ def _build(cls: type[Any], data: dict[str, Any], prefix: str) -> Any:
         key = f"{prefix}{name}"
         if name not in fields:
             where = f"section [{prefix[:-1]}]" if prefix else "the top level"
-            raise ConfigError(f"unknown key '{key}' in {where}; valid keys: {', '.join(fields)}")
+            raise ConfigError(
+                f"unknown key '{key}' in {where}; valid keys: {', '.join(fields)}", key=key, allowed=", ".join(fields)
+            )
         tp = hints[name]
         if dataclasses.is_dataclass(tp):
             if not isinstance(value, dict):
-                raise ConfigError(f"'{key}' must be a table [{key}]")
+                raise ConfigError(f"'{key}' must be a table [{key}]", key=key, value=value)
             kwargs[name] = _build(tp, value, f"{key}.")  # type: ignore[arg-type]
             continue
         coerced = _coerce(key, value, tp)
@@ -322,10 +335,7 @@ def load_config(path: str | Path | None) -> Config:
     if path is None:
         return Config()
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"--config {p}: cannot read ({exc.strerror})") from None
+    text = read_text_file(p, "--config", MAX_INPUT_BYTES)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -14,14 +14,18 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from afpsim._toml import tomllib
 from afpsim.contracts import JOINT_NAMES
-from afpsim.errors import MachineFileError
+from afpsim.errors import InputPathError, MachineFileError
+from afpsim.files import read_text_file
 
 if TYPE_CHECKING:
     from afpsim.config import Config
+
+MAX_INPUT_BYTES = 1_000_000
+"""Largest machine file read [bytes]."""
 
 """Joint names in chain order: MJCF joint names, CSV columns and report keys."""
 
@@ -187,6 +191,15 @@ class Machine:
         """``(7,)`` [1/rad or 1/m]."""
         return np.array([j.cost_weight for j in self.joints])
 
+    def theta6(self, q: ArrayLike) -> NDArray[np.float64]:
+        """D-H theta6 [rad] of joint vectors ``q (..., 7)``: wrist2's value plus its machine-file offset.
+
+        The wrist is singular at sin(theta6) = 0 and the sign of theta6 is the
+        wrist branch, whatever ``theta_deg`` the machine file gives wrist2.
+        """
+        out: NDArray[np.float64] = np.asarray(q, dtype=float)[..., 5] + self.joints[5].theta
+        return out
+
     def with_continuous_mandrel(self) -> Machine:
         """The same machine with the mandrel axis unlimited (hoop courses)."""
         mandrel = replace(self.joints[0], lower=-math.inf, upper=math.inf)
@@ -280,9 +293,9 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
     """
     p = Path(path) if path else default_machine_path()
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MachineFileError(f"machine file {p}: cannot read ({exc.strerror})") from None
+        data = tomllib.loads(read_text_file(p, "machine file", MAX_INPUT_BYTES))
+    except InputPathError as exc:
+        raise MachineFileError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise MachineFileError(f"machine file {p}: not valid TOML ({exc})") from None
     _check_keys("machine", data, _TOP_KEYS)

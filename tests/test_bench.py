@@ -28,6 +28,8 @@ KEYS_BEFORE_THE_SPLIT = {
 }  # fmt: skip
 """Every key a bench.json record had before the bench became a package (issue 9: none may go)."""
 
+pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
+
 
 def afpsim(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "afpsim", *args], capture_output=True, text=True, timeout=300)

@@ -111,7 +111,7 @@ def test_levels_double_up_to_the_grid() -> None:
 def test_a_search_beyond_the_budgets_is_refused_before_it_starts(cfg: Config, machine: Machine, course) -> None:
     plan = dataclasses.replace(cfg.plan, psi_samples=10000, search="full", memory_budget_gb=0.05)
     t0 = time.perf_counter()
-    with pytest.raises(ConfigError, match=r"plan\.psi_samples = 10000.*plan\.memory_budget_gb = 0\.05.*allowed: "):
+    with pytest.raises(ConfigError, match=r"plan\.psi_samples = 10000 .*plan\.memory_budget_gb = 0\.05.*allowed: <= "):
         check_budget(dataclasses.replace(cfg, plan=plan), machine, course)
     assert time.perf_counter() - t0 < 1.0
     check_budget(cfg, machine, course)  # the default fits

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from afpsim.config import Config
-from afpsim.errors import AfpsimError
+from afpsim.errors import AfpsimError, InfeasiblePathError
 from afpsim.planning.registry import get_planner, plan_with
 
 
@@ -27,19 +27,25 @@ class BatchResult:
         ok: Whether the course was planned.
         report: The plan's report (``Plan.report``) when ok.
         error: The one-line reason when not ok (bad input or infeasible plan).
+        blockers: The joints that block an infeasible plan (its error's field).
+        interval_m: Where an infeasible plan fails, ``(s_start, s_end)`` [m].
     """
 
     ok: bool
     report: dict[str, Any] | None
     error: str | None
+    blockers: tuple[str, ...] = ()
+    interval_m: tuple[float, float] | None = None
 
 
 def plan_one(cfg: Config, method: str = "manifold") -> BatchResult:
     """Plan one course; errors a user can cause become a result, not an exception."""
     try:
         plan = plan_with(method, cfg)
+    except InfeasiblePathError as exc:
+        return BatchResult(False, None, exc.summary, exc.blockers, exc.interval_m)
     except AfpsimError as exc:
-        return BatchResult(False, None, str(exc).splitlines()[0])
+        return BatchResult(False, None, str(exc))
     return BatchResult(True, plan.report, None)
 
 

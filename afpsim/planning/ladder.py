@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -40,7 +40,8 @@ from afpsim.kinematics import R_MANDREL_BASE, T_base_frames, invert_transform, l
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
 from afpsim.planning.manifold import TWO_PI
-from afpsim.planning.planner import Plan, course_poses, dp_stages, parameterize, path_metrics, psi_grid
+from afpsim.planning.metrics import TimedPathMetrics, course_poses, path_metrics
+from afpsim.planning.planner import Plan, dp_stages, parameterize, psi_grid
 from afpsim.planning.selection import dense_dp, joint_penalties
 
 FloatArray = NDArray[np.float64]
@@ -118,6 +119,27 @@ def solve_arm_ik(machine: Machine, T_mandrel_target: FloatArray, q0: FloatArray,
 
 
 @dataclass(frozen=True)
+class LadderMetrics(TimedPathMetrics):
+    """Metrics of a ladder plan, with :class:`afpsim.planning.metrics.PlanMetrics`' names where they mean the same.
+
+    Attributes (besides the path's): the grid, the graph's size, the IK work
+    and ``extrapolated``: the IK and DP work on the manifold planner's grid.
+    """
+
+    method: str
+    n_poses: int
+    psi_samples: int
+    dp_stages: int
+    nodes_per_stage: int
+    ik_solves: int
+    ik_iterations: int
+    edges: int
+    route_cost: float
+    extrapolated: dict[str, Any]
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class _Ladder:
     q: FloatArray  # (n, K, 7)
     node: FloatArray  # (n, K), inf where no solution
@@ -147,7 +169,7 @@ def _rungs(cfg: Config, machine: Machine, T: FloatArray, grid: FloatArray) -> _L
     q = np.concatenate([sols + TWO_PI * k * np.eye(7)[6] for k in (-1, 0, 1)], axis=1)  # (n, 6M, 7)
     ok = np.tile(ok, (1, 3))
     inside = np.all((q >= machine.lower) & (q <= machine.upper), axis=-1)
-    ok &= inside & (np.abs(np.sin(q[..., 5])) >= cfg.plan.min_sin_theta6)
+    ok &= inside & (np.abs(np.sin(machine.theta6(q))) >= cfg.plan.min_sin_theta6)
     p = cfg.plan
     pen = joint_penalties(
         q,
@@ -157,6 +179,7 @@ def _rungs(cfg: Config, machine: Machine, T: FloatArray, grid: FloatArray) -> _L
         p.margin_threshold,
         p.singularity_weight,
         p.singularity_threshold,
+        machine.joints[5].theta,
     )
     return _Ladder(q, np.where(ok, pen, np.inf), n * 2 * M, iterations)
 
@@ -206,21 +229,22 @@ def plan_course_ladder(cfg: Config, machine: Machine | None = None, course: Cour
     timings["total_s"] = time.perf_counter() - t_start
     K = lad.q.shape[1]
     edges = (len(stages) - 1) * K * K
-    report = {
-        "method": "ladder",
-        "n_poses": int(course.n_samples),
-        "psi_samples": int(grid.size),
-        "dp_stages": int(len(stages)),
-        "nodes_per_stage": int(K),
-        "ik_solves": int(lad.solves),
-        "ik_iterations": int(lad.iterations),
-        "edges": int(edges),
-        "route_cost": float(route_cost),
-        **path_metrics(cfg, machine, course, q, traj),
-        "extrapolated": extrapolate(cfg, machine, course, timings, lad.solves, edges),
-        "timings": timings,
-    }
-    return Plan(course, q, np.abs(np.sin(q[:, 5])), None, stages, grid, traj, report)
+    timed = path_metrics(machine, course, q, traj, cfg.plan.control_rate_hz)
+    metrics = LadderMetrics(
+        **{f: getattr(timed, f) for f in TimedPathMetrics.__dataclass_fields__},
+        method="ladder",
+        n_poses=int(course.n_samples),
+        psi_samples=int(grid.size),
+        dp_stages=int(len(stages)),
+        nodes_per_stage=int(K),
+        ik_solves=int(lad.solves),
+        ik_iterations=int(lad.iterations),
+        edges=int(edges),
+        route_cost=float(route_cost),
+        extrapolated=extrapolate(cfg, machine, course, timings, lad.solves, edges),
+        timings=timings,
+    )
+    return Plan(course, q, np.abs(np.sin(machine.theta6(q))), None, stages, grid, traj, metrics)
 
 
 def _densify(
@@ -240,7 +264,9 @@ def _densify(
         if res.converged.all() and inside.all():
             return res.q
     i = int(np.argmin(res.converged & inside))
-    raise InfeasiblePathError(f"ladder: the IK between stages fails at s = {s[i]:.3f} m (sample {i})")
+    raise InfeasiblePathError(
+        "ladder: the IK between stages fails at", interval_m=(float(s[i]), float(s[i])), samples=(i, i)
+    )
 
 
 def extrapolate(

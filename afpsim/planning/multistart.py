@@ -27,6 +27,7 @@ from afpsim.errors import InfeasiblePathError
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
 from afpsim.planning.baseline import plan_course_mink
+from afpsim.planning.metrics import MinkMetrics
 from afpsim.planning.planner import Plan
 
 
@@ -85,22 +86,19 @@ def plan_course_mink_multistart(
         k: float(sum(p.report["timings"].get(k, 0.0) for p in plans)) for k in ("track_s", "timing_s", "model_s")
     }
     timings["total_s"] = time.perf_counter() - t_start
-    report = {
-        **best.report,
-        "method": "mink-multistart",
-        "seeds": [
-            {
-                "mandrel_deg": float(np.degrees(s)),
-                "success": _ok(p),
-                "layup_time_s": float(p.trajectory.duration),
-                "non_converged_poses": int(p.report["non_converged_poses"]),
-                "track_s": float(p.report["timings"]["track_s"]),
-            }
-            for p, s in zip(plans, seed_angles(machine, len(plans)), strict=True)
-        ],
-        "timings": timings,
-    }
-    return dataclasses.replace(best, report=report)
+    seeds = [
+        {
+            "mandrel_deg": float(np.degrees(psi)),
+            "success": _ok(p),
+            "layup_time_s": float(p.trajectory.duration),
+            "non_converged_poses": int(p.report["non_converged_poses"]),
+            "track_s": float(p.report["timings"]["track_s"]),
+        }
+        for p, psi in zip(plans, seed_angles(machine, len(plans)), strict=True)
+    ]
+    assert isinstance(best.metrics, MinkMetrics)
+    metrics = dataclasses.replace(best.metrics, method="mink-multistart", seeds=seeds, timings=timings)
+    return dataclasses.replace(best, metrics=metrics)
 
 
 def plan_course_mink_seeded(
@@ -125,5 +123,6 @@ def plan_course_mink_seeded(
         seed = plan_course(cfg, machine, course).q[0]
     seeded = dataclasses.replace(cfg, baseline=dataclasses.replace(cfg.baseline, home=tuple(map(float, seed))))
     plan = plan_course_mink(seeded, machine, course, model=model, strict=strict)
-    report = {**plan.report, "method": "mink-seeded", "seed": [float(v) for v in seed]}
-    return dataclasses.replace(plan, report=report)
+    assert isinstance(plan.metrics, MinkMetrics)
+    metrics = dataclasses.replace(plan.metrics, method="mink-seeded", seed=[float(v) for v in seed])
+    return dataclasses.replace(plan, metrics=metrics)

@@ -7,7 +7,9 @@ batch of courses can run on a process pool:
 2. the closed-form self-motion manifold of every pose over M mandrel angles
    (:mod:`afpsim.planning.manifold`) and its node penalties;
 3. the banded dynamic program for the globally cheapest feasible route
-   (:mod:`afpsim.planning.selection`);
+   (:mod:`afpsim.planning.search`: coarse to fine by default, the nodes
+   streamed by blocks of stages; the cost of :mod:`afpsim.planning.selection`
+   plus a time term);
 4. refinement: a smooth psi(s) inside the corridor the route found, joints
    recomputed exactly from the closed form (so the planned tool pose is exact
    whatever psi(s) is);
@@ -17,7 +19,6 @@ batch of courses can run on a process pool:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -29,18 +30,68 @@ from numpy.typing import NDArray
 from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
-from afpsim.contracts import JOINT_NAMES, TRAJECTORY_HEADER
-from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.files import write_csv
-from afpsim.kinematics import T_mandrel_tcp, pose_error
+from afpsim.contracts import TRAJECTORY_HEADER
+from afpsim.errors import ConfigError
+from afpsim.files import jsonable, write_csv
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
+from afpsim.planning.diagnose import diagnose, feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK, IKSolutions
+from afpsim.planning.metrics import (
+    MinkMetrics,
+    PlanMetrics,
+    TightestPose,
+    TimedPathMetrics,
+    course_poses,
+    path_metrics,
+    per_joint,
+)
 from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, layer, levels
-from afpsim.planning.selection import CostWeights, Route, band_width, node_costs, reachable_until
+from afpsim.planning.selection import CostWeights, Route, band_width, node_costs
 from afpsim.planning.timing import Trajectory, time_parameterize
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ManifoldMap:
+    """The course's manifold map for figures: the cheapest node penalty of any slot.
+
+    Downsampled to at most :data:`MAP_CELLS` cells by taking every k-th pose
+    and every l-th mandrel angle (a figure cannot show more).
+
+    Attributes:
+        s: Arc length of the rows [m], ``(n,)``.
+        psi: Mandrel angle of the columns [rad], ``(m,)``.
+        cost: Cheapest node penalty, ``inf`` where no slot is feasible, ``(n, m)`` float32.
+    """
+
+    s: FloatArray
+    psi: FloatArray
+    cost: NDArray[np.float32]
+
+
+MAP_CELLS = 1_000_000
+"""Largest manifold map a plan keeps for its figures (cells)."""
+
+
+@dataclass(frozen=True)
+class PoseManifold:
+    """The self-motion manifold of one course pose (the paper's Fig. 4).
+
+    Attributes:
+        pose: Course sample index.
+        s_m: Its arc length [m].
+        psi: The mandrel-angle grid [rad], ``(M,)``.
+        solutions: Closed-form solutions of that pose over ``psi``.
+        feasible: ``(N_SLOTS, 1, M)``, the singularity floor applied.
+    """
+
+    pose: int
+    s_m: float
+    psi: FloatArray
+    solutions: IKSolutions
+    feasible: NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -55,8 +106,10 @@ class Plan:
         route_index: The course samples the DP stages sit on, ``(n_stages,)``.
         psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
         trajectory: The time parameterization.
-        report: Metrics and timings (JSON-serialisable).
-        node_map: The downsampled manifold map the route was chosen on (None for a numerical plan).
+        metrics: What the plan is judged by (:class:`PlanMetrics`, :class:`MinkMetrics`, or
+            another planner's :class:`TimedPathMetrics`, e.g. the ladder's).
+        manifold_map: The course's manifold map for figures (None for a numerical plan).
+        tightest: The manifold of the tightest pose, for the Fig. 4 panels.
     """
 
     course: Course
@@ -66,17 +119,15 @@ class Plan:
     route_index: NDArray[np.int64] | None
     psi_grid: FloatArray | None
     trajectory: Trajectory
-    report: dict[str, Any]
-    node_map: NodeMap | None = None
+    metrics: PlanMetrics | MinkMetrics | TimedPathMetrics
+    manifold_map: ManifoldMap | None = None
+    tightest: PoseManifold | None = None
 
-
-def course_poses(course: Course) -> FloatArray:
-    """Desired tool poses T_mandrel_tcp of a course, ``(N, 4, 4)``."""
-    T = np.zeros((course.n_samples, 4, 4))
-    T[:, :3, :3] = course.R_mandrel_tcp
-    T[:, :3, 3] = course.p_mandrel_tcp
-    T[:, 3, 3] = 1.0
-    return T
+    @property
+    def report(self) -> dict[str, Any]:
+        """The metrics as JSON data (``report.json`` ``plan``)."""
+        out: dict[str, Any] = jsonable(self.metrics)
+        return out
 
 
 def psi_grid(samples: int) -> FloatArray:
@@ -95,12 +146,6 @@ def cost_weights(cfg: Config, machine: Machine) -> CostWeights:
 def step_times(course: Course, layup_speed: float) -> FloatArray:
     """Time between consecutive samples at lay-up speed [s], ``(N - 1,)``."""
     out: FloatArray = np.diff(course.arc_length) / layup_speed
-    return out
-
-
-def feasible_nodes(sol: IKSolutions, feasible: NDArray[np.bool_], min_sin_theta6: float) -> NDArray[np.bool_]:
-    """Joint-limit feasibility with the singularity floor applied, ``(N_SLOTS, N, M)``."""
-    out: NDArray[np.bool_] = feasible & (sol.sin_theta6 >= min_sin_theta6)[None]
     return out
 
 
@@ -193,7 +238,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         sol, feasible = pose_manifold(cfg, machine, T)
         node = node_costs(sol, feasible, problem.cost)
         dt = step_times(course, cfg.process.layup_speed_m_s)
-        raise InfeasiblePathError(diagnose(cfg, machine, course, sol, feasible, node, dt, problem.continuous))
+        raise diagnose(cfg, machine, course, sol, feasible, node, dt, problem.continuous)
     q, sin6 = refined
 
     t0 = time.perf_counter()
@@ -201,8 +246,21 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
-    report = plan_report(cfg, machine, course, node_map, route, stages, grid, q, sin6, traj, problem.cost, timings)
-    return Plan(course, q, sin6, route, stages, grid, traj, report, node_map)
+    metrics = plan_metrics(cfg, machine, course, node_map, route, stages, grid, q, traj, problem.cost, timings)
+    tight = metrics.tightest_pose.index
+    one, one_feasible = pose_manifold(cfg, machine, T[tight : tight + 1])
+    return Plan(
+        course,
+        q,
+        sin6,
+        route,
+        stages,
+        grid,
+        traj,
+        metrics,
+        manifold_map=ManifoldMap(course.arc_length[node_map.index], node_map.psi, node_map.cost.astype(np.float32)),
+        tightest=PoseManifold(tight, float(course.arc_length[tight]), grid, one, one_feasible),
+    )
 
 
 @dataclass(frozen=True)
@@ -308,10 +366,14 @@ def check_budget(cfg: Config, machine: Machine, course: Course) -> None:
         m, t = cost(mid)
         lo, hi = (mid, hi) if m <= p.memory_budget_gb * 1e9 and t <= p.time_budget_s else (lo, mid)
     raise ConfigError(
-        f"plan.psi_samples = {p.psi_samples} on {course.n_samples} course samples (plan.search = {p.search!r}) "
-        f"needs about {memory / 1e9:.3g} GB and {seconds:.3g} s, beyond plan.memory_budget_gb = "
-        f"{p.memory_budget_gb:g} / plan.time_budget_s = {p.time_budget_s:g}; allowed: psi_samples <= {lo} "
-        "(or raise the budgets)"
+        key="plan.psi_samples",
+        value=p.psi_samples,
+        problem=(
+            f"needs about {memory / 1e9:.3g} GB and {seconds:.3g} s on {course.n_samples} course samples "
+            f"(plan.search = {p.search!r}), beyond plan.memory_budget_gb = {p.memory_budget_gb:g} / "
+            f"plan.time_budget_s = {p.time_budget_s:g}"
+        ),
+        allowed=f"<= {lo} (or raise the budgets)",
     )
 
 
@@ -360,8 +422,7 @@ def dp_stages(
 
 def take_poses(sol: IKSolutions, idx: NDArray[np.int64]) -> IKSolutions:
     """The solutions of a subset of poses."""
-    psi = sol.psi if np.ndim(sol.psi) == 1 else sol.psi[idx]
-    return IKSolutions(psi, sol.gantry[:, idx], sol.wrist[:, idx], sol.sin_theta6[idx], sol.lower, sol.upper)
+    return sol.take(idx)
 
 
 def refine(
@@ -401,7 +462,7 @@ def refine(
 
     def solve(psi: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
         q = ik.solve_slot(T, psi, branch, q7_near)
-        sin6 = np.abs(np.sin(q[:, 5]))
+        sin6 = np.abs(np.sin(machine.theta6(q)))
         return q, sin6, np.any((q < lo) | (q > hi), axis=1) | (sin6 < min_sin_theta6)
 
     for _ in range(30):
@@ -416,116 +477,22 @@ def refine(
     return None if bad.any() else (q, sin6)
 
 
-def _interval(course: Course, i0: int, i1: int) -> str:
-    s = course.arc_length
-    return f"s = {s[i0]:.3f}..{s[min(i1, len(s) - 1)]:.3f} m (samples {i0}..{i1})"
+def pose_manifold_of(
+    course: Course, grid: FloatArray, sol: IKSolutions, feasible: NDArray[np.bool_], pose: int
+) -> PoseManifold:
+    """The manifold of course sample ``pose``, cut from the whole course's."""
+    idx = np.array([pose])
+    return PoseManifold(pose, float(course.arc_length[pose]), grid, take_poses(sol, idx), feasible[:, idx])
 
 
-def diagnose(
-    cfg: Config,
-    machine: Machine,
-    course: Course,
-    sol: IKSolutions,
-    feasible: NDArray[np.bool_],
-    node: FloatArray,
-    dt: FloatArray,
-    continuous: bool,
-) -> str:
-    """One line: where the course cannot be followed and which joint blocks it."""
-    names = JOINT_NAMES
-    empty = np.asarray(~feasible.any(axis=(0, 2)), dtype=bool)
-    n_poses = int(empty.size)
-    if empty.any():
-        i0 = int(np.argmax(empty))
-        i1 = i0
-        while i1 + 1 < n_poses and empty[i1 + 1]:
-            i1 += 1
-        blockers = []
-        for j in range(7):
-            lo, hi = sol.lower.copy(), sol.upper.copy()
-            lo[j], hi[j] = -math.inf, math.inf
-            relaxed = dataclasses.replace(sol, lower=lo, upper=hi).feasible()[:, i0 : i1 + 1]
-            relaxed &= (sol.sin_theta6[i0 : i1 + 1] >= cfg.plan.min_sin_theta6)[None]
-            if relaxed.any(axis=(0, 2)).all():
-                blockers.append(names[j])
-        what = (
-            f"the range of joint {' or '.join(repr(b) for b in blockers)} blocks it"
-            if blockers
-            else "no single joint's range frees it (outside the workspace or at the wrist singularity)"
-        )
-        return f"no joint solution at any mandrel angle for {_interval(course, i0, i1)}: {what}"
-    dead = reachable_until(sol, node, dt, machine.velocity_limits, continuous)
-    last = max(dead - 1, 0)
-    reach: dict[str, int] = {}
-    for j in range(7):
-        lo, hi = sol.lower.copy(), sol.upper.copy()
-        lo[j], hi[j] = -math.inf, math.inf
-        relaxed_sol = dataclasses.replace(sol, lower=lo, upper=hi)
-        relaxed = feasible_nodes(relaxed_sol, relaxed_sol.feasible(), cfg.plan.min_sin_theta6)
-        relaxed_node = np.where(relaxed, 0.0, np.inf)
-        reach[f"the range of joint {names[j]!r}"] = reachable_until(
-            relaxed_sol, relaxed_node, dt, machine.velocity_limits, continuous
-        )
-    for j in range(7):
-        v = machine.velocity_limits.copy()
-        v[j] *= 10.0
-        if band_width(float(sol.psi[1] - sol.psi[0]), dt, v[0]) < sol.psi.size // 2:
-            reach[f"the velocity limit of joint {names[j]!r}"] = reachable_until(sol, node, dt, v, continuous)
-    furthest = max(reach.values())
-    blockers = [k for k, v in reach.items() if v == furthest and v > dead]
-    hints = []
-    if any("range of joint 'mandrel'" in b for b in blockers):
-        hints.append("set machine.continuous_mandrel = true")
-    if any("velocity limit" in b for b in blockers):
-        hints.append(f"lower process.layup_speed_m_s = {cfg.process.layup_speed_m_s:g}")
-    what = " or ".join(blockers) if blockers else "the joint ranges and velocity limits together"
-    hint = f" ({'; '.join(hints)})" if hints else ""
-    return f"no feasible route beyond {_interval(course, last, dead)}: {what} blocks it{hint}"
+def tightest_pose_manifold(cfg: Config, machine: Machine, course: Course) -> PoseManifold:
+    """The manifold of the course's tightest pose, for plans that carry none (mink, plan files)."""
+    grid = psi_grid(cfg.plan.psi_samples)
+    sol, feasible = pose_manifold(cfg, machine, course_poses(course))
+    return pose_manifold_of(course, grid, sol, feasible, tightest_pose(feasible))
 
 
-def joint_path_metrics(machine: Machine, course: Course, q: FloatArray) -> dict[str, Any]:
-    """What a joint path ``(N, 7)`` is judged by, the same way for every planner.
-
-    Limit margins, singularity distance, pose errors of the path's FK against
-    the desired poses, and joint travel.
-    """
-    lo, hi = machine.lower, machine.upper
-    margins: dict[str, Any] = {}
-    for j, name in enumerate(JOINT_NAMES):
-        m = float(np.min(np.minimum(q[:, j] - lo[j], hi[j] - q[:, j])))
-        frac = m / (hi[j] - lo[j]) if math.isfinite(hi[j] - lo[j]) else None
-        margins[name] = {"min_margin": m if math.isfinite(m) else None, "min_margin_fraction": frac}
-    dp, da = pose_error(T_mandrel_tcp(machine, q), course_poses(course))
-    travel = np.sum(np.abs(np.diff(q, axis=0)), axis=0)
-    return {
-        "limit_margins": margins,
-        "min_sin_theta6": float(np.min(np.abs(np.sin(q[:, 5])))),
-        "max_pos_err_mm": float(dp.max() * 1e3),
-        "max_ang_err_deg": float(np.degrees(da.max())),
-        "rms_pos_err_mm": float(np.sqrt(np.mean(dp**2)) * 1e3),
-        "rms_ang_err_deg": float(np.degrees(np.sqrt(np.mean(da**2)))),
-        "joint_travel": dict(zip(JOINT_NAMES, map(float, travel), strict=True)),
-    }
-
-
-def path_metrics(cfg: Config, machine: Machine, course: Course, q: FloatArray, traj: Trajectory) -> dict[str, Any]:
-    """:func:`joint_path_metrics` plus the time parameterization's peak rates and lay-up time.
-
-    Peak velocity and acceleration are fractions of the limits, sampled at the control rate.
-    """
-    t, _, qd, qdd = traj.sample_uniform(cfg.plan.control_rate_hz)
-    vel_frac = np.max(np.abs(qd), axis=0) / machine.velocity_limits
-    acc_frac = np.max(np.abs(qdd), axis=0) / machine.acceleration_limits
-    return {
-        **joint_path_metrics(machine, course, q),
-        "max_velocity_fraction": dict(zip(JOINT_NAMES, map(float, vel_frac), strict=True)),
-        "max_acceleration_fraction": dict(zip(JOINT_NAMES, map(float, acc_frac), strict=True)),
-        "layup_time_s": float(traj.duration),
-        "trajectory_samples": int(t.size),
-    }
-
-
-def plan_report(
+def plan_metrics(
     cfg: Config,
     machine: Machine,
     course: Course,
@@ -534,46 +501,44 @@ def plan_report(
     stages: NDArray[np.int64],
     grid: FloatArray,
     q: FloatArray,
-    sin6: FloatArray,
     traj: Trajectory,
     weights: CostWeights,
     timings: dict[str, float],
-) -> dict[str, Any]:
-    """Metrics of a plan for ``report.json``; feasible shares from the node map's grid."""
+) -> PlanMetrics:
+    """Metrics of a manifold plan for ``report.json``; the feasible shares from the node map's grid."""
     width = feasible_share(node_map.feasible)
-    tight = int(node_map.index[int(np.argmin(width))])
+    tight_row = int(np.argmin(width))
+    tight = int(node_map.index[tight_row])
     slot_share = node_map.feasible.mean(axis=(1, 2))
-    return {
-        "method": "manifold",
-        "n_poses": int(course.n_samples),
-        "psi_samples": int(grid.size),
-        "dp_stages": int(len(stages)),
-        "dp_stride": int(stages[1] - stages[0]) if len(stages) > 1 else 1,
-        "band": band_width(
+    timed = path_metrics(machine, course, q, traj, cfg.plan.control_rate_hz)
+    return PlanMetrics(
+        **{f: getattr(timed, f) for f in TimedPathMetrics.__dataclass_fields__},
+        method="manifold",
+        n_poses=int(course.n_samples),
+        psi_samples=int(grid.size),
+        dp_stages=int(len(stages)),
+        dp_stride=int(stages[1] - stages[0]) if len(stages) > 1 else 1,
+        band=band_width(
             float(grid[1] - grid[0]),
             np.diff(course.arc_length[stages]) / cfg.process.layup_speed_m_s,
             float(machine.velocity_limits[0]),
         ),
-        "slots": int(N_SLOTS),
-        "feasible_share_per_slot": [float(v) for v in slot_share],
-        "branches_feasible": int(sum(1 for b in range(2) if slot_share[3 * b : 3 * b + 3].sum() > 0)),
-        "route_branch": "b=+1" if int(route.branch[0]) == 0 else "b=-1",
-        "branch_switches": int(np.count_nonzero(np.diff(route.branch))),
-        "route_cost": float(route.cost),
-        "cost_weights": {
-            "joint": dict(zip(JOINT_NAMES, map(float, weights.joint), strict=True)),
+        slots=int(N_SLOTS),
+        feasible_share_per_slot=[float(v) for v in slot_share],
+        branches_feasible=int(sum(1 for b in range(2) if slot_share[3 * b : 3 * b + 3].sum() > 0)),
+        route_branch="b=+1" if int(route.branch[0]) == 0 else "b=-1",
+        branch_switches=int(np.count_nonzero(np.diff(route.branch))),
+        route_cost=float(route.cost),
+        cost_weights={
+            "joint": per_joint(weights.joint),
             "margin": weights.margin,
             "margin_threshold": weights.margin_threshold,
             "singularity": weights.singularity,
             "singularity_threshold": weights.singularity_threshold,
         },
-        **path_metrics(cfg, machine, course, q, traj),
-        "tightest_pose": {
-            "index": tight,
-            "s_m": float(course.arc_length[tight]),
-            "feasible_psi_share": float(np.min(width)),
-        },
-        "search": {
+        tightest_pose=TightestPose(tight, float(course.arc_length[tight]), float(width[tight_row])),
+        timings=timings,
+        search={
             "kind": cfg.plan.search,
             "levels": levels(grid.size, cfg.plan.coarse_psi_samples) if cfg.plan.search == "coarse_to_fine" else [],
             "window": cfg.plan.search_window,
@@ -581,8 +546,7 @@ def plan_report(
             "map_psi_samples": int(node_map.psi.size),
             "map_rows": int(node_map.index.size),
         },
-        "timings": timings,
-    }
+    )
 
 
 def write_trajectory_csv(path: str | Path, traj: Trajectory, rate_hz: float) -> None:

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.intervals import wrap_angle
+from afpsim.planning.blocks import over_row_blocks
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, IKSolutions
 
 FloatArray = NDArray[np.float64]
@@ -102,23 +104,12 @@ def node_costs(sol: IKSolutions, feasible: BoolArray, weights: CostWeights) -> F
     ``singularity * ramp(|sin theta6|)``. Computed in cache-sized blocks of
     poses on every core.
     """
-    N = sol.sin_theta6.shape[0]
     out = np.empty(feasible.shape)
-    rows = max(1, 32_768 // max(sol.sin_theta6.shape[1], 1))
-    starts = range(0, N, rows)
 
-    def block(a: int) -> None:
-        b = min(a + rows, N)
-        psi = sol.psi if np.ndim(sol.psi) == 1 else sol.psi[a:b]
-        part = IKSolutions(psi, sol.gantry[:, a:b], sol.wrist[:, a:b], sol.sin_theta6[a:b], sol.lower, sol.upper)
-        _node_costs_into(part, feasible[:, a:b], weights, out[:, a:b])
+    def block(a: int, b: int) -> None:
+        _node_costs_into(sol.take(slice(a, b)), feasible[:, a:b], weights, out[:, a:b])
 
-    if len(starts) < 4:
-        for a in starts:
-            block(a)
-        return out
-    with ThreadPoolExecutor(min(os.cpu_count() or 1, 8)) as pool:
-        list(pool.map(block, starts))
+    over_row_blocks(sol.sin_theta6.shape[0], sol.sin_theta6.shape[1], block)
     return out
 
 
@@ -454,7 +445,7 @@ def dense_dp(
         dst = np.flatnonzero(np.isfinite(node[i + 1]))
         d = q[i + 1, dst][None, :, :] - q[i, src][:, None, :]  # (src, dst, 7)
         if continuous:
-            d[..., 0] = (d[..., 0] + math.pi) % TWO_PI - math.pi
+            d[..., 0] = wrap_angle(d[..., 0])
         ad = np.abs(d)
         ok = np.all(ad <= dq_max[i], axis=-1)
         edge = ad @ weights
@@ -487,9 +478,13 @@ def joint_penalties(
     margin_threshold: float,
     singularity: float,
     singularity_threshold: float,
+    theta6_offset: float = 0.0,
 ) -> FloatArray:
-    """The node penalty of :func:`node_costs` for explicit joint vectors ``(..., 7)``, ``(...)``."""
-    out = singularity * _ramp(np.abs(np.sin(q[..., 5])), singularity_threshold)
+    """The node penalty of :func:`node_costs` for explicit joint vectors ``(..., 7)``, ``(...)``.
+
+    ``theta6_offset``: the machine file's wrist2 offset (D-H theta6 = wrist2 + offset) [rad].
+    """
+    out = singularity * _ramp(np.abs(np.sin(q[..., 5] + theta6_offset)), singularity_threshold)
     for j in range(7):
         if math.isfinite(lower[j]) and math.isfinite(upper[j]):
             rng = upper[j] - lower[j]

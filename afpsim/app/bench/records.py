@@ -19,7 +19,7 @@ from afpsim.contracts import JOINT_NAMES
 from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.baseline import LIMIT_TOLERANCE
-from afpsim.planning.planner import joint_path_metrics
+from afpsim.planning.metrics import joint_path_metrics
 
 REQUIRED_FIELDS = (
     "course",
@@ -130,6 +130,8 @@ class BenchRecord:
     method: str
     success: bool = False
     failure: str | None = None
+    failure_blockers: list[str] | None = None
+    failure_interval_m: list[float] | None = None
     plan_time_s: float = math.nan
     plan_times_s: list[float] = field(default_factory=list)
     planner_work_s: float | None = None
@@ -185,19 +187,19 @@ def path_metrics(machine: Machine, course: Course, q: NDArray[np.float64]) -> Pa
     shared = joint_path_metrics(machine, course, q)
     outside = (q < machine.lower - LIMIT_TOLERANCE) | (q > machine.upper + LIMIT_TOLERANCE)
     travel = np.sum(np.abs(np.diff(q, axis=0)), axis=0)
-    branch = np.where(q[:, 5] < 0.0, -1, 1)
+    branch = np.where(machine.theta6(q) < 0.0, -1, 1)
     return PathMetrics(
-        max_pos_err_mm=shared["max_pos_err_mm"],
-        rms_pos_err_mm=shared["rms_pos_err_mm"],
-        max_ang_err_deg=shared["max_ang_err_deg"],
-        rms_ang_err_deg=shared["rms_ang_err_deg"],
+        max_pos_err_mm=shared.max_pos_err_mm,
+        rms_pos_err_mm=shared.rms_pos_err_mm,
+        max_ang_err_deg=shared.max_ang_err_deg,
+        rms_ang_err_deg=shared.rms_ang_err_deg,
         limit_violations=int(np.any(outside, axis=1).sum()),
         limit_violations_by_joint={
             n: int(outside[:, j].sum()) for j, n in enumerate(JOINT_NAMES) if outside[:, j].any()
         },
-        joint_travel=shared["joint_travel"],
+        joint_travel=shared.joint_travel,
         weighted_travel=float(travel @ machine.cost_weights),
-        min_sin_theta6=shared["min_sin_theta6"],
+        min_sin_theta6=shared.min_sin_theta6,
         branch_start=f"b={int(branch[0]):+d}",
         branch_switches=int(np.count_nonzero(np.diff(branch))),
         mandrel_range_deg=[float(np.degrees(q[:, 0].min())), float(np.degrees(q[:, 0].max()))],
