@@ -288,7 +288,10 @@ class ClosedFormIK:
         Returns:
             :class:`IKSolutions` on the (N, M) grid.
         """
-        C = self.coefficients(T_mandrel_tcp)
+        return self.solve_coefficients(self.coefficients(T_mandrel_tcp), psi)
+
+    def solve_coefficients(self, C: FloatArray, psi: ArrayLike) -> IKSolutions:
+        """:meth:`solve` for poses given by their :meth:`coefficients` ``(N, 8, 3)`` (computed once, solved often)."""
         psi = np.asarray(psi, dtype=float)
         shape = (C.shape[0], psi.shape[-1])
         if psi.ndim == 2 and psi.shape[0] != C.shape[0]:

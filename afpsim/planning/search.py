@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,7 +70,7 @@ class Grid:
 
     samples: int
 
-    @property
+    @cached_property
     def psi(self) -> FloatArray:
         return np.linspace(-math.pi, math.pi, self.samples, endpoint=False)
 
@@ -117,14 +118,18 @@ class Found:
 
 
 def layer(problem: Problem, T: FloatArray, grid: Grid, lo: IntArray, width: int) -> Layer:
-    """Nodes of stages with poses ``T`` ``(n, 4, 4)`` on columns ``lo[i] .. lo[i] + width - 1``."""
+    """Nodes of stages with poses ``T`` ``(n, 4, 4)`` on columns ``lo[i] .. lo[i] + width - 1``.
+
+    ``T`` may also be the poses' :meth:`ClosedFormIK.coefficients` ``(n, 8, 3)`` (for a window).
+    """
     lo = np.asarray(lo, dtype=np.int64)
     if width == grid.samples and not np.any(lo):
         sol, feasible = problem.ik.manifold(T, grid.psi)
         inside = None
     else:
         j = lo[:, None] + np.arange(width)[None, :]
-        sol = problem.ik.solve(T, grid.at(j))
+        C = T if T.shape[1:] == (8, 3) else problem.ik.coefficients(T)
+        sol = problem.ik.solve_coefficients(C, grid.at(j))
         feasible = sol.feasible()
         inside = None if problem.continuous else (j >= 0) & (j < grid.samples)
     feasible &= (sol.sin_theta6 >= problem.min_sin_theta6)[None]
@@ -362,7 +367,10 @@ def full_candidates(
 def window_search(
     problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray, center: FloatArray, half: int
 ) -> Found | None:
-    """The DP on ``grid`` within +-``half`` samples of ``center`` [rad] ``(n,)`` (unwrapped) per stage."""
+    """The DP on ``grid`` within +-``half`` samples of ``center`` [rad] ``(n,)`` (unwrapped) per stage.
+
+    ``T``: the stages' poses ``(n, 4, 4)`` or their closed-form coefficients ``(n, 8, 3)``.
+    """
     n = T.shape[0]
     lo = np.rint((center + math.pi) / grid.step).astype(np.int64) - half
     width = 2 * half + 1
@@ -428,13 +436,15 @@ def coarse_to_fine(
         CANDIDATE_WITHIN,
     )
     within = CANDIDATE_WITHIN
+    C_all = problem.ik.coefficients(T_all) if len(sizes) > 1 else None
     for M in sizes[1:]:
         grid = Grid(M)
         prev_s, stages = s[stages], stages_of(grid)
         dt = np.diff(s[stages]) / layup_speed
         half = int(math.ceil(window * prev_grid.step / grid.step))
+        assert C_all is not None
         refined = [
-            window_search(problem, T_all[stages], grid, dt, np.interp(s[stages], prev_s, prev_grid.at(f.j)), half)
+            window_search(problem, C_all[stages], grid, dt, np.interp(s[stages], prev_s, prev_grid.at(f.j)), half)
             for f in beam
         ]
         within /= 4.0
