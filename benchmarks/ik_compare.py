@@ -1,4 +1,4 @@
-"""Parameterized self-motion manifold vs mink differential IK on the benchmark suite.
+"""Parameterized self-motion manifold vs the numerical baselines on the benchmark suite.
 
 Run: ``python benchmarks/ik_compare.py --out DIR [--quick] [--simulate] [--repeats N] [--config FILE]``
 (the same as ``afpsim bench --out DIR``). Writes bench.json, bench.md and
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from afpsim.app.bench import bench_table, run_bench, summary
+from afpsim.app.bench import bench_table, method_table, run_bench, summary
 from afpsim.config import load_config
 from afpsim.errors import ConfigError
 
@@ -31,6 +31,8 @@ def main() -> int:
         return 2
     records = run_bench(cfg, args.out, quick=args.quick, quiet=False, simulate=args.simulate, repeats=args.repeats)
     print(bench_table(records))
+    print()
+    print(method_table(records))
     s = summary(records)
     print(
         f"\nsuccess: manifold {s['manifold_success']}/{s['courses']}, mink {s['mink_success']}/{s['courses']}; "

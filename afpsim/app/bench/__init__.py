@@ -9,7 +9,7 @@
 """
 
 from afpsim.app.bench.records import REQUIRED_FIELDS, SIM_FIELDS, record_keys
-from afpsim.app.bench.report import bench_markdown, bench_table, summary
+from afpsim.app.bench.report import bench_markdown, bench_table, method_table, summary
 from afpsim.app.bench.runner import find_simulator, run_bench
 from afpsim.app.bench.suite import suite
 
@@ -19,6 +19,7 @@ __all__ = [
     "bench_markdown",
     "bench_table",
     "find_simulator",
+    "method_table",
     "record_keys",
     "run_bench",
     "suite",

@@ -304,6 +304,10 @@ def bench_markdown(records: list[Record], info: dict[str, Any], quick: bool = Fa
         "",
         RATIONALE.rstrip(),
         "",
+        "## Lay-up time and planner work per method",
+        "",
+        method_table(records),
+        "",
         "## Results",
         "",
         bench_table(records),
@@ -347,6 +351,42 @@ def bench_markdown(records: list[Record], info: dict[str, Any], quick: bool = Fa
     if not any_note:
         lines.append("No course where a method fails or does worse.")
     return "\n".join(lines) + "\n"
+
+
+def method_table(records: list[Record]) -> str:
+    """Per course: every method's lay-up time (``-``: failed), the planner work of manifold and mink, their ratio."""
+    head = (
+        "| course | "
+        + " | ".join(f"{m} lay-up [s]" for m in METHODS)
+        + " | manifold work [s] | mink work [s] | ratio |"
+    )
+    rows = [head, "|" + "---|" * (len(METHODS) + 4)]
+    for c in by_course(records):
+        man = c.get("manifold", {})
+        cells = []
+        for m in METHODS:
+            r = c.get(m)
+            if r is None or not r["success"]:
+                cells.append("-")
+                continue
+            mark = (
+                " (manifold longer)"
+                if m != "manifold" and man.get("success") and _longer(man["layup_time_s"], r["layup_time_s"])
+                else ""
+            )
+            cells.append(f"{r['layup_time_s']:.3f}{mark}")
+        mk = c.get("mink", {})
+        ratio = (
+            mk.get("planner_work_s") / man["planner_work_s"]
+            if man.get("planner_work_s") and mk.get("planner_work_s")
+            else None
+        )
+        rows.append(
+            f"| {man.get('course', '?')} | " + " | ".join(cells) + f" | {_fmt(man.get('planner_work_s'), '.3f')} "
+            f"| {_fmt(mk.get('planner_work_s'), '.3f')} | {_fmt(ratio, '.2f')}"
+            f"{'' if mk.get('success') else ' (mink fails)'} |"
+        )
+    return "\n".join(rows)
 
 
 def bench_table(records: list[Record]) -> str:
