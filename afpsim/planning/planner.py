@@ -327,16 +327,9 @@ def search_route(
 
 def route_q(ik: ClosedFormIK, T: FloatArray, psi: FloatArray, slot: NDArray[np.int64]) -> FloatArray:
     """Joint vectors of route nodes, ``(n, 7)``: poses ``(n, 4, 4)``, unwrapped psi [rad] and slots, each ``(n,)``."""
-    sol = ik.solve(T, psi[:, None])
-    w = sol.branch_wrist()[..., 0]  # (2, 3, n)
-    bi = slot // len(WRAPS)
-    idx = np.arange(len(psi))
-    q = np.empty((len(psi), 7))
-    q[:, 0] = psi
-    q[:, 1:4] = sol.gantry[..., 0].T
-    q[:, 4] = w[bi, 0, idx]
-    q[:, 5] = w[bi, 1, idx]
-    q[:, 6] = w[bi, 2, idx] + TWO_PI * np.asarray(WRAPS)[slot % len(WRAPS)]
+    # wrist3 nearest 0 is the branch's base value in [-pi, pi]; the slot's wrap adds 2 pi k
+    q = ik.solve_slot(T, psi, slot // len(WRAPS), np.zeros(len(psi)))
+    q[:, 6] += TWO_PI * np.asarray(WRAPS)[slot % len(WRAPS)]
     return q
 
 

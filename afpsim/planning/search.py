@@ -6,7 +6,7 @@ computed block by block of stages (:class:`Layer`), fed to the same banded
 recursion and dropped; what stays is one compact back-pointer per node (an
 int16 code: source slot x band offset), O(stages x samples) small integers.
 
-Two searches use the one kernel (:func:`layer_dp`):
+Two searches use the one kernel (:func:`layer_table`):
 
 - :func:`full_search`: every sample of the grid at every stage (with the time
   weight 0 it returns the route of ``banded_dp``, node for node);
@@ -215,23 +215,6 @@ def _edges(
     return out_cost, out_src, out_code
 
 
-def layer_dp(
-    layers: Callable[[int, int], Layer],
-    n_stages: int,
-    width: int,
-    dt: FloatArray,
-    problem: Problem,
-    k: int,
-    wrap: bool,
-) -> Found | None:
-    """The cheapest route of :func:`layer_table`, or None when none is feasible."""
-    table = layer_table(layers, n_stages, width, dt, problem, k, wrap)
-    if table is None:
-        return None
-    end = int(np.argmin(table.cost))
-    return table.route(end) if math.isfinite(table.cost[end]) else None
-
-
 def layer_table(
     layers: Callable[[int, int], Layer],
     n_stages: int,
@@ -293,6 +276,11 @@ class _Table:
     deltas: IntArray  # (D,)
     width: int
     wrap: bool
+
+    def best(self) -> Found | None:
+        """The cheapest route, or None when no end node is reached."""
+        end = int(np.argmin(self.cost))
+        return self.route(end) if math.isfinite(self.cost[end]) else None
 
     def route(self, end: int) -> Found:
         n, D = self.back.shape[0], len(self.deltas)
@@ -378,7 +366,8 @@ def window_search(
     def layers(i0: int, i1: int) -> Layer:
         return layer(problem, T[i0 : i1 + 1], grid, lo[i0 : i1 + 1], width)
 
-    return layer_dp(layers, n, width, dt, problem, _band(grid, dt, float(problem.v_max[0])), False)
+    table = layer_table(layers, n, width, dt, problem, _band(grid, dt, float(problem.v_max[0])), False)
+    return None if table is None else table.best()
 
 
 def levels(samples: int, coarse: int) -> list[int]:
