@@ -26,9 +26,13 @@ RATIONALE = """\
 - A 45 deg course winds ~360 deg round the part between the trims: with the
   Table 1 mandrel range of +-180 deg it can only be laid when it starts about
   +-175 deg, so the +-45 deg courses use phi0 = -175 and +175 deg.
-- 60 deg courses wind ~600 deg and hoops 360 deg: they need the continuous
-  mandrel option (`machine.continuous_mandrel`), which is what a cell laying
-  them has.
+- 60 deg courses wind ~600 deg: they need the continuous mandrel option
+  (`machine.continuous_mandrel`), which is what a cell laying them has. A
+  one-turn hoop winds 360 deg: like the 45 deg courses it fits the Table 1
+  range when it starts near +-175 deg (s0 = 0.05 or 0.2 m, phi0 = -175 deg
+  plans without the option; phi0 = 0 is refused, exit 3). The suite's hoops
+  use the option so that their start angle is free
+  (`tests/test_cli_defects.py::test_7_hoop_claim_in_docs_matches_the_planner`).
 - Hoops sit 0.2 m from the entry or the engine face. At mid-duct the section is
   tilted 25 deg to the axis, so a hoop there crosses the head's wrist1 seam
   (fiber angle 112.5 deg for the 157.5 deg head mount) and cannot be laid by
