@@ -23,10 +23,17 @@ RECORDING_FILE = "recording.rrd"
 PATHS_FIGURE = "paths.png"
 MANIFOLD_FIGURE = "manifold.png"
 MANIFOLD_JSON = "manifold.json"
+SELFMOTION_FIGURE = "selfmotion.png"
+SELFMOTION_JSON = "selfmotion.json"
 COURSE_FIGURE = "course.png"
 BENCH_JSON = "bench.json"
 BENCH_MARKDOWN = "bench.md"
 BENCH_FIGURE = "bench.png"
+PROGRAM_FILE = "course.nc"
+"""The NC program of one course (``afpsim post``, DESIGN.md section 8)."""
+PART_PROGRAM_FILE = "part.nc"
+"""The NC program of a part (once ``afpsim part`` lands)."""
+POST_REPORT_FILE = "post.json"
 
 RUN_FILES: tuple[str, ...] = (
     SCENE_FILE,

@@ -49,6 +49,7 @@ from afpsim.planning.metrics import (
 from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, layer, levels
 from afpsim.planning.selection import CostWeights, Route, band_width, node_costs
 from afpsim.planning.timing import Trajectory, time_parameterize
+from afpsim.planning.topology import CourseTopology, course_topology
 
 FloatArray = NDArray[np.float64]
 
@@ -110,6 +111,7 @@ class Plan:
             another planner's :class:`TimedPathMetrics`, e.g. the ladder's).
         manifold_map: The course's manifold map for figures (None for a numerical plan).
         tightest: The manifold of the tightest pose, for the Fig. 4 panels.
+        topology: Disjoint feasible self-motion components per pose (None for a numerical plan).
     """
 
     course: Course
@@ -122,6 +124,7 @@ class Plan:
     metrics: PlanMetrics | MinkMetrics | TimedPathMetrics
     manifold_map: ManifoldMap | None = None
     tightest: PoseManifold | None = None
+    topology: CourseTopology | None = None
 
     @property
     def report(self) -> dict[str, Any]:
@@ -246,7 +249,12 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
-    metrics = plan_metrics(cfg, machine, course, node_map, route, stages, grid, q, traj, problem.cost, timings)
+    t0 = time.perf_counter()
+    topology = map_topology(cfg, problem, T, course, problem.continuous)
+    timings["topology_s"] = time.perf_counter() - t0
+    metrics = plan_metrics(
+        cfg, machine, course, node_map, route, stages, grid, q, traj, problem.cost, timings, topology
+    )
     tight = metrics.tightest_pose.index
     one, one_feasible = pose_manifold(cfg, machine, T[tight : tight + 1])
     return Plan(
@@ -260,6 +268,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         metrics,
         manifold_map=ManifoldMap(course.arc_length[node_map.index], node_map.psi, node_map.cost.astype(np.float32)),
         tightest=PoseManifold(tight, float(course.arc_length[tight]), grid, one, one_feasible),
+        topology=topology,
     )
 
 
@@ -292,6 +301,17 @@ def manifold_map(cfg: Config, problem: Problem, T: FloatArray) -> NodeMap:
     L = layer(problem, T[index], grid, np.zeros(len(index), dtype=np.int64), grid.samples)
     feasible = np.isfinite(L.node)
     return NodeMap(index, grid.psi, feasible, L.node.min(axis=0))
+
+
+def map_topology(cfg: Config, problem: Problem, T: FloatArray, course: Course, periodic: bool) -> CourseTopology:
+    """The self-motion topology of every course sample on the coarse grid (the map's psi samples).
+
+    Every pose, but on the coarse grid only: the search never holds the full-grid manifold.
+    """
+    grid = Grid(levels(cfg.plan.psi_samples, cfg.plan.coarse_psi_samples)[0])
+    sol, feasible = problem.ik.manifold(T, grid.psi)
+    feasible = feasible_nodes(sol, feasible, problem.min_sin_theta6)
+    return course_topology(sol, feasible, course.arc_length, periodic=periodic)
 
 
 def search_route(
@@ -497,6 +517,7 @@ def plan_metrics(
     traj: Trajectory,
     weights: CostWeights,
     timings: dict[str, float],
+    topology: CourseTopology | None = None,
 ) -> PlanMetrics:
     """Metrics of a manifold plan for ``report.json``; the feasible shares from the node map's grid."""
     width = feasible_share(node_map.feasible)
@@ -539,6 +560,7 @@ def plan_metrics(
             "map_psi_samples": int(node_map.psi.size),
             "map_rows": int(node_map.index.size),
         },
+        topology=topology.report() if topology is not None else None,
     )
 
 
