@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim.contracts import JOINT_NAMES
+from afpsim.files import jsonable
 from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.baseline import LIMIT_TOLERANCE
@@ -155,7 +156,8 @@ _GROUPS = {"case": CaseInfo, "metrics": PathMetrics, "mink": MinkDetails, "ladde
 
 
 def to_json(rec: BenchRecord) -> dict[str, Any]:
-    """The flat JSON object of a record: every field of every group, null where absent."""
+    """The flat JSON object of a record: every field of every group, null where absent
+    (numbers through :func:`afpsim.files.jsonable`, the one place typed results become JSON)."""
     out: dict[str, Any] = {}
     for f in dataclasses.fields(rec):
         value = getattr(rec, f.name)
@@ -167,7 +169,8 @@ def to_json(rec: BenchRecord) -> dict[str, Any]:
             out[f.name] = value
     if out["limit_violations_by_joint"] is None:
         out["limit_violations_by_joint"] = {}
-    return _clean(out)
+    flat: dict[str, Any] = jsonable(out)
+    return flat
 
 
 def record_keys() -> set[str]:
@@ -205,19 +208,3 @@ def path_metrics(machine: Machine, course: Course, q: NDArray[np.float64]) -> Pa
         mandrel_range_deg=[float(np.degrees(q[:, 0].min())), float(np.degrees(q[:, 0].max()))],
         mandrel_start_deg=float(np.degrees(q[0, 0])),
     )
-
-
-def _clean(value: Any) -> Any:
-    """JSON-safe: numpy scalars to Python, non-finite floats to null."""
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        return v if math.isfinite(v) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
