@@ -143,7 +143,7 @@ class PlanConfig:
     singularity_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
     singularity_threshold: float = field(default=0.5, metadata=_bounds(0.0, 1.0, lo_open=True))
     min_sin_theta6: float = field(default=0.05, metadata=_bounds(0.0, 1.0, hi_open=True))
-    smoothing_m: float = field(default=0.1, metadata=_bounds(0.0, None))
+    smoothing_m: float = field(default=0.02, metadata=_bounds(0.0, None))
     min_band: int = field(default=4, metadata=_bounds(1, 1000))
     limit_fraction: float = field(default=0.95, metadata=_bounds(0.0, 1.0, lo_open=True))
     control_rate_hz: float = field(default=1000.0, metadata=_bounds(1.0, 100_000.0))
