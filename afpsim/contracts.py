@@ -35,6 +35,13 @@ PART_PROGRAM_FILE = "part.nc"
 """The NC program of a part (once ``afpsim part`` lands)."""
 POST_REPORT_FILE = "post.json"
 
+# ------------------------------------------------------------ plies (DESIGN.md 7)
+COURSES_FILE = "courses.csv"
+TOWS_FILE = "tows.csv"
+COVERAGE_FIGURE = "coverage.png"
+PLY_FILES: tuple[str, ...] = (COURSES_FILE, TOWS_FILE, COVERAGE_FIGURE, REPORT_FILE)
+"""What ``afpsim ply`` writes."""
+
 RUN_FILES: tuple[str, ...] = (
     SCENE_FILE,
     MESH_FILE,
@@ -52,6 +59,8 @@ RUN_FILES: tuple[str, ...] = (
 DESIRED_PATH_HEADER: tuple[str, ...] = ("s", "x", "y", "z", "qw", "qx", "qy", "qz")
 TRAJECTORY_HEADER: tuple[str, ...] = ("t", *JOINT_NAMES)
 SIMULATED_PATH_HEADER: tuple[str, ...] = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "force")
+COURSES_HEADER: tuple[str, ...] = ("ply", "course", *DESIRED_PATH_HEADER)
+TOWS_HEADER: tuple[str, ...] = ("ply", "course", "tow", "s_start", "s_end")
 
 # ------------------------------------------------------------ MJCF names
 MANDREL_BODY = "mandrel"

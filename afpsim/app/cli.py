@@ -168,6 +168,30 @@ def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
     return 0
 
 
+def _cmd_ply(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.ply import write_ply_outputs
+
+    result = write_ply_outputs(cfg, args.out, args.ply)
+    for p in result.part.plies:
+        _say(
+            args,
+            f"ply {p.index} {p.angle_deg:+g} deg {p.strategy}: {p.courses} courses, "
+            f"gap {100 * p.gap_area_share:.2f} %, overlap {100 * p.overlap_area_share:.2f} %, "
+            f"{p.tow_cuts} cuts / {p.tow_adds} adds, max angle deviation {p.max_angle_deviation_deg:.2f} deg, "
+            f"{len(p.steering_violations)} steering violations",
+        )
+    if args.strict and result.violations:
+        v = min(result.violations, key=lambda item: item.radius_m)
+        print(
+            f"afpsim: error: {len(result.violations)} course stretches bend below process.min_steering_radius_m = "
+            f"{cfg.process.min_steering_radius_m:g} m; tightest: ply {v.ply} course {v.course} "
+            f"l = {v.l_start_m:.3f}..{v.l_end_m:.3f} m, radius {v.radius_m:.3f} m",
+            file=sys.stderr,
+        )
+        return EXIT_INFEASIBLE
+    return 0
+
+
 _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, bool]] = {
     "config": (_cmd_config, "print the configuration (default: the embedded demo) as TOML", False),
     "scene": (_cmd_scene, "write the MuJoCo scene (scene.xml + mandrel mesh)", True),
@@ -182,6 +206,7 @@ _COMMANDS: dict[str, tuple[Callable[[argparse.Namespace, Config], int], str, boo
     "run": (_cmd_run, "the whole pipeline on the configuration (default: the embedded demo)", True),
     "post": (_cmd_post, "write the course as an NC program through the machine profile (course.nc, post.json)", True),
     "bench": (_cmd_bench, "compare the manifold planner with mink differential IK (bench.json/.md/.png)", True),
+    "ply": (_cmd_ply, "build the ply book: courses, tow cuts, coverage (courses.csv, tows.csv, coverage.png)", True),
 }
 
 
@@ -211,6 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--program", metavar="FILE", help="replay this NC program (afpsim post) instead of planning")
         if name == "post":
             p.add_argument("--plan", metavar="FILE", help="post this joint_trajectory.csv instead of planning")
+        if name == "ply":
+            p.add_argument("--ply", type=int, default=None, metavar="K", help="only ply K of part.plies_deg")
+            p.add_argument("--strict", action="store_true", help="exit 3 when a course breaks the steering radius")
         if name == "bench":
             p.add_argument("--quick", action="store_true", help="a tiny suite (seconds), as the tests run it")
     return parser
