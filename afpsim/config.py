@@ -124,7 +124,11 @@ class PlanConfig:
     plan.dp_stages). ``smoothing_m`` is the
     Gaussian width, in arc length, that turns the grid route into a smooth
     psi(s); ``limit_fraction`` the share of the velocity and acceleration
-    limits the time parameterization may use.
+    limits the time parameterization may use. ``clearance`` sets how the
+    machine-part clearance enters (afpsim.planning.clearance): ``lazy``
+    evaluates the arm's clearance where the route needs it, ``full`` on every
+    node (the same route), ``off`` ignores the part (the head's per-pose check
+    stays); ``clearance_weight`` is the soft penalty at a body's minimum.
 
     ``time_weight`` [1/s] adds, per DP stage, the time the slowest joint needs
     for the stage's move at its velocity limit (0 gives the pure travel cost
@@ -153,6 +157,8 @@ class PlanConfig:
     search_window: int = field(default=3, metadata=_bounds(1, 1000))
     memory_budget_gb: float = field(default=4.0, metadata=_bounds(0.0, None, lo_open=True))
     time_budget_s: float = field(default=120.0, metadata=_bounds(0.0, None, lo_open=True))
+    clearance: str = field(default="lazy", metadata=_bounds(choices=("lazy", "full", "off")))
+    clearance_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from afpsim._toml import tomllib
+from afpsim.cell import Cell, Head, parse_cell, parse_head
+from afpsim.cell import check_keys as _check_keys
+from afpsim.cell import number as _number
 from afpsim.contracts import JOINT_NAMES
-from afpsim.errors import InputPathError, MachineFileError
+from afpsim.errors import ConfigError, InputPathError, MachineFileError
 from afpsim.files import read_text_file
 
 if TYPE_CHECKING:
@@ -46,8 +49,8 @@ _JOINT_KEYS = {
     "servo_kp",
     "servo_dampratio",
 }
-_TOOL_KEYS = {"length_m", "mount_tilt_deg", "mount_azimuth_deg", "mass_kg", "roller_radius_m", "roller_width_m"}
-_TOP_KEYS = {"name", "axis_height_m", "mandrel_mass_kg", "joint", "tool"}
+_TOOL_KEYS = {"length_m", "mount_tilt_deg", "mount_azimuth_deg", "mass_kg", "roller_radius_m", "max_roller_width_m"}
+_TOP_KEYS = {"name", "axis_height_m", "mandrel_mass_kg", "joint", "tool", "cell", "head"}
 
 
 @dataclass(frozen=True)
@@ -106,7 +109,10 @@ class Tool:
         mount_azimuth: Where z7 leans round z_T, from the feed direction [rad].
         mass: Head mass [kg].
         roller_radius: Compaction roller radius [m].
-        roller_width: Compaction roller width [m].
+        roller_width: Compaction roller width [m]: the course width
+            (``process.tow_count x process.tow_width_m``) once
+            :func:`machine_for` has applied a configuration, else the widest.
+        max_roller_width: The widest roller (course) the head takes [m].
     """
 
     length: float
@@ -115,6 +121,7 @@ class Tool:
     mass: float
     roller_radius: float
     roller_width: float
+    max_roller_width: float
 
     @property
     def R_flange_tool(self) -> NDArray[np.float64]:
@@ -157,6 +164,8 @@ class Machine:
         axis_height: Height of the mandrel axis above the floor (world z) [m].
         mandrel_mass: Mass of the rotating mandrel [kg].
         source: The file it was read from.
+        cell: Frame, fixtures and arm housings of the scene (``[cell]``).
+        head: The head's envelope and the clearances of every body (``[head]``).
     """
 
     name: str
@@ -165,6 +174,8 @@ class Machine:
     axis_height: float
     mandrel_mass: float
     source: str
+    cell: Cell
+    head: Head
 
     @property
     def lower(self) -> NDArray[np.float64]:
@@ -227,25 +238,6 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         raise MachineFileError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise MachineFileError(f"{what} {path}: not valid TOML ({exc})") from None
-
-
-def _number(where: str, table: dict[str, Any], key: str, *, positive: bool = False, nonneg: bool = False) -> float:
-    if key not in table:
-        raise MachineFileError(f"{where}: missing key '{key}'")
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MachineFileError(f"{where}.{key} = {value!r} must be a finite number")
-    if positive and value <= 0:
-        raise MachineFileError(f"{where}.{key} = {value!r} is out of range; allowed: value > 0")
-    if nonneg and value < 0:
-        raise MachineFileError(f"{where}.{key} = {value!r} is out of range; allowed: value >= 0")
-    return float(value)
-
-
-def _check_keys(where: str, table: dict[str, Any], allowed: set[str]) -> None:
-    for key in table:
-        if key not in allowed:
-            raise MachineFileError(f"unknown key '{where}.{key}'; valid keys: {', '.join(sorted(allowed))}")
 
 
 def _joint(i: int, t: dict[str, Any]) -> Joint:
@@ -324,7 +316,8 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
         mount_azimuth=math.radians(_number("tool", tool_t, "mount_azimuth_deg")),
         mass=_number("tool", tool_t, "mass_kg", positive=True),
         roller_radius=_number("tool", tool_t, "roller_radius_m", positive=True),
-        roller_width=_number("tool", tool_t, "roller_width_m", positive=True),
+        roller_width=_number("tool", tool_t, "max_roller_width_m", positive=True),
+        max_roller_width=_number("tool", tool_t, "max_roller_width_m", positive=True),
     )
     if not 0.0 < tool.mount_tilt < math.pi:
         raise MachineFileError(
@@ -337,10 +330,26 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
         axis_height=_number("machine", data, "axis_height_m", positive=True),
         mandrel_mass=_number("machine", data, "mandrel_mass_kg", positive=True),
         source=str(p),
+        cell=parse_cell(data.get("cell")),
+        head=parse_head(data.get("head")),
     )
     return machine.with_continuous_mandrel() if continuous_mandrel else machine
 
 
 def machine_for(cfg: Config) -> Machine:
-    """The machine a configuration names (``machine.file``), with its options applied."""
-    return load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
+    """The machine a configuration names (``machine.file``), with its options applied.
+
+    The roller is as wide as the course, ``process.tow_count x process.tow_width_m``.
+
+    Raises:
+        ConfigError: the course is wider than the machine file's ``tool.max_roller_width_m``.
+    """
+    machine = load_machine(cfg.machine.file or None, continuous_mandrel=cfg.machine.continuous_mandrel)
+    width = cfg.process.tow_count * cfg.process.tow_width_m
+    if width > machine.tool.max_roller_width * (1.0 + 1e-12):
+        raise ConfigError(
+            f"process.tow_count x process.tow_width_m = {cfg.process.tow_count} x {cfg.process.tow_width_m:g} m "
+            f"= {width:g} m is wider than the head's roller; allowed: <= tool.max_roller_width_m = "
+            f"{machine.tool.max_roller_width:g} m ({machine.source})"
+        )
+    return replace(machine, tool=replace(machine.tool, roller_width=width))

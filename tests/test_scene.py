@@ -18,9 +18,9 @@ from afpsim.scene import (
     build_spec,
     make_assets,
     scene_xml,
-    slab_deviation,
     write_scene,
 )
+from afpsim.slabs import slab_deviation
 
 # DESIGN.md section 2: Table 1's ranges, prismatic ones read as centimetres.
 TABLE1_RANGES = {
@@ -106,9 +106,9 @@ def test_packaged_default_scene_is_current_and_loads() -> None:
 
 
 def load_default_machine() -> Machine:
-    from afpsim.machine import load_machine
+    from afpsim.machine import machine_for
 
-    return load_machine()
+    return machine_for(Config())
 
 
 def test_collision_slabs_follow_the_analytic_surface(cfg: Config) -> None:
@@ -190,3 +190,146 @@ def test_roller_contact_holds_the_set_force_without_warnings(cfg: Config, machin
     assert _warnings(data) == [0] * len(data.warning)
     # the part holds the roller, not the slide's end stop
     assert abs(data.qpos[7]) < 0.5 * cfg.sim.compaction_stroke_m - 1e-3
+
+
+def test_cell_geometry_comes_from_the_machine_file(tmp_path: Path) -> None:
+    from afpsim.machine import default_machine_path, load_machine
+
+    text = default_machine_path().read_text()
+    assert "rail_height_m = 1.9" in text and "ram_length_m = 1.7" in text
+    path = tmp_path / "machine.toml"
+    path.write_text(
+        text.replace("rail_height_m = 1.9", "rail_height_m = 2.1").replace("ram_length_m = 1.7", "ram_length_m = 1.9")
+    )
+    cfg = Config(machine=MachineConfig(file=str(path)))
+    base, _ = build_model(Config())
+    moved, _ = build_model(cfg, load_machine(path))
+    # the rails (world geoms 3 and 6: floor, two stocks, then rail and two columns per side) rise by 0.2 m;
+    # the ram grows by 0.2 m
+    np.testing.assert_allclose(moved.geom_pos[[3, 6], 2] - base.geom_pos[[3, 6], 2], 0.2, atol=1e-12)
+    ram = [g for g in range(base.ngeom) if base.geom_bodyid[g] == base.body("ram").id]
+    assert moved.geom_size[ram[0]][2] - base.geom_size[ram[0]][2] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("ram_length_m = 1.7", "ram_length_m = -1.7", "cell.ram_length_m"),
+        ("ram_length_m = 1.7", "ram_lenght_m = 1.7", "cell.ram_lenght_m"),
+        ("stock_half_size_m = [0.15, 0.3]", "stock_half_size_m = [0.15]", "cell.stock_half_size_m"),
+    ],
+)
+def test_bad_cell_section_is_refused_naming_the_key(tmp_path: Path, old: str, new: str, needle: str) -> None:
+    from afpsim.errors import MachineFileError
+    from afpsim.machine import default_machine_path, load_machine
+
+    path = tmp_path / "machine.toml"
+    text = default_machine_path().read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    with pytest.raises(MachineFileError, match=needle.replace(".", r"\.")):
+        load_machine(path)
+
+
+def test_roller_width_follows_the_course_up_to_the_heads_widest(tmp_path: Path) -> None:
+    """Issue 10 (7): roller width = tow_count x tow_width; a wider band exits 2 naming both."""
+    import subprocess
+    import sys
+
+    from afpsim.config import ProcessConfig
+    from afpsim.contracts import ROLLER_GEOM
+    from afpsim.errors import ConfigError
+    from afpsim.machine import machine_for
+
+    for tows in (8, 12, 16):
+        cfg = Config(process=ProcessConfig(tow_count=tows))
+        model, _ = build_model(cfg, machine_for(cfg))
+        assert model.geom_size[model.geom(ROLLER_GEOM).id][1] == pytest.approx(0.5 * tows * 0.00635, abs=1e-15)
+    with pytest.raises(ConfigError, match=r"tow_count x process.tow_width_m .*tool\.max_roller_width_m = 0\.1016"):
+        machine_for(Config(process=ProcessConfig(tow_count=17)))
+    conf = tmp_path / "c.toml"
+    conf.write_text("[process]\ntow_count = 17\n")
+    res = subprocess.run(
+        [sys.executable, "-m", "afpsim", "scene", "--config", str(conf), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 2
+    line = res.stderr.strip()
+    assert "\n" not in line and "process.tow_count" in line and "tool.max_roller_width_m" in line
+    assert not (tmp_path / "o" / "scene.xml").exists()
+
+
+def test_every_robot_geom_collides_with_the_part_and_frame_but_not_with_the_robot(
+    cfg: Config, machine: Machine
+) -> None:
+    """MuJoCo pairs: robot geoms meet the slabs, axles, stocks, rails and floor; never each other."""
+    from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, MANDREL_BODY, NOSE_GEOM, ROLLER_GEOM
+
+    model, _ = build_model(cfg, machine)
+
+    def meets(a: int, b: int) -> bool:
+        return bool(
+            model.geom_contype[a] & model.geom_conaffinity[b] or model.geom_contype[b] & model.geom_conaffinity[a]
+        )
+
+    robot = [model.geom(n).id for n in (NOSE_GEOM, HEAD_BODY_GEOM, *HOUSING_GEOMS)]
+    slabs = [g for g in range(model.ngeom) if model.geom(g).name.startswith(SLAB_PREFIX)]
+    mandrel = model.body(MANDREL_BODY).id
+    axles = [
+        g
+        for g in range(model.ngeom)
+        if model.geom_bodyid[g] == mandrel and g not in slabs and model.geom_conaffinity[g]
+    ]
+    frame = [g for g in range(model.ngeom) if model.geom_bodyid[g] == 0 and model.geom_conaffinity[g]]
+    assert len(slabs) > 10 and len(axles) == 2 and len(frame) >= 9  # floor, 2 stocks, 2 rails, 4 columns
+    for r in robot:
+        assert all(meets(r, g) for g in slabs + axles + frame)
+        assert not any(meets(r, o) for o in robot + [model.geom(ROLLER_GEOM).id])
+    roller = model.geom(ROLLER_GEOM).id
+    assert all(meets(roller, g) for g in slabs)
+    assert not any(meets(a, b) for a in slabs for b in slabs[:3])
+
+
+def test_head_envelope_geoms_follow_the_machine_file(cfg: Config, machine: Machine) -> None:
+    from afpsim.cell import nose_rotation
+    from afpsim.contracts import HEAD_BODY_GEOM, NOSE_GEOM
+
+    model, _ = build_model(cfg, machine)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    head = model.body("head").id
+    R_head, p_head = data.xmat[head].reshape(3, 3), data.xpos[head]
+    env = machine.head
+    for name, lo, hi, R in (
+        (NOSE_GEOM, env.nose_lo, env.nose_hi, nose_rotation(env.nose_pitch)),
+        (HEAD_BODY_GEOM, env.body_lo, env.body_hi, np.eye(3)),
+    ):
+        g = model.geom(name).id
+        np.testing.assert_allclose(model.geom_size[g], 0.5 * (np.array(hi) - np.array(lo)), atol=1e-12)
+        centre = p_head + R_head @ (R @ (0.5 * (np.array(hi) + np.array(lo))))
+        np.testing.assert_allclose(data.geom_xpos[g], centre, atol=1e-9)
+        np.testing.assert_allclose(data.geom_xmat[g].reshape(3, 3), R_head @ R, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle"),
+    [
+        ("nose_pitch_deg = 20.0", "nose_pitch_deg = 95.0", "head.nose_pitch_deg"),
+        ("body_hi_m = [0.150, 0.150, -0.120]", "body_hi_m = [0.150, 0.150, 0.120]", "head.body_lo_m"),
+        ("ram_soft_clearance_m = 0.100", "ram_soft_clearance_m = 0.010", "head.ram_soft_clearance_m"),
+        ("sample_spacing_m = 0.02", "sample_spacing_m = 0.0", "head.sample_spacing_m"),
+        ("nose_min_clearance_m = 0.002", "nose_min_clerance_m = 0.002", "head.nose_min_clerance_m"),
+    ],
+)
+def test_bad_head_section_is_refused_naming_the_key(tmp_path: Path, old: str, new: str, needle: str) -> None:
+    from afpsim.errors import MachineFileError
+    from afpsim.machine import default_machine_path, load_machine
+
+    text = default_machine_path().read_text()
+    assert old in text
+    path = tmp_path / "machine.toml"
+    path.write_text(text.replace(old, new))
+    with pytest.raises(MachineFileError, match=needle.replace(".", r"\.")):
+        load_machine(path)

@@ -125,7 +125,9 @@ def _manifold_figure(cfg: Config, machine: Machine, course: Course, plan: Plan |
     from afpsim.planning.planner import tightest_pose_manifold
 
     if plan is not None and plan.route is not None:
-        plot_manifold_map(machine, plan, path)
+        from afpsim.planning.clearance import blocked_map
+
+        plot_manifold_map(machine, plan, path, blocked_map(cfg, machine, course))
         return "manifold map of the course with the DP route (Fig. 4 of the tightest pose below)"
     tight = tightest_pose_manifold(cfg, machine, course)
     if plan is not None:
@@ -161,6 +163,7 @@ def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, An
         "force_within_band_share": (sim["force_within_band_share"], ">=", 0.95),
         "liftoff_intervals": (len(sim["liftoff_intervals_s"]), "<=", 0),
         "mujoco_warnings": (sum(sim["mujoco_warnings"].values()), "<=", 0),
+        "unplanned_contacts": (sim.get("unplanned_contacts", {}).get("count", 0), "<=", 0),
         "collision_deviation_mm": (collision_mm, "<=", 0.02),
         "real_time_factor": (sim["real_time_factor"], ">=", 20.0),
     }
@@ -202,10 +205,11 @@ def run_pipeline(
     from afpsim.output.record import open_viewer, write_recording
     from afpsim.paths import course_summary, write_desired_path_csv
     from afpsim.planning.planner import write_trajectory_csv
-    from afpsim.scene import slab_deviation, stage_scene
+    from afpsim.scene import stage_scene
     from afpsim.sim.course_errors import measure_against_course
     from afpsim.sim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
     from afpsim.sim.verify import verify_trajectory
+    from afpsim.slabs import slab_deviation
 
     if ik not in IK_METHODS:
         raise ConfigError(f"--ik {ik!r} is not allowed; allowed: {', '.join(map(repr, IK_METHODS))}")

@@ -145,6 +145,7 @@ class PlanMetrics(TimedPathMetrics):
     timings: dict[str, float] = field(default_factory=dict)
     search: dict[str, Any] = field(default_factory=dict)
     topology: TopologyReport | None = None
+    clearance: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)

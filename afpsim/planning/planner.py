@@ -19,8 +19,10 @@ batch of courses can run on a process pool:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +37,7 @@ from afpsim.errors import ConfigError
 from afpsim.files import jsonable, write_csv
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
+from afpsim.planning.clearance import ClearancePlan, RouteClearance
 from afpsim.planning.diagnose import diagnose, feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK, IKSolutions
 from afpsim.planning.metrics import (
@@ -112,6 +115,7 @@ class Plan:
         manifold_map: The course's manifold map for figures (None for a numerical plan).
         tightest: The manifold of the tightest pose, for the Fig. 4 panels.
         topology: Disjoint feasible self-motion components per pose (None for a numerical plan).
+        clearance: Machine-part clearance along the plan and the blocked nodes (None for a numerical plan).
     """
 
     course: Course
@@ -125,6 +129,7 @@ class Plan:
     manifold_map: ManifoldMap | None = None
     tightest: PoseManifold | None = None
     topology: CourseTopology | None = None
+    clearance: RouteClearance | None = None
 
     @property
     def report(self) -> dict[str, Any]:
@@ -214,12 +219,16 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     grid = psi_grid(cfg.plan.psi_samples)
 
     t0 = time.perf_counter()
+    guard = ClearancePlan(cfg, machine, course, T, grid)  # refuses a pose where the head hits the part
+    timings["clearance_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
     node_map = manifold_map(cfg, problem, T)
     timings["manifold_s"] = time.perf_counter() - t0
 
     def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], tuple[FloatArray, FloatArray] | None]:
         t0 = time.perf_counter()
-        route, stages = search_route(cfg, machine, course, problem, T, every_sample)
+        route, stages = search_route(cfg, machine, course, problem, T, every_sample, guard)
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
             return None, stages, None
@@ -250,11 +259,16 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     timings["total_s"] = time.perf_counter() - t_start
 
     t0 = time.perf_counter()
+    clearance = guard.along(q)
+    timings["clearance_s"] += time.perf_counter() - t0
+    t0 = time.perf_counter()
     topology = map_topology(cfg, problem, T, course, problem.continuous)
     timings["topology_s"] = time.perf_counter() - t0
     metrics = plan_metrics(
         cfg, machine, course, node_map, route, stages, grid, q, traj, problem.cost, timings, topology
     )
+    if clearance is not None:
+        metrics = dataclasses.replace(metrics, clearance=clearance.report())
     tight = metrics.tightest_pose.index
     one, one_feasible = pose_manifold(cfg, machine, T[tight : tight + 1])
     return Plan(
@@ -269,6 +283,7 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         manifold_map=ManifoldMap(course.arc_length[node_map.index], node_map.psi, node_map.cost.astype(np.float32)),
         tightest=PoseManifold(tight, float(course.arc_length[tight]), grid, one, one_feasible),
         topology=topology,
+        clearance=clearance,
     )
 
 
@@ -315,14 +330,43 @@ def map_topology(cfg: Config, problem: Problem, T: FloatArray, course: Course, p
 
 
 def search_route(
-    cfg: Config, machine: Machine, course: Course, problem: Problem, T: FloatArray, every_sample: bool
+    cfg: Config,
+    machine: Machine,
+    course: Course,
+    problem: Problem,
+    T: FloatArray,
+    every_sample: bool,
+    guard: ClearancePlan,
 ) -> tuple[Route | None, NDArray[np.int64]]:
-    """The DP route (``plan.search``) and the course samples of its stages.
+    """The DP route (``plan.search``) with the clearance ``guard``'s penalty, and its stages' course samples.
 
-    ``every_sample`` puts a stage on every sample of the finest level.
-    A coarse-to-fine search that loses the route at some level falls back to
-    the full grid.
+    ``every_sample`` puts a stage on every sample of the finest level. The
+    guard's penalty lives on the finest stages and grid; a coarser level reads
+    it at the nearest finest stage and angle.
     """
+    M = cfg.plan.psi_samples
+    final = _stages_of(cfg, machine, course, every_sample)(Grid(M))
+    step = TWO_PI / M
+
+    def dp(extra: FloatArray) -> Route | None:
+        penalty = None
+        if np.any(extra):
+            table = extra[0]
+
+            def penalty(samples: NDArray[np.int64], psi: FloatArray) -> FloatArray:
+                rows = np.clip(np.searchsorted(final, samples), 0, final.size - 1)
+                cols = np.rint((psi + math.pi) / step).astype(np.int64) % M
+                out: FloatArray = table[rows[:, None], cols]
+                return out
+
+        return _search(cfg, machine, course, dataclasses.replace(problem, penalty=penalty), T, every_sample)
+
+    return guard.route(final, dp), final
+
+
+def _stages_of(
+    cfg: Config, machine: Machine, course: Course, every_sample: bool
+) -> Callable[[Grid], NDArray[np.int64]]:
     speed, v0, M = cfg.process.layup_speed_m_s, float(machine.velocity_limits[0]), cfg.plan.psi_samples
 
     def stages_of(grid: Grid) -> NDArray[np.int64]:
@@ -330,6 +374,15 @@ def search_route(
             return np.arange(course.n_samples)
         return dp_stages(course, grid.psi, v0, speed, cfg.plan.min_band, even_end=grid.samples != M)
 
+    return stages_of
+
+
+def _search(
+    cfg: Config, machine: Machine, course: Course, problem: Problem, T: FloatArray, every_sample: bool
+) -> Route | None:
+    """The DP route of ``plan.search``; a coarse-to-fine search that loses the route falls back to the full grid."""
+    speed, M = cfg.process.layup_speed_m_s, cfg.plan.psi_samples
+    stages_of = _stages_of(cfg, machine, course, every_sample)
     s = course.arc_length
     found: Found | None = None
     if cfg.plan.search == "coarse_to_fine":
@@ -338,11 +391,11 @@ def search_route(
     if found is None:
         grid = Grid(M)
         stages = stages_of(grid)
-        found = full_search(problem, T[stages], grid, np.diff(s[stages]) / speed)
+        found = full_search(problem, T[stages], grid, np.diff(s[stages]) / speed, stages)
     if found is None:
-        return None, stages
+        return None
     turns, j = np.divmod(found.j, M)
-    return Route(j, found.slot, turns, found.cost), stages
+    return Route(j, found.slot, turns, found.cost)
 
 
 def route_q(ik: ClosedFormIK, T: FloatArray, psi: FloatArray, slot: NDArray[np.int64]) -> FloatArray:

@@ -97,6 +97,9 @@ class Problem:
         time_weight: Weight of the stage time [1/s].
         min_sin_theta6: Singularity floor of a feasible node.
         continuous: Mandrel without limits.
+        penalty: Extra node penalty (the machine-part clearance, :mod:`afpsim.planning.clearance`)
+            of nodes given by their course samples ``(n,)`` and unwrapped mandrel angles ``(n, C)``
+            [rad], ``(n, C)``; None for none.
     """
 
     ik: ClosedFormIK
@@ -106,6 +109,7 @@ class Problem:
     time_weight: float
     min_sin_theta6: float
     continuous: bool
+    penalty: Callable[[IntArray, FloatArray], FloatArray] | None = None
 
 
 @dataclass(frozen=True)
@@ -117,10 +121,13 @@ class Found:
     cost: float
 
 
-def layer(problem: Problem, T: FloatArray, grid: Grid, lo: IntArray, width: int) -> Layer:
+def layer(
+    problem: Problem, T: FloatArray, grid: Grid, lo: IntArray, width: int, samples: IntArray | None = None
+) -> Layer:
     """Nodes of stages with poses ``T`` ``(n, 4, 4)`` on columns ``lo[i] .. lo[i] + width - 1``.
 
     ``T`` may also be the poses' :meth:`ClosedFormIK.coefficients` ``(n, 8, 3)`` (for a window).
+    ``samples``: the stages' course samples ``(n,)``, for ``problem.penalty``.
     """
     lo = np.asarray(lo, dtype=np.int64)
     if width == grid.samples and not np.any(lo):
@@ -136,6 +143,8 @@ def layer(problem: Problem, T: FloatArray, grid: Grid, lo: IntArray, width: int)
     if inside is not None:
         feasible &= inside[None]
     node = node_costs(sol, feasible, problem.cost)
+    if problem.penalty is not None and samples is not None:
+        node += problem.penalty(samples, np.asarray(sol.psi_grid))[None]
     return Layer(np.asarray(sol.psi_grid), sol.gantry, sol.branch_wrist(), node, lo)
 
 
@@ -320,21 +329,34 @@ def _band(grid: Grid, dt: FloatArray, v_mandrel: float) -> int:
     return min(band_width(grid.step, dt, v_mandrel), grid.samples // 2)
 
 
-def full_search(problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray) -> Found | None:
-    """The DP on every sample of ``grid`` at every stage of ``T`` ``(n, 4, 4)``, streamed by blocks."""
-    found = full_candidates(problem, T, grid, dt, 1, 0, 0.0)
+def full_search(
+    problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray, samples: IntArray | None = None
+) -> Found | None:
+    """The DP on every sample of ``grid`` at every stage of ``T`` ``(n, 4, 4)``, streamed by blocks.
+
+    ``samples``: the stages' course samples, for ``problem.penalty``.
+    """
+    found = full_candidates(problem, T, grid, dt, 1, 0, 0.0, samples)
     return found[0] if found else None
 
 
 def full_candidates(
-    problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray, count: int, separation: int, within: float
+    problem: Problem,
+    T: FloatArray,
+    grid: Grid,
+    dt: FloatArray,
+    count: int,
+    separation: int,
+    within: float,
+    samples: IntArray | None = None,
 ) -> list[Found]:
     """The full-grid DP's cheapest route and up to ``count - 1`` others ending elsewhere (``_Table.candidates``)."""
     n, M = T.shape[0], grid.samples
     zeros = np.zeros(n, dtype=np.int64)
 
     def layers(i0: int, i1: int) -> Layer:
-        return layer(problem, T[i0 : i1 + 1], grid, zeros[i0 : i1 + 1], M)
+        rows = None if samples is None else samples[i0 : i1 + 1]
+        return layer(problem, T[i0 : i1 + 1], grid, zeros[i0 : i1 + 1], M, rows)
 
     k = _band(grid, dt, float(problem.v_max[0]))
     table = layer_table(layers, n, M, dt, problem, k, problem.continuous)
@@ -353,7 +375,13 @@ def full_candidates(
 
 
 def window_search(
-    problem: Problem, T: FloatArray, grid: Grid, dt: FloatArray, center: FloatArray, half: int
+    problem: Problem,
+    T: FloatArray,
+    grid: Grid,
+    dt: FloatArray,
+    center: FloatArray,
+    half: int,
+    samples: IntArray | None = None,
 ) -> Found | None:
     """The DP on ``grid`` within +-``half`` samples of ``center`` [rad] ``(n,)`` (unwrapped) per stage.
 
@@ -364,7 +392,8 @@ def window_search(
     width = 2 * half + 1
 
     def layers(i0: int, i1: int) -> Layer:
-        return layer(problem, T[i0 : i1 + 1], grid, lo[i0 : i1 + 1], width)
+        rows = None if samples is None else samples[i0 : i1 + 1]
+        return layer(problem, T[i0 : i1 + 1], grid, lo[i0 : i1 + 1], width, rows)
 
     table = layer_table(layers, n, width, dt, problem, _band(grid, dt, float(problem.v_max[0])), False)
     return None if table is None else table.best()
@@ -423,6 +452,7 @@ def coarse_to_fine(
         CANDIDATES,
         2 * window + 1,
         CANDIDATE_WITHIN,
+        stages,
     )
     within = CANDIDATE_WITHIN
     C_all = problem.ik.coefficients(T_all) if len(sizes) > 1 else None
@@ -433,7 +463,9 @@ def coarse_to_fine(
         half = int(math.ceil(window * prev_grid.step / grid.step))
         assert C_all is not None
         refined = [
-            window_search(problem, C_all[stages], grid, dt, np.interp(s[stages], prev_s, prev_grid.at(f.j)), half)
+            window_search(
+                problem, C_all[stages], grid, dt, np.interp(s[stages], prev_s, prev_grid.at(f.j)), half, stages
+            )
             for f in beam
         ]
         within /= 4.0

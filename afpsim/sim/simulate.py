@@ -61,6 +61,7 @@ from afpsim.intervals import true_runs
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
+from afpsim.sim.contacts import ContactLog
 
 FloatArray = NDArray[np.float64]
 
@@ -359,6 +360,9 @@ class SimResult:
         standoffs: Stand-off of the approach and the retract [m].
         warnings: MuJoCo warning counts by name (nonzero only).
         wall_time_s: Wall time of feedforward plus stepping [s].
+        unplanned_contacts: Every contact other than roller-mandrel, by pair
+            ``"body/geom - body/geom"``: ``steps``, ``first_t_s``, ``last_t_s``,
+            ``min_dist_mm`` (see :func:`unplanned_contacts`).
     """
 
     t: FloatArray
@@ -380,6 +384,7 @@ class SimResult:
     standoffs: tuple[float, float]
     warnings: dict[str, int]
     wall_time_s: float
+    unplanned_contacts: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @property
     def course(self) -> NDArray[np.bool_]:
@@ -466,6 +471,7 @@ def simulate(
     ctrl[:, :7] = program.q
     ctrl[:, 7] = cylinder
     chunk = max(1, n // 50)
+    contacts = ContactLog(model)
     for k in range(n):
         q_meas[k] = data.qpos
         data.ctrl[:] = ctrl[k]
@@ -473,6 +479,8 @@ def simulate(
         mujoco.mj_step(model, data)
         # after mj_step the sensors hold the values at the step's start, t_k
         sensors[k] = data.sensordata
+        if data.ncon:
+            contacts.record(model, data, float(program.t[k]))
         if progress is not None and k % chunk == 0:
             progress(k / n)
     wall = time.perf_counter() - wall0
@@ -513,6 +521,7 @@ def simulate(
         standoffs=program.standoffs,
         warnings=_warning_counts(data),
         wall_time_s=wall,
+        unplanned_contacts=contacts.pairs,
     )
 
 
@@ -570,6 +579,10 @@ def sim_metrics(result: SimResult) -> dict[str, Any]:
         "real_time_factor": result.sim_time_s / max(result.wall_time_s, 1e-9),
         "course_start_s": float(t[0]),
         "course_end_s": float(t[-1]),
+        "unplanned_contacts": {
+            "count": int(sum(int(v["steps"]) for v in result.unplanned_contacts.values())),
+            "pairs": result.unplanned_contacts,
+        },
     }
 
 

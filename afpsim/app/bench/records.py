@@ -40,6 +40,7 @@ SIM_FIELDS = (
     "sim_max_normal_offset_mm",
     "sim_max_orientation_err_deg",
     "sim_mean_force_n",
+    "sim_unplanned_contacts",
 )
 """Simulated-error fields (course phase); null when the simulation step did not run."""
 
@@ -121,6 +122,7 @@ class SimFields:
     sim_max_normal_offset_mm: float | None = None
     sim_max_orientation_err_deg: float | None = None
     sim_mean_force_n: float | None = None
+    sim_unplanned_contacts: int | None = None
 
 
 @dataclass

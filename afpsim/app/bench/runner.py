@@ -72,6 +72,7 @@ def find_simulator() -> tuple[Simulator | None, str]:
             "sim_max_normal_offset_mm": m.get("max_normal_offset_mm"),
             "sim_max_orientation_err_deg": m.get("max_orientation_err_deg"),
             "sim_mean_force_n": (m.get("force_n") or {}).get("mean"),
+            "sim_unplanned_contacts": (m.get("unplanned_contacts") or {}).get("count"),
         }
 
     return run, "afpsim.sim.simulate (MuJoCo, course phase)"
