@@ -132,7 +132,9 @@ def test_clearance_blind_route_drives_the_ram_into_the_part_and_the_aware_one_do
     for mode in ("off", "lazy"):
         cfg = Config(
             machine=MachineConfig(file=str(machine_file)),
-            plan=PlanConfig(clearance=mode),
+            # the full-grid optimum: the coarse-to-fine search's blind route starts 2.5 deg away (cost +0.8 %)
+            # and meets the part with wrist1's housing too
+            plan=PlanConfig(clearance=mode, search="full"),
             course=CourseConfig(alpha_deg=-45.0, phi0_deg=175.0),
         )
         plan = plan_course(cfg)

@@ -28,6 +28,7 @@ from afpsim.config import Config, config_to_toml, load_config
 from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE, SELFMOTION_FIGURE
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 from afpsim.files import Interrupted, install_signal_handlers, restore_signal_handlers, signals_deferred
+from afpsim.planning.registry import METHODS
 
 EXIT_BAD_INPUT = 2
 EXIT_INFEASIBLE = 3
@@ -238,7 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "manifold":
             p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
         if name == "run":
-            p.add_argument("--ik", choices=("manifold", "mink"), default="manifold", help="planner (default manifold)")
+            p.add_argument("--ik", choices=METHODS, default="manifold", help="planner (default manifold)")
             p.add_argument("--spawn", action="store_true", help="open the rerun viewer when one is available")
             p.add_argument(
                 "--plan", metavar="FILE", help="simulate this joint_trajectory.csv instead of planning (sim.plan_file)"

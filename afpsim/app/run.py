@@ -47,9 +47,9 @@ from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course, generate_course
 from afpsim.planning.planner import Plan
+from afpsim.planning.registry import METHODS as IK_METHODS
+from afpsim.planning.registry import plan_with
 from afpsim.sim.verify import PlanTolerance
-
-IK_METHODS = ("manifold", "mink")
 
 
 def versions() -> dict[str, str]:
@@ -94,14 +94,6 @@ class Progress:
             self.stream.flush()
 
 
-def _mink_plan(cfg: Config, machine: Machine, course: Course) -> Plan:
-    try:
-        from afpsim.planning.baseline import plan_course_mink
-    except ImportError as exc:
-        raise ConfigError(f"--ik mink is not available: {exc}") from None
-    return plan_course_mink(cfg, machine, course)
-
-
 def plan_tolerance(cfg: Config) -> PlanTolerance:
     """The tolerances a plan file is verified with (``sim.plan_*_tolerance*``, the control rate)."""
     return PlanTolerance(
@@ -117,7 +109,7 @@ def _check_mink_inputs(cfg: Config, machine: Machine) -> None:
     try:
         from afpsim.planning.baseline import _check_home
     except ImportError:
-        return  # reported by _mink_plan, which needs mink itself
+        return  # reported by the registry, which needs mink itself
     _check_home(cfg.baseline, machine)
 
 
@@ -212,7 +204,7 @@ def run_pipeline(
     from afpsim.output.figures import plot_paths
     from afpsim.output.record import open_viewer, write_recording
     from afpsim.paths import course_summary, write_desired_path_csv
-    from afpsim.planning.planner import plan_course, write_trajectory_csv
+    from afpsim.planning.planner import write_trajectory_csv
     from afpsim.scene import stage_scene
     from afpsim.sim.course_errors import measure_against_course
     from afpsim.sim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
@@ -226,7 +218,7 @@ def run_pipeline(
     progress = Progress(not quiet)
     machine = machine_for(cfg)
     # everything a user can get wrong is checked before the first file or the first long stage
-    if ik == "mink" and not cfg.sim.plan_file:
+    if ik.startswith("mink") and not cfg.sim.plan_file:
         _check_mink_inputs(cfg, machine)
     t0 = time.perf_counter()
     course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
@@ -281,7 +273,7 @@ def run_pipeline(
             write_csv(out.path(TRAJECTORY_FILE), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
             report["plan"] = {"method": "plan file", "source": plan_file.source, "layup_time_s": plan_file.duration}
         else:
-            plan = plan_course(cfg, machine, course) if ik == "manifold" else _mink_plan(cfg, machine, course)
+            plan = plan_with(ik, cfg, machine, course)
             trajectory = plan.trajectory
             write_trajectory_csv(out.path(TRAJECTORY_FILE), trajectory, cfg.plan.control_rate_hz)
             report["plan"] = plan.report

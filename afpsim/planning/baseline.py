@@ -39,6 +39,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import mink
 import mujoco
@@ -338,6 +339,7 @@ def plan_course_mink(
     *,
     model: mujoco.MjModel | None = None,
     strict: bool = True,
+    **_options: Any,
 ) -> Plan:
     """Plan one course with mink differential IK, pose by pose.
 

@@ -143,6 +143,7 @@ class PlanMetrics(TimedPathMetrics):
     cost_weights: dict[str, Any]
     tightest_pose: TightestPose
     timings: dict[str, float] = field(default_factory=dict)
+    search: dict[str, Any] = field(default_factory=dict)
     topology: TopologyReport | None = None
     clearance: dict[str, Any] | None = None
 
@@ -170,3 +171,5 @@ class MinkMetrics(TimedPathMetrics):
     tolerances: dict[str, float]
     timings: dict[str, float] = field(default_factory=dict)
     failure: str | None = None
+    seeds: list[dict[str, Any]] | None = None
+    seed: list[float] | None = None

@@ -7,7 +7,9 @@ batch of courses can run on a process pool:
 2. the closed-form self-motion manifold of every pose over M mandrel angles
    (:mod:`afpsim.planning.manifold`) and its node penalties;
 3. the banded dynamic program for the globally cheapest feasible route
-   (:mod:`afpsim.planning.selection`);
+   (:mod:`afpsim.planning.search`: coarse to fine by default, the nodes
+   streamed by blocks of stages; the cost of :mod:`afpsim.planning.selection`
+   plus a time term);
 4. refinement: a smooth psi(s) inside the corridor the route found, joints
    recomputed exactly from the closed form (so the planned tool pose is exact
    whatever psi(s) is);
@@ -20,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,12 +33,13 @@ from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
 from afpsim.contracts import TRAJECTORY_HEADER
+from afpsim.errors import ConfigError
 from afpsim.files import jsonable, write_csv
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
 from afpsim.planning.clearance import ClearancePlan, RouteClearance
 from afpsim.planning.diagnose import diagnose, feasible_nodes
-from afpsim.planning.manifold import N_SLOTS, ClosedFormIK, IKSolutions
+from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK, IKSolutions
 from afpsim.planning.metrics import (
     MinkMetrics,
     PlanMetrics,
@@ -45,14 +49,8 @@ from afpsim.planning.metrics import (
     path_metrics,
     per_joint,
 )
-from afpsim.planning.selection import (
-    CostWeights,
-    Route,
-    band_width,
-    banded_dp,
-    node_costs,
-    route_joints,
-)
+from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, layer, levels
+from afpsim.planning.selection import CostWeights, Route, band_width, node_costs
 from afpsim.planning.timing import Trajectory, time_parameterize
 from afpsim.planning.topology import CourseTopology, course_topology
 
@@ -112,7 +110,8 @@ class Plan:
         route_index: The course samples the DP stages sit on, ``(n_stages,)``.
         psi_grid: The mandrel-angle grid [rad], ``(M,)`` (None for a numerical plan).
         trajectory: The time parameterization.
-        metrics: What the plan is judged by (:class:`PlanMetrics` or :class:`MinkMetrics`).
+        metrics: What the plan is judged by (:class:`PlanMetrics`, :class:`MinkMetrics`, or
+            another planner's :class:`TimedPathMetrics`, e.g. the ladder's).
         manifold_map: The course's manifold map for figures (None for a numerical plan).
         tightest: The manifold of the tightest pose, for the Fig. 4 panels.
         topology: Disjoint feasible self-motion components per pose (None for a numerical plan).
@@ -126,7 +125,7 @@ class Plan:
     route_index: NDArray[np.int64] | None
     psi_grid: FloatArray | None
     trajectory: Trajectory
-    metrics: PlanMetrics | MinkMetrics
+    metrics: PlanMetrics | MinkMetrics | TimedPathMetrics
     manifold_map: ManifoldMap | None = None
     tightest: PoseManifold | None = None
     topology: CourseTopology | None = None
@@ -180,6 +179,19 @@ def tightest_pose(feasible: NDArray[np.bool_]) -> int:
     return int(np.argmin(feasible_share(feasible)))
 
 
+def search_problem(cfg: Config, machine: Machine) -> Problem:
+    """The route search's weights and limits for a configuration."""
+    return Problem(
+        ClosedFormIK(machine),
+        cost_weights(cfg, machine),
+        machine.velocity_limits,
+        machine.cost_weights,
+        cfg.plan.time_weight,
+        cfg.plan.min_sin_theta6,
+        not machine.joints[0].limited,
+    )
+
+
 def plan_course(cfg: Config, machine: Machine | None = None, course: Course | None = None) -> Plan:
     """Plan one course with the parameterized self-motion manifold.
 
@@ -189,6 +201,8 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         course: The desired course; default: generated from ``cfg``.
 
     Raises:
+        ConfigError: the search would exceed ``plan.memory_budget_gb`` or
+            ``plan.time_budget_s`` (estimated before it starts).
         InfeasiblePathError: no route meets the limits; the message names the
             arc-length interval and the joint that blocks it.
     """
@@ -199,68 +213,44 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         t0 = time.perf_counter()
         course = course_for(cfg)
         timings["course_s"] = time.perf_counter() - t0
+    check_budget(cfg, machine, course)
     T = course_poses(course)
-    ik = ClosedFormIK(machine)
+    problem = search_problem(cfg, machine)
     grid = psi_grid(cfg.plan.psi_samples)
-    continuous = not machine.joints[0].limited
-    weights = cost_weights(cfg, machine)
-    dt = step_times(course, cfg.process.layup_speed_m_s)
 
     t0 = time.perf_counter()
     guard = ClearancePlan(cfg, machine, course, T, grid)  # refuses a pose where the head hits the part
     timings["clearance_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    sol, feasible = pose_manifold(cfg, machine, T)
-    node = node_costs(sol, feasible, weights)
+    node_map = manifold_map(cfg, problem, T)
     timings["manifold_s"] = time.perf_counter() - t0
 
-    speed = cfg.process.layup_speed_m_s
-
-    def route_on(stages: NDArray[np.int64]) -> tuple[Route | None, tuple[FloatArray, FloatArray] | None]:
+    def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], tuple[FloatArray, FloatArray] | None]:
         t0 = time.perf_counter()
-        sub = take_poses(sol, stages)
-        dt_stages = np.diff(course.arc_length[stages]) / speed
-        route = guard.route(
-            stages,
-            lambda extra: banded_dp(
-                sub,
-                node[:, stages] + extra,
-                dt_stages,
-                machine.velocity_limits,
-                machine.cost_weights,
-                continuous=continuous,
-            ),
-        )
+        route, stages = search_route(cfg, machine, course, problem, T, every_sample, guard)
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
-            return None, None
+            return None, stages, None
         t0 = time.perf_counter()
+        q_route = route_q(problem.ik, T[stages], route.psi(grid), route.slot)
         refined = refine(
-            ik,
-            T,
-            course,
-            stages,
-            route,
-            route_joints(sub, route),
-            cfg.plan.smoothing_m,
-            machine,
-            cfg.plan.min_sin_theta6,
+            problem.ik, T, course, stages, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6
         )
         timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t0
-        return route, refined
+        return route, stages, refined
 
     # Spaced stages keep the mandrel's speed quantum small; should the joints between
     # them leave the limits, every sample becomes a stage (feasible wherever the DP is).
-    for stages in (
-        dp_stages(course, grid, machine.velocity_limits[0], speed, cfg.plan.min_band),
-        np.arange(course.n_samples),
-    ):
-        route, refined = route_on(stages)
+    for every_sample in (False, True):
+        route, stages, refined = route_on(every_sample)
         if route is None or refined is not None:
             break
     if route is None or refined is None:
-        raise diagnose(cfg, machine, course, sol, feasible, node, dt, continuous)
+        sol, feasible = pose_manifold(cfg, machine, T)
+        node = node_costs(sol, feasible, problem.cost)
+        dt = step_times(course, cfg.process.layup_speed_m_s)
+        raise diagnose(cfg, machine, course, sol, feasible, node, dt, problem.continuous)
     q, sin6 = refined
 
     t0 = time.perf_counter()
@@ -272,11 +262,15 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     clearance = guard.along(q)
     timings["clearance_s"] += time.perf_counter() - t0
     t0 = time.perf_counter()
-    topology = course_topology(sol, feasible, course.arc_length, periodic=continuous)
+    topology = map_topology(cfg, problem, T, course, problem.continuous)
     timings["topology_s"] = time.perf_counter() - t0
-    metrics = plan_metrics(cfg, machine, course, feasible, route, stages, grid, q, traj, weights, timings, topology)
+    metrics = plan_metrics(
+        cfg, machine, course, node_map, route, stages, grid, q, traj, problem.cost, timings, topology
+    )
     if clearance is not None:
         metrics = dataclasses.replace(metrics, clearance=clearance.report())
+    tight = metrics.tightest_pose.index
+    one, one_feasible = pose_manifold(cfg, machine, T[tight : tight + 1])
     return Plan(
         course,
         q,
@@ -286,10 +280,166 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
         grid,
         traj,
         metrics,
-        manifold_map=manifold_map(course, grid, node),
-        tightest=pose_manifold_of(course, grid, sol, feasible, metrics.tightest_pose.index),
+        manifold_map=ManifoldMap(course.arc_length[node_map.index], node_map.psi, node_map.cost.astype(np.float32)),
+        tightest=PoseManifold(tight, float(course.arc_length[tight]), grid, one, one_feasible),
         topology=topology,
         clearance=clearance,
+    )
+
+
+@dataclass(frozen=True)
+class NodeMap:
+    """A downsampled map of the course's manifold, for the report and the figures.
+
+    Attributes:
+        index: Course samples of the rows, ``(n,)``.
+        psi: Mandrel angles of the columns [rad], ``(m,)``.
+        feasible: Feasible nodes per slot, ``(N_SLOTS, n, m)``.
+        cost: Cheapest node penalty over the slots, inf where none is feasible, ``(n, m)``.
+    """
+
+    index: NDArray[np.int64]
+    psi: FloatArray
+    feasible: NDArray[np.bool_]
+    cost: FloatArray
+
+
+MAP_ROWS = 500
+"""At most this many course samples in the :class:`NodeMap`."""
+
+
+def manifold_map(cfg: Config, problem: Problem, T: FloatArray) -> NodeMap:
+    """The manifold of (at most :data:`MAP_ROWS`) course samples on the coarse grid."""
+    n = T.shape[0]
+    index = np.arange(0, n, max(1, math.ceil(n / MAP_ROWS)))
+    grid = Grid(levels(cfg.plan.psi_samples, cfg.plan.coarse_psi_samples)[0])
+    L = layer(problem, T[index], grid, np.zeros(len(index), dtype=np.int64), grid.samples)
+    feasible = np.isfinite(L.node)
+    return NodeMap(index, grid.psi, feasible, L.node.min(axis=0))
+
+
+def map_topology(cfg: Config, problem: Problem, T: FloatArray, course: Course, periodic: bool) -> CourseTopology:
+    """The self-motion topology of every course sample on the coarse grid (the map's psi samples).
+
+    Every pose, but on the coarse grid only: the search never holds the full-grid manifold.
+    """
+    grid = Grid(levels(cfg.plan.psi_samples, cfg.plan.coarse_psi_samples)[0])
+    sol, feasible = problem.ik.manifold(T, grid.psi)
+    feasible = feasible_nodes(sol, feasible, problem.min_sin_theta6)
+    return course_topology(sol, feasible, course.arc_length, periodic=periodic)
+
+
+def search_route(
+    cfg: Config,
+    machine: Machine,
+    course: Course,
+    problem: Problem,
+    T: FloatArray,
+    every_sample: bool,
+    guard: ClearancePlan,
+) -> tuple[Route | None, NDArray[np.int64]]:
+    """The DP route (``plan.search``) with the clearance ``guard``'s penalty, and its stages' course samples.
+
+    ``every_sample`` puts a stage on every sample of the finest level. The
+    guard's penalty lives on the finest stages and grid; a coarser level reads
+    it at the nearest finest stage and angle.
+    """
+    M = cfg.plan.psi_samples
+    final = _stages_of(cfg, machine, course, every_sample)(Grid(M))
+    step = TWO_PI / M
+
+    def dp(extra: FloatArray) -> Route | None:
+        penalty = None
+        if np.any(extra):
+            table = extra[0]
+
+            def penalty(samples: NDArray[np.int64], psi: FloatArray) -> FloatArray:
+                rows = np.clip(np.searchsorted(final, samples), 0, final.size - 1)
+                cols = np.rint((psi + math.pi) / step).astype(np.int64) % M
+                out: FloatArray = table[rows[:, None], cols]
+                return out
+
+        return _search(cfg, machine, course, dataclasses.replace(problem, penalty=penalty), T, every_sample)
+
+    return guard.route(final, dp), final
+
+
+def _stages_of(
+    cfg: Config, machine: Machine, course: Course, every_sample: bool
+) -> Callable[[Grid], NDArray[np.int64]]:
+    speed, v0, M = cfg.process.layup_speed_m_s, float(machine.velocity_limits[0]), cfg.plan.psi_samples
+
+    def stages_of(grid: Grid) -> NDArray[np.int64]:
+        if every_sample and grid.samples == M:
+            return np.arange(course.n_samples)
+        return dp_stages(course, grid.psi, v0, speed, cfg.plan.min_band, even_end=grid.samples != M)
+
+    return stages_of
+
+
+def _search(
+    cfg: Config, machine: Machine, course: Course, problem: Problem, T: FloatArray, every_sample: bool
+) -> Route | None:
+    """The DP route of ``plan.search``; a coarse-to-fine search that loses the route falls back to the full grid."""
+    speed, M = cfg.process.layup_speed_m_s, cfg.plan.psi_samples
+    stages_of = _stages_of(cfg, machine, course, every_sample)
+    s = course.arc_length
+    found: Found | None = None
+    if cfg.plan.search == "coarse_to_fine":
+        sizes = levels(M, cfg.plan.coarse_psi_samples)
+        grid, stages, found = coarse_to_fine(problem, T, s, speed, sizes, stages_of, cfg.plan.search_window)
+    if found is None:
+        grid = Grid(M)
+        stages = stages_of(grid)
+        found = full_search(problem, T[stages], grid, np.diff(s[stages]) / speed, stages)
+    if found is None:
+        return None
+    turns, j = np.divmod(found.j, M)
+    return Route(j, found.slot, turns, found.cost)
+
+
+def route_q(ik: ClosedFormIK, T: FloatArray, psi: FloatArray, slot: NDArray[np.int64]) -> FloatArray:
+    """Joint vectors of route nodes, ``(n, 7)``: poses ``(n, 4, 4)``, unwrapped psi [rad] and slots, each ``(n,)``."""
+    # wrist3 nearest 0 is the branch's base value in [-pi, pi]; the slot's wrap adds 2 pi k
+    q = ik.solve_slot(T, psi, slot // len(WRAPS), np.zeros(len(psi)))
+    q[:, 6] += TWO_PI * np.asarray(WRAPS)[slot % len(WRAPS)]
+    return q
+
+
+def check_budget(cfg: Config, machine: Machine, course: Course) -> None:
+    """Refuse, before any work, a search whose estimated memory or time exceeds the budgets.
+
+    Raises:
+        ConfigError: naming ``plan.psi_samples``, the estimates, the budget and
+            the largest grid that fits.
+    """
+    p = cfg.plan
+
+    def cost(samples: int) -> tuple[float, float]:
+        grid = psi_grid(samples)
+        v0, speed = float(machine.velocity_limits[0]), cfg.process.layup_speed_m_s
+        stages = dp_stages(course, grid, v0, speed, p.min_band)
+        dt = np.diff(course.arc_length[stages]) / speed
+        band = min(band_width(float(grid[1] - grid[0]), dt, v0), samples // 2) if len(stages) > 1 else 0
+        return estimate(course.n_samples, len(stages), samples, band, p.search, p.search_window)
+
+    memory, seconds = cost(p.psi_samples)
+    if memory <= p.memory_budget_gb * 1e9 and seconds <= p.time_budget_s:
+        return
+    lo, hi = 8, p.psi_samples
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        m, t = cost(mid)
+        lo, hi = (mid, hi) if m <= p.memory_budget_gb * 1e9 and t <= p.time_budget_s else (lo, mid)
+    raise ConfigError(
+        key="plan.psi_samples",
+        value=p.psi_samples,
+        problem=(
+            f"needs about {memory / 1e9:.3g} GB and {seconds:.3g} s on {course.n_samples} course samples "
+            f"(plan.search = {p.search!r}), beyond plan.memory_budget_gb = {p.memory_budget_gb:g} / "
+            f"plan.time_budget_s = {p.time_budget_s:g}"
+        ),
+        allowed=f"<= {lo} (or raise the budgets)",
     )
 
 
@@ -306,7 +456,7 @@ def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -
 
 
 def dp_stages(
-    course: Course, grid: FloatArray, v_mandrel: float, layup_speed: float, min_band: int
+    course: Course, grid: FloatArray, v_mandrel: float, layup_speed: float, min_band: int, *, even_end: bool = False
 ) -> NDArray[np.int64]:
     """Course samples the DP stages sit on: every m-th sample, and the last.
 
@@ -316,6 +466,10 @@ def dp_stages(
     Stages m samples apart give a band of at least ``min_band`` samples, so
     the speed quantum is at most 1/min_band of the limit; the refinement puts
     the joints of the samples in between on the same closed form.
+
+    ``even_end``: a last step shorter than half the stride is merged into the
+    one before it (on a coarse grid a short last step allows the mandrel no
+    move at all).
     """
     n = course.n_samples
     if n < 3:
@@ -325,7 +479,10 @@ def dp_stages(
     m = max(1, math.ceil(min_band * dpsi / (v_mandrel * dt) - 1e-9))
     idx = np.arange(0, n, m)
     if idx[-1] != n - 1:
-        idx = np.append(idx, n - 1)
+        if even_end and len(idx) > 1 and 2 * (n - 1 - idx[-1]) < m:
+            idx[-1] = n - 1
+        else:
+            idx = np.append(idx, n - 1)
     return idx
 
 
@@ -386,23 +543,6 @@ def refine(
     return None if bad.any() else (q, sin6)
 
 
-def manifold_map(course: Course, grid: FloatArray, node: FloatArray) -> ManifoldMap:
-    """The cheapest node penalty of any slot over (pose, psi), downsampled to :data:`MAP_CELLS`.
-
-    Args:
-        course: The course (rows are its samples).
-        grid: The psi grid [rad], ``(M,)``.
-        node: Node penalties ``(N_SLOTS, N, M)``, ``inf`` where infeasible.
-    """
-    n, m = node.shape[1:]
-    step_psi = max(1, math.ceil(m / 1440))
-    step_pose = max(1, math.ceil(n * math.ceil(m / step_psi) / MAP_CELLS))
-    rows = np.arange(0, n, step_pose)
-    cols = np.arange(0, m, step_psi)
-    cost = node[:, rows][:, :, cols].min(axis=0).astype(np.float32)
-    return ManifoldMap(course.arc_length[rows].copy(), grid[cols].copy(), cost)
-
-
 def pose_manifold_of(
     course: Course, grid: FloatArray, sol: IKSolutions, feasible: NDArray[np.bool_], pose: int
 ) -> PoseManifold:
@@ -422,7 +562,7 @@ def plan_metrics(
     cfg: Config,
     machine: Machine,
     course: Course,
-    feasible: NDArray[np.bool_],
+    node_map: NodeMap,
     route: Route,
     stages: NDArray[np.int64],
     grid: FloatArray,
@@ -432,10 +572,11 @@ def plan_metrics(
     timings: dict[str, float],
     topology: CourseTopology | None = None,
 ) -> PlanMetrics:
-    """Metrics of a manifold plan for ``report.json``."""
-    width = feasible_share(feasible)
-    tight = int(np.argmin(width))
-    slot_share = feasible.mean(axis=(1, 2))
+    """Metrics of a manifold plan for ``report.json``; the feasible shares from the node map's grid."""
+    width = feasible_share(node_map.feasible)
+    tight_row = int(np.argmin(width))
+    tight = int(node_map.index[tight_row])
+    slot_share = node_map.feasible.mean(axis=(1, 2))
     timed = path_metrics(machine, course, q, traj, cfg.plan.control_rate_hz)
     return PlanMetrics(
         **{f: getattr(timed, f) for f in TimedPathMetrics.__dataclass_fields__},
@@ -462,8 +603,16 @@ def plan_metrics(
             "singularity": weights.singularity,
             "singularity_threshold": weights.singularity_threshold,
         },
-        tightest_pose=TightestPose(tight, float(course.arc_length[tight]), float(width[tight])),
+        tightest_pose=TightestPose(tight, float(course.arc_length[tight]), float(width[tight_row])),
         timings=timings,
+        search={
+            "kind": cfg.plan.search,
+            "levels": levels(grid.size, cfg.plan.coarse_psi_samples) if cfg.plan.search == "coarse_to_fine" else [],
+            "window": cfg.plan.search_window,
+            "time_weight": cfg.plan.time_weight,
+            "map_psi_samples": int(node_map.psi.size),
+            "map_rows": int(node_map.index.size),
+        },
         topology=topology.report() if topology is not None else None,
     )
 
