@@ -33,12 +33,12 @@ import numpy as np
 from afpsim.config import Config
 from afpsim.machine import machine_for
 from afpsim.paths import course_for
+from afpsim.planning.diagnose import feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
 from afpsim.planning.planner import (
     cost_weights,
     course_poses,
     dp_stages,
-    feasible_nodes,
     plan_course,
     psi_grid,
 )

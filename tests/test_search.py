@@ -17,13 +17,13 @@ from afpsim.mandrel import SDuct
 from afpsim.paths import generate_course
 from afpsim.planning import search
 from afpsim.planning import selection as sel
+from afpsim.planning.diagnose import feasible_nodes
 from afpsim.planning.manifold import ClosedFormIK
 from afpsim.planning.planner import (
     check_budget,
     cost_weights,
     course_poses,
     dp_stages,
-    feasible_nodes,
     psi_grid,
     search_problem,
 )

@@ -12,12 +12,12 @@ from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course, course_for, generate_course
 from afpsim.planning import selection as sel
+from afpsim.planning.diagnose import feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
 from afpsim.planning.planner import (
     cost_weights,
     course_poses,
     dp_stages,
-    feasible_nodes,
     psi_grid,
     step_times,
     take_poses,

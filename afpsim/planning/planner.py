@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
 from afpsim.contracts import TRAJECTORY_HEADER
@@ -38,8 +37,23 @@ from afpsim.files import jsonable, write_csv
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
 from afpsim.planning.clearance import ClearancePlan, RouteClearance
-from afpsim.planning.diagnose import diagnose, feasible_nodes
-from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK, IKSolutions
+from afpsim.planning.diagnose import diagnose
+from afpsim.planning.manifold import N_SLOTS, TWO_PI, ClosedFormIK
+from afpsim.planning.maps import (
+    MAP_CELLS,
+    MAP_ROWS,
+    ManifoldMap,
+    NodeMap,
+    PoseManifold,
+    feasible_share,
+    manifold_map,
+    map_topology,
+    pose_manifold,
+    pose_manifold_of,
+    psi_grid,
+    tightest_pose,
+    tightest_pose_manifold,
+)
 from afpsim.planning.metrics import (
     MinkMetrics,
     PlanMetrics,
@@ -49,53 +63,41 @@ from afpsim.planning.metrics import (
     path_metrics,
     per_joint,
 )
-from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, layer, levels
+from afpsim.planning.refine import dp_stages, refine, route_q, take_poses
+from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, levels
 from afpsim.planning.selection import CostWeights, Route, band_width, node_costs
 from afpsim.planning.timing import Trajectory, time_parameterize
-from afpsim.planning.topology import CourseTopology, course_topology
+from afpsim.planning.topology import CourseTopology
+
+__all__ = [
+    "MAP_CELLS",
+    "MAP_ROWS",
+    "ManifoldMap",
+    "NodeMap",
+    "Plan",
+    "PoseManifold",
+    "course_poses",
+    "dp_stages",
+    "feasible_share",
+    "manifold_map",
+    "map_topology",
+    "parameterize",
+    "plan_course",
+    "plan_metrics",
+    "pose_manifold",
+    "pose_manifold_of",
+    "psi_grid",
+    "refine",
+    "route_q",
+    "take_poses",
+    "tightest_pose",
+    "tightest_pose_manifold",
+    "write_trajectory_csv",
+]
+"""The planner's API; the maps and the refinement live in :mod:`~afpsim.planning.maps` and
+:mod:`~afpsim.planning.refine` and are re-exported here."""
 
 FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class ManifoldMap:
-    """The course's manifold map for figures: the cheapest node penalty of any slot.
-
-    Downsampled to at most :data:`MAP_CELLS` cells by taking every k-th pose
-    and every l-th mandrel angle (a figure cannot show more).
-
-    Attributes:
-        s: Arc length of the rows [m], ``(n,)``.
-        psi: Mandrel angle of the columns [rad], ``(m,)``.
-        cost: Cheapest node penalty, ``inf`` where no slot is feasible, ``(n, m)`` float32.
-    """
-
-    s: FloatArray
-    psi: FloatArray
-    cost: NDArray[np.float32]
-
-
-MAP_CELLS = 1_000_000
-"""Largest manifold map a plan keeps for its figures (cells)."""
-
-
-@dataclass(frozen=True)
-class PoseManifold:
-    """The self-motion manifold of one course pose (the paper's Fig. 4).
-
-    Attributes:
-        pose: Course sample index.
-        s_m: Its arc length [m].
-        psi: The mandrel-angle grid [rad], ``(M,)``.
-        solutions: Closed-form solutions of that pose over ``psi``.
-        feasible: ``(N_SLOTS, 1, M)``, the singularity floor applied.
-    """
-
-    pose: int
-    s_m: float
-    psi: FloatArray
-    solutions: IKSolutions
-    feasible: NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -138,11 +140,6 @@ class Plan:
         return out
 
 
-def psi_grid(samples: int) -> FloatArray:
-    """Mandrel-angle grid over one turn, [-pi, pi) [rad]."""
-    return np.linspace(-math.pi, math.pi, samples, endpoint=False)
-
-
 def cost_weights(cfg: Config, machine: Machine) -> CostWeights:
     """The route cost of a configuration."""
     p = cfg.plan
@@ -155,28 +152,6 @@ def step_times(course: Course, layup_speed: float) -> FloatArray:
     """Time between consecutive samples at lay-up speed [s], ``(N - 1,)``."""
     out: FloatArray = np.diff(course.arc_length) / layup_speed
     return out
-
-
-def pose_manifold(cfg: Config, machine: Machine, T_mandrel_tcp: FloatArray) -> tuple[IKSolutions, NDArray[np.bool_]]:
-    """Self-motion manifold of poses ``(N, 4, 4)`` over the configured psi grid.
-
-    Returns:
-        The solutions and their feasibility ``(N_SLOTS, N, M)`` with the
-        singularity floor applied.
-    """
-    sol, feasible = ClosedFormIK(machine).manifold(T_mandrel_tcp, psi_grid(cfg.plan.psi_samples))
-    return sol, feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
-
-
-def feasible_share(feasible: NDArray[np.bool_]) -> FloatArray:
-    """Share of the mandrel angles at which some slot is feasible, per pose ``(N,)``."""
-    out: FloatArray = feasible.any(axis=0).mean(axis=1)
-    return out
-
-
-def tightest_pose(feasible: NDArray[np.bool_]) -> int:
-    """The pose with the smallest share of feasible mandrel angles."""
-    return int(np.argmin(feasible_share(feasible)))
 
 
 def search_problem(cfg: Config, machine: Machine) -> Problem:
@@ -287,48 +262,6 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     )
 
 
-@dataclass(frozen=True)
-class NodeMap:
-    """A downsampled map of the course's manifold, for the report and the figures.
-
-    Attributes:
-        index: Course samples of the rows, ``(n,)``.
-        psi: Mandrel angles of the columns [rad], ``(m,)``.
-        feasible: Feasible nodes per slot, ``(N_SLOTS, n, m)``.
-        cost: Cheapest node penalty over the slots, inf where none is feasible, ``(n, m)``.
-    """
-
-    index: NDArray[np.int64]
-    psi: FloatArray
-    feasible: NDArray[np.bool_]
-    cost: FloatArray
-
-
-MAP_ROWS = 500
-"""At most this many course samples in the :class:`NodeMap`."""
-
-
-def manifold_map(cfg: Config, problem: Problem, T: FloatArray) -> NodeMap:
-    """The manifold of (at most :data:`MAP_ROWS`) course samples on the coarse grid."""
-    n = T.shape[0]
-    index = np.arange(0, n, max(1, math.ceil(n / MAP_ROWS)))
-    grid = Grid(levels(cfg.plan.psi_samples, cfg.plan.coarse_psi_samples)[0])
-    L = layer(problem, T[index], grid, np.zeros(len(index), dtype=np.int64), grid.samples)
-    feasible = np.isfinite(L.node)
-    return NodeMap(index, grid.psi, feasible, L.node.min(axis=0))
-
-
-def map_topology(cfg: Config, problem: Problem, T: FloatArray, course: Course, periodic: bool) -> CourseTopology:
-    """The self-motion topology of every course sample on the coarse grid (the map's psi samples).
-
-    Every pose, but on the coarse grid only: the search never holds the full-grid manifold.
-    """
-    grid = Grid(levels(cfg.plan.psi_samples, cfg.plan.coarse_psi_samples)[0])
-    sol, feasible = problem.ik.manifold(T, grid.psi)
-    feasible = feasible_nodes(sol, feasible, problem.min_sin_theta6)
-    return course_topology(sol, feasible, course.arc_length, periodic=periodic)
-
-
 def search_route(
     cfg: Config,
     machine: Machine,
@@ -398,14 +331,6 @@ def _search(
     return Route(j, found.slot, turns, found.cost)
 
 
-def route_q(ik: ClosedFormIK, T: FloatArray, psi: FloatArray, slot: NDArray[np.int64]) -> FloatArray:
-    """Joint vectors of route nodes, ``(n, 7)``: poses ``(n, 4, 4)``, unwrapped psi [rad] and slots, each ``(n,)``."""
-    # wrist3 nearest 0 is the branch's base value in [-pi, pi]; the slot's wrap adds 2 pi k
-    q = ik.solve_slot(T, psi, slot // len(WRAPS), np.zeros(len(psi)))
-    q[:, 6] += TWO_PI * np.asarray(WRAPS)[slot % len(WRAPS)]
-    return q
-
-
 def check_budget(cfg: Config, machine: Machine, course: Course) -> None:
     """Refuse, before any work, a search whose estimated memory or time exceeds the budgets.
 
@@ -453,109 +378,6 @@ def parameterize(cfg: Config, machine: Machine, course: Course, q: FloatArray) -
         cfg.process.layup_speed_m_s,
         limit_fraction=cfg.plan.limit_fraction,
     )
-
-
-def dp_stages(
-    course: Course, grid: FloatArray, v_mandrel: float, layup_speed: float, min_band: int, *, even_end: bool = False
-) -> NDArray[np.int64]:
-    """Course samples the DP stages sit on: every m-th sample, and the last.
-
-    On a grid of step dpsi the mandrel can only move whole samples per stage,
-    so a one-sample band would quantise its speed to dpsi/dt or zero (a hoop
-    at 0.5 m/s needs 2.4 rad/s; one 0.5 deg sample per 4 ms step allows 2.2).
-    Stages m samples apart give a band of at least ``min_band`` samples, so
-    the speed quantum is at most 1/min_band of the limit; the refinement puts
-    the joints of the samples in between on the same closed form.
-
-    ``even_end``: a last step shorter than half the stride is merged into the
-    one before it (on a coarse grid a short last step allows the mandrel no
-    move at all).
-    """
-    n = course.n_samples
-    if n < 3:
-        return np.arange(n)
-    dt = float(np.mean(np.diff(course.arc_length))) / layup_speed
-    dpsi = float(grid[1] - grid[0])
-    m = max(1, math.ceil(min_band * dpsi / (v_mandrel * dt) - 1e-9))
-    idx = np.arange(0, n, m)
-    if idx[-1] != n - 1:
-        if even_end and len(idx) > 1 and 2 * (n - 1 - idx[-1]) < m:
-            idx[-1] = n - 1
-        else:
-            idx = np.append(idx, n - 1)
-    return idx
-
-
-def take_poses(sol: IKSolutions, idx: NDArray[np.int64]) -> IKSolutions:
-    """The solutions of a subset of poses."""
-    return sol.take(idx)
-
-
-def refine(
-    ik: ClosedFormIK,
-    T: FloatArray,
-    course: Course,
-    stages: NDArray[np.int64],
-    route: Route,
-    q_route: FloatArray,
-    smoothing_m: float,
-    machine: Machine,
-    min_sin_theta6: float,
-) -> tuple[FloatArray, FloatArray] | None:
-    """Smooth psi(s) inside the route's corridor; joints from the closed form.
-
-    The route's psi is a staircase on the grid at the DP stages. It is
-    interpolated to every course sample and smoothed by a Gaussian of width
-    ``smoothing_m`` (arc length); wherever the smoothed value would leave the
-    joint limits or come closer to the singularity than allowed, the
-    smoothing is pulled back towards the interpolated route until every
-    sample is inside. Every joint comes from the closed form at the final
-    psi(s), so the tool pose is exact whatever psi(s) is.
-
-    Returns:
-        ``(q (N, 7), |sin theta6| (N,))``, or None when even the unsmoothed
-        route leaves the limits between its stages.
-    """
-    s = course.arc_length
-    psi_route = np.interp(s, s[stages], q_route[:, 0])
-    q7_near = np.interp(s, s[stages], q_route[:, 6])
-    branch = route.branch[np.clip(np.searchsorted(stages, np.arange(course.n_samples), side="right") - 1, 0, None)]
-    spacing = float(np.mean(np.diff(s))) if course.n_samples > 1 else 1.0
-    sigma = smoothing_m / spacing
-    psi_smooth = gaussian_filter1d(psi_route, sigma, mode="nearest") if sigma > 0 else psi_route
-    lam = np.ones_like(psi_route)
-    lo, hi = machine.lower, machine.upper
-
-    def solve(psi: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-        q = ik.solve_slot(T, psi, branch, q7_near)
-        sin6 = np.abs(np.sin(machine.theta6(q)))
-        return q, sin6, np.any((q < lo) | (q > hi), axis=1) | (sin6 < min_sin_theta6)
-
-    for _ in range(30):
-        q, sin6, bad = solve(psi_route + lam * (psi_smooth - psi_route))
-        if not bad.any():
-            return q, sin6
-        grow = np.convolve(bad.astype(float), np.ones(2 * max(int(sigma), 1) + 1), mode="same") > 0
-        lam = np.where(grow, 0.5 * lam, lam)
-        lam[bad & (lam < 1e-3)] = 0.0
-        lam = np.minimum(lam, gaussian_filter1d(lam, max(sigma, 1.0) / 2, mode="nearest"))
-    q, sin6, bad = solve(psi_route)
-    return None if bad.any() else (q, sin6)
-
-
-def pose_manifold_of(
-    course: Course, grid: FloatArray, sol: IKSolutions, feasible: NDArray[np.bool_], pose: int
-) -> PoseManifold:
-    """The manifold of course sample ``pose``, cut from the whole course's."""
-    idx = np.array([pose])
-    return PoseManifold(pose, float(course.arc_length[pose]), grid, take_poses(sol, idx), feasible[:, idx])
-
-
-def tightest_pose_manifold(cfg: Config, machine: Machine, course: Course) -> PoseManifold:
-    """The manifold of the course's tightest pose, for plans that carry none (mink, plan files)."""
-    grid = psi_grid(cfg.plan.psi_samples)
-    sol, feasible = pose_manifold(cfg, machine, course_poses(course))
-    return pose_manifold_of(course, grid, sol, feasible, tightest_pose(feasible))
 
 
 def plan_metrics(
