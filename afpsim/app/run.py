@@ -173,6 +173,91 @@ def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, An
     }
 
 
+def _scene_report(assets: Any, deviation: dict[str, Any], scene_xml_bytes: int) -> dict[str, Any]:
+    """``report.json`` ``scene``: the mesh and the collision slabs with their measured deviation."""
+    slabs = assets.slabs
+    return {
+        "mesh_faces": assets.n_faces,
+        "mesh_bytes": len(assets.mesh_stl),
+        "chordal_error_m": assets.chordal_error_m,
+        "scene_xml_bytes": scene_xml_bytes,
+        "collision": {
+            "kind": "convex slabs (hull of two neighbouring sections each)",
+            "slabs": slabs.n_slabs,
+            "vertices_per_section": slabs.n_around,
+            "vertices": int(slabs.vertices.shape[0] * slabs.vertices.shape[1]),
+            "tolerance_mm": slabs.tolerance_m * 1e3,
+            "contact_margin_mm": slabs.margin_m * 1e3,
+            "max_deviation_mm": deviation["max_abs_m"] * 1e3,
+            "max_outside_mm": deviation["max_outside_m"] * 1e3,
+            "max_inside_mm": deviation["max_inside_m"] * 1e3,
+            "faces_measured": deviation["faces"],
+        },
+    }
+
+
+def _trajectory(
+    cfg: Config, machine: Machine, course: Course, ik: str, plan_file: Any, replay: Any, out: OutputDir
+) -> tuple[Any, Plan | None, dict[str, Any]]:
+    """What the simulation follows: a replayed NC program, a plan file, or a plan made now.
+
+    Stages ``joint_trajectory.csv`` and returns ``(trajectory, plan or None, report.json plan section)``.
+    """
+    from afpsim.planning.planner import write_trajectory_csv
+
+    if replay is not None:
+        motion = replay.motion
+        t_ctl = np.arange(0.0, motion.duration, 1.0 / cfg.plan.control_rate_hz)
+        write_csv(out.path(TRAJECTORY_FILE), TRAJECTORY_HEADER, np.column_stack([t_ctl, motion.sample(t_ctl)[0]]))
+        return motion, None, replay.report
+    if plan_file is not None:
+        write_csv(out.path(TRAJECTORY_FILE), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
+        return plan_file, None, {"method": "plan file", "source": plan_file.source, "layup_time_s": plan_file.duration}
+    plan = plan_with(ik, cfg, machine, course)
+    write_trajectory_csv(out.path(TRAJECTORY_FILE), plan.trajectory, cfg.plan.control_rate_hz)
+    return plan.trajectory, plan, plan.report
+
+
+def _inputs(cfg: Config, machine: Machine, ik: str, program: str | None) -> tuple[Config, Course, Any, Any]:
+    """Everything a user can get wrong, checked before the first file or the first long stage.
+
+    Returns ``(config, course, plan file or None, replayed program or None)``; a
+    program brings its own configuration (its approach and settle times).
+    """
+    from afpsim.sim.simulate import read_plan_file
+    from afpsim.sim.verify import verify_trajectory
+
+    if ik not in IK_METHODS:
+        raise ConfigError(f"--ik {ik!r} is not allowed; allowed: {', '.join(map(repr, IK_METHODS))}")
+    if ik.startswith("mink") and not cfg.sim.plan_file:
+        _check_mink_inputs(cfg, machine)
+    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    plan_file = read_plan_file(cfg.sim.plan_file, machine) if cfg.sim.plan_file else None
+    if plan_file is not None:
+        verify_trajectory(plan_file.t, plan_file.q, course, machine, plan_tolerance(cfg), source=plan_file.source)
+    replay = _replay(cfg, machine, program, course) if program else None
+    return (replay.config if replay is not None else cfg), course, plan_file, replay
+
+
+def _simulate(
+    model: Any,
+    machine: Machine,
+    trajectory: Any,
+    cfg: Config,
+    duct: SDuct,
+    course: Course,
+    out: OutputDir,
+    progress: Callable[[float], None],
+) -> Any:
+    """Simulate in MuJoCo, measure against the course's desired poses, stage ``simulated_path.csv``."""
+    from afpsim.sim.course_errors import measure_against_course
+    from afpsim.sim.simulate import simulate, write_simulated_path_csv
+
+    result = measure_against_course(simulate(model, machine, trajectory, cfg, duct=duct, progress=progress), course)
+    write_simulated_path_csv(out.path(SIMULATED_PATH_FILE), result)
+    return result
+
+
 def run_pipeline(
     cfg: Config,
     out_dir: str | Path,
@@ -204,31 +289,17 @@ def run_pipeline(
     from afpsim.output.figures import plot_paths
     from afpsim.output.record import open_viewer, write_recording
     from afpsim.paths import course_summary, write_desired_path_csv
-    from afpsim.planning.planner import write_trajectory_csv
     from afpsim.scene import stage_scene
-    from afpsim.sim.course_errors import measure_against_course
-    from afpsim.sim.simulate import read_plan_file, sim_metrics, simulate, write_simulated_path_csv
-    from afpsim.sim.verify import verify_trajectory
+    from afpsim.sim.simulate import sim_metrics
     from afpsim.slabs import slab_deviation
 
-    if ik not in IK_METHODS:
-        raise ConfigError(f"--ik {ik!r} is not allowed; allowed: {', '.join(map(repr, IK_METHODS))}")
     start = time.perf_counter()
     timings: dict[str, float] = {}
     progress = Progress(not quiet)
     machine = machine_for(cfg)
-    # everything a user can get wrong is checked before the first file or the first long stage
-    if ik.startswith("mink") and not cfg.sim.plan_file:
-        _check_mink_inputs(cfg, machine)
     t0 = time.perf_counter()
-    course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
+    cfg, course, plan_file, replay = _inputs(cfg, machine, ik, program)
     timings["path_s"] = time.perf_counter() - t0
-    plan_file = read_plan_file(cfg.sim.plan_file, machine) if cfg.sim.plan_file else None
-    if plan_file is not None:
-        verify_trajectory(plan_file.t, plan_file.q, course, machine, plan_tolerance(cfg), source=plan_file.source)
-    replay = _replay(cfg, machine, program, course) if program else None
-    if replay is not None:
-        cfg = replay.config
     report: dict[str, Any] = {"config": dataclasses.asdict(cfg), "versions": versions()}
     with OutputDir(out_dir) as out:
         t0 = time.perf_counter()
@@ -236,59 +307,24 @@ def run_pipeline(
             assets, _, model = stage_scene(cfg, machine, out)
             update(0.3)
             deviation = slab_deviation(assets.duct, assets.slabs)
-        slabs = assets.slabs
-        report["scene"] = {
-            "mesh_faces": assets.n_faces,
-            "mesh_bytes": len(assets.mesh_stl),
-            "chordal_error_m": assets.chordal_error_m,
-            "scene_xml_bytes": out.path(SCENE_FILE).stat().st_size,
-            "collision": {
-                "kind": "convex slabs (hull of two neighbouring sections each)",
-                "slabs": slabs.n_slabs,
-                "vertices_per_section": slabs.n_around,
-                "vertices": int(slabs.vertices.shape[0] * slabs.vertices.shape[1]),
-                "tolerance_mm": slabs.tolerance_m * 1e3,
-                "contact_margin_mm": slabs.margin_m * 1e3,
-                "max_deviation_mm": deviation["max_abs_m"] * 1e3,
-                "max_outside_mm": deviation["max_outside_m"] * 1e3,
-                "max_inside_mm": deviation["max_inside_m"] * 1e3,
-                "faces_measured": deviation["faces"],
-            },
-        }
+        report["scene"] = _scene_report(assets, deviation, out.path(SCENE_FILE).stat().st_size)
         timings["scene_s"] = time.perf_counter() - t0
 
         write_desired_path_csv(out.path(DESIRED_PATH_FILE), course)
         report["course"] = course_summary(course)
 
         t0 = time.perf_counter()
-        plan: Plan | None = None
-        if replay is not None:
-            trajectory: Any = replay.motion
-            t_ctl = np.arange(0.0, trajectory.duration, 1.0 / cfg.plan.control_rate_hz)
-            q_ctl = trajectory.sample(t_ctl)[0]
-            write_csv(out.path(TRAJECTORY_FILE), TRAJECTORY_HEADER, np.column_stack([t_ctl, q_ctl]))
-            report["plan"] = replay.report
-        elif plan_file is not None:
-            trajectory = plan_file
-            write_csv(out.path(TRAJECTORY_FILE), TRAJECTORY_HEADER, np.column_stack([plan_file.t, plan_file.q]))
-            report["plan"] = {"method": "plan file", "source": plan_file.source, "layup_time_s": plan_file.duration}
-        else:
-            plan = plan_with(ik, cfg, machine, course)
-            trajectory = plan.trajectory
-            write_trajectory_csv(out.path(TRAJECTORY_FILE), trajectory, cfg.plan.control_rate_hz)
-            report["plan"] = plan.report
+        trajectory, plan, report["plan"] = _trajectory(cfg, machine, course, ik, plan_file, replay, out)
         timings["plan_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
         with progress.stage("simulate") as update:
-            result = simulate(model, machine, trajectory, cfg, duct=assets.duct, progress=update)
-        result = measure_against_course(result, course)
-        write_simulated_path_csv(out.path(SIMULATED_PATH_FILE), result)
-        metrics = sim_metrics(result)
-        metrics["timestep_s"] = float(model.opt.timestep)
-        metrics["control_rate_hz"] = 1.0 / float(model.opt.timestep)
-        report["simulation"] = metrics
-        report["targets"] = _targets(metrics, report["scene"]["collision"]["max_deviation_mm"])
+            result = _simulate(model, machine, trajectory, cfg, assets.duct, course, out, update)
+        report["simulation"] = sim_metrics(result) | {
+            "timestep_s": float(model.opt.timestep),
+            "control_rate_hz": 1.0 / float(model.opt.timestep),
+        }
+        report["targets"] = _targets(report["simulation"], report["scene"]["collision"]["max_deviation_mm"])
         timings["simulate_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
