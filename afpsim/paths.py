@@ -298,7 +298,7 @@ def _integrate(
     return sol.sol, float(sol.t[-1]), reasons[hit]
 
 
-def _geodesic_offset(
+def geodesic_offset(
     duct: SDuct, s: FloatArray, phi: FloatArray, theta: FloatArray, distance: float
 ) -> tuple[FloatArray, FloatArray]:
     """Walk ``distance`` [m] along surface geodesics from every point at once (RK4).
@@ -337,7 +337,7 @@ def _geodesic_offset(
     return y[0], y[1]
 
 
-def _violations(arc: FloatArray, kappa_g: FloatArray, kappa_max: float) -> tuple[tuple[float, float], ...]:
+def steering_violations(arc: FloatArray, kappa_g: FloatArray, kappa_max: float) -> tuple[tuple[float, float], ...]:
     """Arc-length intervals [m] where ``|kappa_g| > kappa_max``, ends interpolated between samples."""
     excess = np.abs(kappa_g) - kappa_max
     bad = excess > 0.0
@@ -359,7 +359,7 @@ def _violations(arc: FloatArray, kappa_g: FloatArray, kappa_max: float) -> tuple
     )
 
 
-def _continuous_quaternions(R: FloatArray) -> FloatArray:
+def continuous_quaternions(R: FloatArray) -> FloatArray:
     """Unit quaternions (w, x, y, z) of ``(n, 3, 3)`` rotations with no sign flips between neighbours."""
     # scalar-last is the one layout every supported scipy returns
     q: FloatArray = Rotation.from_matrix(R).as_quat()[:, [3, 0, 1, 2]]
@@ -462,7 +462,7 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
 
     width = process.tow_count * process.tow_width_m
     # both edges in one batch: the RK4 cost is per-call overhead as much as arithmetic
-    s_edge, phi_edge = _geodesic_offset(
+    s_edge, phi_edge = geodesic_offset(
         duct, np.tile(s, 2), np.tile(phi, 2), np.concatenate([theta + 0.5 * np.pi, theta - 0.5 * np.pi]), 0.5 * width
     )
     s_left, s_right = s_edge[:n], s_edge[n:]
@@ -470,7 +470,7 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
 
     kappa_peak = float(np.max(np.abs(kappa_g)))
     min_radius = math.inf if kappa_peak == 0.0 else 1.0 / kappa_peak
-    violations = _violations(arc, kappa_g, 1.0 / process.min_steering_radius_m)
+    violations = steering_violations(arc, kappa_g, 1.0 / process.min_steering_radius_m)
     if violations:
         worst = int(np.argmax(np.abs(kappa_g)))
         spans = ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in violations)
@@ -489,7 +489,7 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
         alpha=_frozen(theta),
         p_mandrel_tcp=_frozen(d.X),
         R_mandrel_tcp=_frozen(R_mandrel_tcp),
-        quat_wxyz=_frozen(_continuous_quaternions(R_mandrel_tcp)),
+        quat_wxyz=_frozen(continuous_quaternions(R_mandrel_tcp)),
         kappa_g=_frozen(kappa_g),
         p_mandrel_left=_frozen(duct.point(s_left, phi_left)),
         p_mandrel_right=_frozen(duct.point(s_right, phi_right)),

@@ -33,6 +33,7 @@ import numpy as np
 from afpsim.config import Config
 from afpsim.machine import machine_for
 from afpsim.paths import course_for
+from afpsim.planning.dense import dense_ladder_dp
 from afpsim.planning.diagnose import feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
 from afpsim.planning.planner import (
@@ -42,7 +43,7 @@ from afpsim.planning.planner import (
     plan_course,
     psi_grid,
 )
-from afpsim.planning.selection import banded_dp, dense_ladder_dp, node_costs
+from afpsim.planning.selection import banded_dp, node_costs
 
 
 def best_of(fn: Callable[[], Any], repeat: int) -> tuple[float, float, Any]:

@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from afpsim.config import Config, MandrelConfig, PartConfig
 from afpsim.layup import PlyCoverage, PlyLayout, analyse_coverage, build_ply
 from afpsim.mandrel import SDuct
-from afpsim.paths import _geodesic_offset
+from afpsim.paths import geodesic_offset
 
 W_TOW = 0.00635
 BAND = 8 * W_TOW
@@ -102,7 +102,7 @@ def _brute_force_layers(cfg: Config, layout: PlyLayout, s: np.ndarray, phi: np.n
         for k in range(n):
             d = (k + 0.5 - 0.5 * n) * w
             theta = np.asarray(course.alpha) + (-0.5 * np.pi if d > 0 else 0.5 * np.pi)
-            ts, tp = _geodesic_offset(duct, np.asarray(course.s), np.asarray(course.phi), theta, abs(d))
+            ts, tp = geodesic_offset(duct, np.asarray(course.s), np.asarray(course.phi), theta, abs(d))
             p = duct.point(ts, tp)
             pts.append(p)
             tangents.append(np.gradient(p, axis=0))

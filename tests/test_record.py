@@ -160,7 +160,7 @@ def test_viewer_is_not_started_without_a_display(monkeypatch: pytest.MonkeyPatch
 def test_geometry_of_a_box_is_in_its_body_frame(setup: Any) -> None:
     model = setup[0]
     g = next(i for i in range(model.ngeom) if model.geom_type[i] == mujoco.mjtGeom.mjGEOM_BOX and model.geom_bodyid[i])
-    mesh = record._geom_mesh(model, g)
+    mesh = record.geom_mesh(model, g)
     assert mesh is not None
     assert mesh.volume == pytest.approx(math.prod(2.0 * model.geom_size[g]), rel=1e-9)
     np.testing.assert_allclose(mesh.centroid, model.geom_pos[g], atol=1e-9)

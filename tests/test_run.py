@@ -227,6 +227,6 @@ def test_targets_block_marks_what_is_missed() -> None:
         "mujoco_warnings": {},
         "real_time_factor": 30.0,
     }
-    targets = run_module._targets(sim, 0.01)
+    targets = run_module.run_targets(sim, 0.01)
     assert not targets["max_in_plane_err_mm"]["met"] and not targets["liftoff_intervals"]["met"]
     assert targets["max_tool_axis_err_deg"]["met"] and targets["real_time_factor"]["met"]

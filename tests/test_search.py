@@ -15,6 +15,7 @@ from afpsim.errors import ConfigError
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.paths import generate_course
+from afpsim.planning import dense as ref
 from afpsim.planning import search
 from afpsim.planning import selection as sel
 from afpsim.planning.diagnose import feasible_nodes
@@ -74,8 +75,8 @@ def test_time_term_matches_the_dense_ladder_with_the_same_cost(
     node = sel.node_costs(sol, feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6), cost_weights(cfg, machine))
     dt = np.full(5, 0.2)
     v, w = machine.velocity_limits, machine.cost_weights
-    dense0 = sel.dense_ladder_dp(sol, node, dt, v, w)
-    dense = sel.dense_ladder_dp(sol, node, dt, v, w, time_weight=2.0)
+    dense0 = ref.dense_ladder_dp(sol, node, dt, v, w)
+    dense = ref.dense_ladder_dp(sol, node, dt, v, w, time_weight=2.0)
     found = search.full_search(_problem(cfg, machine, 2.0), T, search.Grid(M), dt)
     assert dense is not None and dense0 is not None and found is not None
     assert found.cost == pytest.approx(dense.cost, rel=1e-12)

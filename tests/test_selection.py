@@ -11,6 +11,7 @@ from afpsim.config import Config, CourseConfig, MachineConfig
 from afpsim.machine import Machine, machine_for
 from afpsim.mandrel import SDuct
 from afpsim.paths import Course, course_for, generate_course
+from afpsim.planning import dense as ref
 from afpsim.planning import selection as sel
 from afpsim.planning.diagnose import feasible_nodes
 from afpsim.planning.manifold import N_SLOTS, ClosedFormIK
@@ -47,8 +48,8 @@ def test_banded_dp_equals_exhaustive_search_and_dense_ladder(
     sol, node = _instance(machine, cfg, T, psi)
     dt = np.full(5, 0.2)  # 3 rad/s x 0.2 s = 0.6 rad > one 30 deg sample
     banded = sel.banded_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights)
-    dense = sel.dense_ladder_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights)
-    brute = sel.exhaustive_search(sol, node, dt, machine.velocity_limits, machine.cost_weights)
+    dense = ref.dense_ladder_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights)
+    brute = ref.exhaustive_search(sol, node, dt, machine.velocity_limits, machine.cost_weights)
     assert math.isfinite(brute)
     assert banded is not None and dense is not None
     assert banded.cost == pytest.approx(brute, rel=1e-12)
@@ -67,10 +68,10 @@ def test_dp_reports_no_route_when_none_exists(machine: Machine, cfg: Config, def
 
 def _random_feasible_route(sol, node, dt, machine: Machine, rng: np.random.Generator) -> sel.Route:
     """A uniformly random walk over edges that can still reach the last pose."""
-    inst = sel._instance(sol, node, dt, machine.velocity_limits, machine.cost_weights, False)
-    deltas = sel._deltas(inst, dt, float(machine.velocity_limits[0]))
+    inst = sel.instance(sol, node, dt, machine.velocity_limits, machine.cost_weights, False)
+    deltas = sel.band_deltas(inst, dt, float(machine.velocity_limits[0]))
     N, M = node.shape[1], node.shape[2]
-    edges = [sel._edges(inst, i, i + 1, deltas) for i in range(N - 1)]
+    edges = [sel.stage_edges(inst, i, i + 1, deltas) for i in range(N - 1)]
     alive = [np.zeros(N_SLOTS * M, bool) for _ in range(N)]
     alive[-1] = np.isfinite(node[:, -1]).reshape(-1)
     for i in range(N - 2, -1, -1):

@@ -154,7 +154,7 @@ def _replay(cfg: Config, machine: Machine, program: str, course: Course) -> Any:
     return replay_program(program, cfg, machine, course)
 
 
-def _targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, Any]]:
+def run_targets(sim: dict[str, Any], collision_mm: float) -> dict[str, dict[str, Any]]:
     """The issue's targets on the default course, each with its value and whether it is met."""
     rows = {
         "max_in_plane_err_mm": (sim["max_in_plane_err_mm"], "<=", 0.1),
@@ -324,7 +324,7 @@ def run_pipeline(
             "timestep_s": float(model.opt.timestep),
             "control_rate_hz": 1.0 / float(model.opt.timestep),
         }
-        report["targets"] = _targets(report["simulation"], report["scene"]["collision"]["max_deviation_mm"])
+        report["targets"] = run_targets(report["simulation"], report["scene"]["collision"]["max_deviation_mm"])
         timings["simulate_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

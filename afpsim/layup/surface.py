@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from afpsim.config import CourseConfig, ProcessConfig
 from afpsim.mandrel import SDuct
-from afpsim.paths import Course, SteeringRadiusWarning, _continuous_quaternions, _violations, generate_course
+from afpsim.paths import Course, SteeringRadiusWarning, continuous_quaternions, generate_course, steering_violations
 
 FloatArray = NDArray[np.float64]
 
@@ -160,7 +160,7 @@ def course_from_curve(
         alpha=_frozen(theta),
         p_mandrel_tcp=_frozen(d.X),
         R_mandrel_tcp=_frozen(R_mandrel_tcp),
-        quat_wxyz=_frozen(_continuous_quaternions(R_mandrel_tcp)),
+        quat_wxyz=_frozen(continuous_quaternions(R_mandrel_tcp)),
         kappa_g=_frozen(kappa_g),
         p_mandrel_left=_frozen(duct.point(fan_s[0], fan_phi[0])),
         p_mandrel_right=_frozen(duct.point(fan_s[2], fan_phi[2])),
@@ -170,7 +170,7 @@ def course_from_curve(
         width_m=width,
         spacing_m=spacing,
         min_radius_m=math.inf if peak == 0.0 else 1.0 / peak,
-        violations=_violations(arc, kappa_g, 1.0 / process.min_steering_radius_m),
+        violations=steering_violations(arc, kappa_g, 1.0 / process.min_steering_radius_m),
         stop_reason="trim_end",
         course=course,
         process=process,

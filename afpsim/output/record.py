@@ -55,7 +55,7 @@ _BAND = (250, 190, 40, 255)
 _UNITS = {"mandrel": "mrad", "x": "mm", "y": "mm", "z": "mm", "wrist1": "mrad", "wrist2": "mrad", "wrist3": "mrad"}
 
 
-def _geom_mesh(model: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
+def geom_mesh(model: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
     """A primitive geom as a triangle mesh in its body's frame (None for kinds not drawn)."""
     kind = model.geom_type[g]
     size = model.geom_size[g]
@@ -84,7 +84,7 @@ def _body_geometry(model: mujoco.MjModel, body: int) -> rr.Mesh3D | None:
     for g in range(model.ngeom):
         if model.geom_bodyid[g] != body or model.geom_group[g] >= 3 or model.geom_rgba[g, 3] == 0.0:
             continue
-        mesh = _geom_mesh(model, g)
+        mesh = geom_mesh(model, g)
         if mesh is None:
             continue
         parts.append(mesh)

@@ -39,10 +39,10 @@ from afpsim.errors import InfeasiblePathError
 from afpsim.kinematics import R_MANDREL_BASE, T_base_frames, invert_transform, link_transforms
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
+from afpsim.planning.dense import dense_dp, joint_penalties
 from afpsim.planning.manifold import TWO_PI
 from afpsim.planning.metrics import TimedPathMetrics, course_poses, path_metrics
 from afpsim.planning.planner import Plan, dp_stages, parameterize, psi_grid
-from afpsim.planning.selection import dense_dp, joint_penalties
 
 FloatArray = NDArray[np.float64]
 

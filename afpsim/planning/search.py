@@ -192,7 +192,7 @@ def _edges(
     d1 = np.abs(now[:, 0] - prev[:, 0])
     d2 = np.abs(now[:, 1] - prev[:, 1])
     raw3 = now[:, 2] - prev[:, 2]
-    # continuity: k_source = k_target + n_wrap (see selection._edges)
+    # continuity: k_source = k_target + n_wrap (see selection.stage_edges)
     n_wrap = np.rint(raw3 / TWO_PI)
     d3 = np.abs(raw3 - TWO_PI * n_wrap)
     shift3 = n_wrap.astype(np.int64)

@@ -6,7 +6,7 @@ poses when every joint's change fits its velocity limit in the time the tow
 takes to cover the sample spacing at lay-up speed. The mandrel's own limit
 turns that into a band of ``k`` samples, so dynamic programming costs
 O(N M k) instead of the O(N M^2) of a dense ladder graph (Descartes-style
-planners); :func:`dense_ladder_dp` is that dense reference, kept for the tests
+planners); :func:`afpsim.planning.dense.dense_ladder_dp` is that dense reference, kept for the tests
 and the benchmark.
 
 Within the band only one target slot can be continuous with a given source
@@ -30,7 +30,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim.intervals import wrap_angle
 from afpsim.planning.blocks import over_row_blocks
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, IKSolutions
 
@@ -38,7 +37,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
-_NW = len(WRAPS)
+NW = len(WRAPS)
 
 
 @dataclass(frozen=True)
@@ -61,7 +60,7 @@ class Route:
     @property
     def branch(self) -> IntArray:
         """Wrist branch index per pose (0: b = +1, 1: b = -1)."""
-        out: IntArray = self.slot // _NW
+        out: IntArray = self.slot // NW
         return out
 
     def psi(self, grid: FloatArray) -> FloatArray:
@@ -90,7 +89,7 @@ class CostWeights:
     singularity_threshold: float
 
 
-def _ramp(x: FloatArray, threshold: float) -> FloatArray:
+def ramp(x: FloatArray, threshold: float) -> FloatArray:
     """(1 - x / threshold)^2 below the threshold, 0 above."""
     r = np.clip(1.0 - x / threshold, 0.0, None)
     out: FloatArray = r * r
@@ -129,18 +128,18 @@ def _node_costs_into(sol: IKSolutions, feasible: BoolArray, weights: CostWeights
         r *= r
         return r
 
-    shared = weights.singularity * _ramp(sol.sin_theta6, weights.singularity_threshold)
+    shared = weights.singularity * ramp(sol.sin_theta6, weights.singularity_threshold)
     shared += weights.margin * (
         pen(sol.psi_grid, 0) + pen(sol.gantry[0], 1) + pen(sol.gantry[1], 2) + pen(sol.gantry[2], 3)
     )
     bw = sol.branch_wrist()
     for bi in range(2):
-        if not feasible[bi * _NW : (bi + 1) * _NW].any():
-            out[bi * _NW : (bi + 1) * _NW] = np.inf
+        if not feasible[bi * NW : (bi + 1) * NW].any():
+            out[bi * NW : (bi + 1) * NW] = np.inf
             continue
         branch = shared + weights.margin * (pen(bw[bi, 0], 4) + pen(bw[bi, 1], 5))
         for ki, k in enumerate(WRAPS):
-            s = bi * _NW + ki
+            s = bi * NW + ki
             out[s] = branch + weights.margin * pen(bw[bi, 2] + TWO_PI * k, 6)
     out[~feasible] = np.inf
 
@@ -151,7 +150,7 @@ def band_width(psi_step: float, dt: FloatArray, v_mandrel: float) -> int:
 
 
 @dataclass(frozen=True)
-class _Instance:
+class Instance:
     """What both DPs read: joint planes per branch and the step limits."""
 
     gantry: FloatArray  # (3, N, M)
@@ -163,23 +162,23 @@ class _Instance:
     continuous: bool
 
 
-def _instance(
+def instance(
     sol: IKSolutions, node: FloatArray, dt: FloatArray, v_max: FloatArray, weights: FloatArray, continuous: bool
-) -> _Instance:
+) -> Instance:
     psi = np.asarray(sol.psi, dtype=float)
     if psi.ndim != 1:
         raise ValueError("route selection needs one psi grid shared by all poses")
     dq_max = np.asarray(dt, dtype=float)[:, None] * np.asarray(v_max, dtype=float)[None, :]
     if np.any(dq_max[:, 4:7] >= math.pi):
         raise ValueError("wrist velocity limit x step time >= pi: slots are no longer separated; use a finer spacing")
-    return _Instance(sol.gantry, sol.branch_wrist(), psi, node, dq_max, np.asarray(weights, dtype=float), continuous)
+    return Instance(sol.gantry, sol.branch_wrist(), psi, node, dq_max, np.asarray(weights, dtype=float), continuous)
 
 
 _CHUNK_STEPS = 64
 
 
-def _edges(
-    inst: _Instance,
+def stage_edges(
+    inst: Instance,
     i0: int,
     i1: int,
     deltas: IntArray,
@@ -231,14 +230,14 @@ def _edges(
     edge_ok &= d3 <= lim[None, :, 6, None, None]
     edge_cost = cost[None] + w[4] * d1 + w[5] * d2 + w[6] * d3  # (B, n, D, C)
     n, D = i1 - i0, len(deltas)
-    out_cost = np.empty((n, len(branches) * _NW, D, len(jt)))
-    out_src = np.empty((n, len(branches) * _NW, D, len(jt)), dtype=np.int32)
+    out_cost = np.empty((n, len(branches) * NW, D, len(jt)))
+    out_src = np.empty((n, len(branches) * NW, D, len(jt)), dtype=np.int32)
     for b, bi in enumerate(branches):
-        for kt in range(_NW):
+        for kt in range(NW):
             ks = kt + shift[b]
-            good = edge_ok[b] & (ks >= 0) & (ks < _NW)
-            out_cost[:, b * _NW + kt] = np.where(good, edge_cost[b], np.inf)
-            out_src[:, b * _NW + kt] = (bi * _NW + np.clip(ks, 0, _NW - 1)) * M + js[None]
+            good = edge_ok[b] & (ks >= 0) & (ks < NW)
+            out_cost[:, b * NW + kt] = np.where(good, edge_cost[b], np.inf)
+            out_src[:, b * NW + kt] = (bi * NW + np.clip(ks, 0, NW - 1)) * M + js[None]
     return out_cost, out_src
 
 
@@ -248,14 +247,14 @@ def _active(node: FloatArray) -> tuple[tuple[int, ...], NDArray[np.bool_]]:
     Edges into infeasible nodes can never be on a route, so the DP skips them.
     """
     finite = np.isfinite(node)  # (S, N, M)
-    branches = tuple(bi for bi in range(2) if finite[bi * _NW : (bi + 1) * _NW].any())
-    rows = [s for bi in branches for s in range(bi * _NW, (bi + 1) * _NW)]
+    branches = tuple(bi for bi in range(2) if finite[bi * NW : (bi + 1) * NW].any())
+    rows = [s for bi in branches for s in range(bi * NW, (bi + 1) * NW)]
     mask = np.asarray(finite[rows].any(axis=0), dtype=bool) if rows else np.zeros(node.shape[1:], dtype=bool)
     return branches, mask
 
 
 def _edge_chunks(
-    inst: _Instance, deltas: IntArray
+    inst: Instance, deltas: IntArray
 ) -> Iterator[tuple[int, int, NDArray[np.int64], tuple[FloatArray, NDArray[np.int32]]]]:
     """Edges chunk by chunk, restricted to feasible targets; later chunks computed meanwhile.
 
@@ -265,12 +264,12 @@ def _edge_chunks(
     N, M = inst.node.shape[1], inst.node.shape[2]
     branches, feasible = _active(inst.node)
     bounds = [(c0, min(c0 + _CHUNK_STEPS, N - 1)) for c0 in range(0, N - 1, _CHUNK_STEPS)]
-    slots = np.array([bi * _NW + k for bi in branches for k in range(_NW)], dtype=np.int64)
+    slots = np.array([bi * NW + k for bi in branches for k in range(NW)], dtype=np.int64)
 
     def job(a: int, b: int) -> tuple[NDArray[np.int64], tuple[FloatArray, NDArray[np.int32]]]:
         cols = np.flatnonzero(feasible[a + 1 : b + 1].any(axis=0))
         targets = (slots[:, None] * M + cols[None, :]).reshape(-1)
-        return targets, _edges(inst, a, b, deltas, branches, cols)
+        return targets, stage_edges(inst, a, b, deltas, branches, cols)
 
     workers = max(1, min(os.cpu_count() or 1, 4))
     with ThreadPoolExecutor(workers) as pool:
@@ -283,7 +282,7 @@ def _edge_chunks(
             yield a, b, targets, result
 
 
-def _deltas(inst: _Instance, dt: FloatArray, v_mandrel: float) -> IntArray:
+def band_deltas(inst: Instance, dt: FloatArray, v_mandrel: float) -> IntArray:
     M = inst.psi.size
     step_psi = float(inst.psi[1] - inst.psi[0]) if M > 1 else TWO_PI
     k = min(band_width(step_psi, np.asarray(dt), v_mandrel), M // 2)
@@ -312,9 +311,9 @@ def banded_dp(
     Returns:
         The optimal :class:`Route`, or ``None`` when no feasible route exists.
     """
-    inst = _instance(sol, node, dt, v_max, weights, continuous)
+    inst = instance(sol, node, dt, v_max, weights, continuous)
     N, M = node.shape[1], node.shape[2]
-    deltas = _deltas(inst, dt, float(v_max[0]))
+    deltas = band_deltas(inst, dt, float(v_max[0]))
     cost = node[:, 0].reshape(-1).copy()
     node_flat = node.transpose(1, 0, 2).reshape(N, -1)  # (N, S * M)
     back = np.zeros((N, N_SLOTS * M), dtype=np.int32)
@@ -336,10 +335,10 @@ def banded_dp(
     for i in range(N - 1, 0, -1):
         nodes[i - 1] = back[i, nodes[i]]
     slots, js_out = np.divmod(nodes, M)
-    return Route(js_out, slots, _turns(inst.psi, js_out, continuous), total)
+    return Route(js_out, slots, turns_of(inst.psi, js_out, continuous), total)
 
 
-def _turns(psi: FloatArray, j: IntArray, continuous: bool) -> IntArray:
+def turns_of(psi: FloatArray, j: IntArray, continuous: bool) -> IntArray:
     """Whole mandrel turns that keep psi continuous along a route."""
     if not continuous:
         return np.zeros(len(j), dtype=np.int64)
@@ -367,166 +366,9 @@ def route_joints(sol: IKSolutions, route: Route) -> FloatArray:
     bi = route.branch
     q[:, 4] = bw[bi, 0, idx, route.j]
     q[:, 5] = bw[bi, 1, idx, route.j]
-    k = route.slot % _NW
+    k = route.slot % NW
     q[:, 6] = bw[bi, 2, idx, route.j] + TWO_PI * (np.asarray(WRAPS)[k])
     return q
-
-
-def _slot_joints(inst: _Instance) -> FloatArray:
-    """Explicit joint vector of every node, ``(N, N_SLOTS, M, 7)`` (small instances)."""
-    N, M = inst.node.shape[1], inst.node.shape[2]
-    q = np.empty((N, N_SLOTS, M, 7))
-    for bi in range(2):
-        for ki, kk in enumerate(WRAPS):
-            s = bi * _NW + ki
-            q[:, s, :, 0] = inst.psi
-            q[:, s, :, 1:4] = np.moveaxis(inst.gantry, 0, -1)
-            q[:, s, :, 4:7] = np.moveaxis(inst.bw[bi], 0, -1)
-            q[:, s, :, 6] += TWO_PI * kk
-    return q
-
-
-def dense_ladder_dp(
-    sol: IKSolutions,
-    node: FloatArray,
-    dt: FloatArray,
-    v_max: FloatArray,
-    weights: FloatArray,
-    *,
-    continuous: bool = False,
-    time_weight: float = 0.0,
-) -> Route | None:
-    """Reference: the dense ladder graph, every (j, s) to every (j', s'), O(N M^2 S^2).
-
-    The edge test is the plain one: every joint's change, with the slot's
-    explicit wrist3 value, within ``v_max * dt``; no band, no slot pruning.
-    """
-    inst = _instance(sol, node, dt, v_max, weights, continuous)
-    N, M = node.shape[1], node.shape[2]
-    q = _slot_joints(inst).reshape(N, N_SLOTS * M, 7)
-    found = dense_dp(
-        q, node.transpose(1, 0, 2).reshape(N, -1), inst.dq_max, inst.weights, 1.0 / v_max, time_weight, continuous
-    )
-    if found is None:
-        return None
-    slots, js = np.divmod(found[0], M)
-    return Route(js, slots, _turns(inst.psi, js, continuous), found[1])
-
-
-def dense_dp(
-    q: FloatArray,
-    node: FloatArray,
-    dq_max: FloatArray,
-    weights: FloatArray,
-    inv_v: FloatArray,
-    time_weight: float,
-    continuous: bool,
-) -> tuple[IntArray, float] | None:
-    """Cheapest path through explicit nodes, every node of a stage to every node of the next.
-
-    Args:
-        q: Joint vector of every node ``(N, K, 7)``.
-        node: Node penalty ``(N, K)``, inf where infeasible.
-        dq_max: Largest joint change per step ``(N - 1, 7)``.
-        weights: Joint-motion weights ``(7,)``.
-        inv_v: Inverse velocity limits ``(7,)`` [s/rad or s/m] for the time term.
-        time_weight: Weight of the step's time at the velocity limits [1/s].
-        continuous: The mandrel wraps round.
-
-    Returns:
-        ``(node index per stage (N,), cost)``, or None when no path is feasible.
-    """
-    N = q.shape[0]
-    cost = node[0].copy()
-    back = np.zeros(q.shape[:2], dtype=np.int64)
-    for i in range(N - 1):
-        # only nodes that exist: reached sources, feasible targets
-        src = np.flatnonzero(np.isfinite(cost))
-        dst = np.flatnonzero(np.isfinite(node[i + 1]))
-        d = q[i + 1, dst][None, :, :] - q[i, src][:, None, :]  # (src, dst, 7)
-        if continuous:
-            d[..., 0] = wrap_angle(d[..., 0])
-        ad = np.abs(d)
-        ok = np.all(ad <= dq_max[i], axis=-1)
-        edge = ad @ weights
-        if time_weight > 0.0:
-            edge += time_weight * np.max(ad * inv_v, axis=-1)
-        total = cost[src, None] + np.where(ok, edge, np.inf)
-        new = np.full(q.shape[1], np.inf)
-        if src.size and dst.size:
-            pick = np.argmin(total, axis=0)
-            back[i + 1, dst] = src[pick]
-            new[dst] = total[pick, np.arange(dst.size)] + node[i + 1, dst]
-        cost = new
-        if not np.isfinite(cost).any():
-            return None
-    end = int(np.argmin(cost))
-    if not math.isfinite(cost[end]):
-        return None
-    idx = np.empty(N, dtype=np.int64)
-    idx[-1] = end
-    for i in range(N - 1, 0, -1):
-        idx[i - 1] = back[i, idx[i]]
-    return idx, float(cost[end])
-
-
-def joint_penalties(
-    q: FloatArray,
-    lower: FloatArray,
-    upper: FloatArray,
-    margin: float,
-    margin_threshold: float,
-    singularity: float,
-    singularity_threshold: float,
-    theta6_offset: float = 0.0,
-) -> FloatArray:
-    """The node penalty of :func:`node_costs` for explicit joint vectors ``(..., 7)``, ``(...)``.
-
-    ``theta6_offset``: the machine file's wrist2 offset (D-H theta6 = wrist2 + offset) [rad].
-    """
-    out = singularity * _ramp(np.abs(np.sin(q[..., 5] + theta6_offset)), singularity_threshold)
-    for j in range(7):
-        if math.isfinite(lower[j]) and math.isfinite(upper[j]):
-            rng = upper[j] - lower[j]
-            m = np.minimum(q[..., j] - lower[j], upper[j] - q[..., j]) / rng
-            out = out + margin * _ramp(m, margin_threshold)
-    return out
-
-
-def exhaustive_search(
-    sol: IKSolutions,
-    node: FloatArray,
-    dt: FloatArray,
-    v_max: FloatArray,
-    weights: FloatArray,
-) -> float:
-    """Brute force over every node sequence (tiny instances only); the optimal cost or inf."""
-    inst = _instance(sol, node, dt, v_max, weights, False)
-    N, M = node.shape[1], node.shape[2]
-    q = _slot_joints(inst)
-    best = math.inf
-
-    def walk(i: int, s: int, j: int, acc: float) -> None:
-        nonlocal best
-        if acc >= best:
-            return
-        if i == N - 1:
-            best = acc
-            return
-        for s2 in range(N_SLOTS):
-            for j2 in range(M):
-                c = node[s2, i + 1, j2]
-                if not math.isfinite(c):
-                    continue
-                d = np.abs(q[i + 1, s2, j2] - q[i, s, j])
-                if np.all(d <= inst.dq_max[i]):
-                    walk(i + 1, s2, j2, acc + float(d @ inst.weights) + c)
-
-    for s0 in range(N_SLOTS):
-        for j0 in range(M):
-            if math.isfinite(node[s0, 0, j0]):
-                walk(0, s0, j0, float(node[s0, 0, j0]))
-    return best
 
 
 def reachable_until(sol: IKSolutions, node: FloatArray, dt: FloatArray, v_max: FloatArray, continuous: bool) -> int:
@@ -534,9 +376,9 @@ def reachable_until(sol: IKSolutions, node: FloatArray, dt: FloatArray, v_max: F
 
     Forward propagation of the reachable node set along the banded edges.
     """
-    inst = _instance(sol, node, dt, v_max, np.zeros(7), continuous)
+    inst = instance(sol, node, dt, v_max, np.zeros(7), continuous)
     N, M = node.shape[1], node.shape[2]
-    deltas = _deltas(inst, dt, float(v_max[0]))
+    deltas = band_deltas(inst, dt, float(v_max[0]))
     reach = np.isfinite(node[:, 0]).reshape(-1)
     if not reach.any():
         return 0
