@@ -156,6 +156,85 @@ def _check_model(model: mujoco.MjModel, machine: Machine) -> None:
             raise ValueError(f"model joint {joint.name!r} range does not match the machine file")
 
 
+@dataclass
+class _Tasks:
+    """The pose constraint, the posture objective and the frozen extra joints of one tracking run."""
+
+    configuration: mink.Configuration
+    pose_task: mink.RelativeFrameTask
+    posture_task: mink.PostureTask
+    frozen: list[mink.Task]
+    bc: BaselineConfig
+
+    def error(self) -> tuple[float, float]:
+        """Position [m] and rotation [rad] error of the tcp against the pose task's target.
+
+        mink's own task error, log(T_target^-1 T_tcp): its parts are the position
+        and rotation errors to first order in the rotation error.
+        """
+        e = self.pose_task.compute_error(self.configuration)
+        return math.hypot(e[0], e[1], e[2]), math.hypot(e[3], e[4], e[5])
+
+    def _step(self, limits: Sequence[mink.Limit], step: float) -> tuple[FloatArray | None, int]:
+        """One QP velocity: the pose as a constraint, else (soft) as a task; ``(None, 1)`` when neither solves."""
+        bc = self.bc
+        try:
+            v = mink.solve_ik(
+                self.configuration,
+                [self.posture_task],
+                step,
+                SOLVER,
+                damping=bc.damping,
+                limits=limits,
+                constraints=[self.pose_task, *self.frozen],
+            )
+            return v, 0
+        except NoSolutionFound:
+            pass
+        try:
+            v = mink.solve_ik(
+                self.configuration,
+                [self.pose_task, self.posture_task],
+                step,
+                SOLVER,
+                damping=bc.damping,
+                limits=limits,
+                constraints=self.frozen,
+            )
+            return v, 1
+        except NoSolutionFound:
+            return None, 1
+
+    def converge(self, limits: Sequence[mink.Limit], step: float) -> tuple[int, tuple[float, float], bool, int, int]:
+        """Iterate the current target to tolerance, a stall or the cap.
+
+        Returns:
+            ``(iterations, (position error, rotation error), stalled, soft steps, QP failures)``.
+        """
+        bc = self.bc
+        tol_p, tol_a = bc.position_tolerance_m, bc.orientation_tolerance_rad
+        dp, da = self.error()
+        best = max(dp / tol_p, da / tol_a)
+        since_best = k = soft = 0
+        while best > 1.0 and k < bc.max_iterations:
+            v, fallback = self._step(limits, step)
+            soft += fallback
+            if v is None:
+                return k, (dp, da), True, soft, 1
+            self.configuration.integrate_inplace(v, step)
+            k += 1
+            dp, da = self.error()
+            scaled = max(dp / tol_p, da / tol_a)
+            if scaled < _STALL_GAIN * best:
+                best, since_best = scaled, 0
+            else:
+                best = min(best, scaled)
+                since_best += 1
+                if since_best >= bc.stall_iterations:
+                    return k, (dp, da), True, soft, 0
+        return k, (dp, da), False, soft, 0
+
+
 def track_poses(
     model: mujoco.MjModel,
     machine: Machine,
@@ -210,64 +289,18 @@ def track_poses(
     soft_steps = 0
     qp_failures = 0
 
-    def error() -> tuple[float, float]:
-        # mink's own task error, log(T_target^-1 T_tcp): its parts are the position
-        # [m] and rotation [rad] errors to first order in the rotation error
-        e = pose_task.compute_error(configuration)
-        return math.hypot(e[0], e[1], e[2]), math.hypot(e[3], e[4], e[5])
-
+    tasks = _Tasks(configuration, pose_task, posture_task, frozen, bc)
     for i in range(n):
-        target = T_mandrel_target[i]
-        pose_task.set_target(mink.SE3.from_matrix(target))
+        pose_task.set_target(mink.SE3.from_matrix(T_mandrel_target[i]))
         if i == 0:
             # The approach from home to the first pose is a positioning move, not lay-up.
             limits, step = approach_limits, 1.0
         else:
             limits, step = tracking_limits, float(dt[i - 1])
             velocity_limit.anchor = np.concatenate([q_out[i - 1], home[n_arm:]])
-        dp, da = error()
-        best = max(dp / tol_p, da / tol_a)
-        since_best = 0
-        k = 0
-        while best > 1.0 and k < bc.max_iterations:
-            try:
-                v = mink.solve_ik(
-                    configuration,
-                    [posture_task],
-                    step,
-                    SOLVER,
-                    damping=bc.damping,
-                    limits=limits,
-                    constraints=[pose_task, *frozen],
-                )
-            except NoSolutionFound:
-                soft_steps += 1
-                try:
-                    v = mink.solve_ik(
-                        configuration,
-                        [pose_task, posture_task],
-                        step,
-                        SOLVER,
-                        damping=bc.damping,
-                        limits=limits,
-                        constraints=frozen,
-                    )
-                except NoSolutionFound:
-                    qp_failures += 1
-                    stalled[i] = True
-                    break
-            configuration.integrate_inplace(v, step)
-            k += 1
-            dp, da = error()
-            scaled = max(dp / tol_p, da / tol_a)
-            if scaled < _STALL_GAIN * best:
-                best, since_best = scaled, 0
-            else:
-                best = min(best, scaled)
-                since_best += 1
-                if since_best >= bc.stall_iterations:
-                    stalled[i] = True
-                    break
+        k, (dp, da), stalled[i], soft, failed = tasks.converge(limits, step)
+        soft_steps += soft
+        qp_failures += failed
         q_out[i] = configuration.q[:n_arm]
         iterations[i] = k
         pos_err[i], ang_err[i] = dp, da
