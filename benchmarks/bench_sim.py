@@ -22,7 +22,8 @@ from afpsim.config import Config
 from afpsim.machine import machine_for
 from afpsim.planning.planner import plan_course
 from afpsim.scene import build_model, make_assets
-from afpsim.sim.simulate import build_program, feedforward, sim_metrics, simulate
+from afpsim.sim.program import build_program, feedforward
+from afpsim.sim.simulate import sim_metrics, simulate
 
 TARGET_RTF = 20.0
 

@@ -17,18 +17,11 @@ from afpsim.errors import ConfigError
 from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import Machine
 from afpsim.planning.planner import Plan, plan_course, write_trajectory_csv
+from afpsim.planning.transit import standoff_direction
 from afpsim.scene import SceneAssets, build_model, make_assets
-from afpsim.sim.simulate import (
-    COURSE,
-    SimResult,
-    build_program,
-    feedforward,
-    read_plan_file,
-    sim_metrics,
-    simulate,
-    standoff_direction,
-    write_simulated_path_csv,
-)
+from afpsim.sim.plan_file import read_plan_file
+from afpsim.sim.program import COURSE, build_program, feedforward
+from afpsim.sim.simulate import SimResult, sim_metrics, simulate, write_simulated_path_csv
 
 pytestmark = pytest.mark.slow  # planning + MuJoCo pipelines
 

@@ -13,7 +13,8 @@ from afpsim.kinematics import matrix_to_quat_wxyz
 from afpsim.machine import Machine, load_machine
 from afpsim.planning.planner import Plan, plan_course
 from afpsim.sim.course_errors import measure_against_course
-from afpsim.sim.simulate import COURSE, SimResult
+from afpsim.sim.program import COURSE
+from afpsim.sim.simulate import SimResult
 from afpsim.sim.verify import PlanTolerance, match_course, verify_trajectory
 
 SHORT = Config(course=CourseConfig(alpha_deg=45.0, s0_m=0.6, phi0_deg=-30.0, trim_end_m=0.6216))

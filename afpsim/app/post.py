@@ -44,7 +44,7 @@ from afpsim.output.nc_blocks import (
 )
 from afpsim.output.nc_read import parse_program
 from afpsim.paths import Course, course_for, course_summary
-from afpsim.sim.simulate import JointTrajectory
+from afpsim.sim.plan_file import JointTrajectory
 
 FloatArray = NDArray[np.float64]
 
@@ -174,7 +174,7 @@ def _round_trip(
 def write_post_outputs(cfg: Config, out_dir: str | Path, plan_file: str | None = None) -> dict[str, Any]:
     """``afpsim post``: plan (or read ``plan_file``) and write ``course.nc`` and ``post.json``."""
     from afpsim.planning.planner import plan_course
-    from afpsim.sim.simulate import read_plan_file
+    from afpsim.sim.plan_file import read_plan_file
 
     machine = machine_for(cfg)
     profile = load_nc_profile(cfg.post.profile or None)

@@ -224,7 +224,7 @@ def _inputs(cfg: Config, machine: Machine, ik: str, program: str | None) -> tupl
     Returns ``(config, course, plan file or None, replayed program or None)``; a
     program brings its own configuration (its approach and settle times).
     """
-    from afpsim.sim.simulate import read_plan_file
+    from afpsim.sim.plan_file import read_plan_file
     from afpsim.sim.verify import verify_trajectory
 
     if ik not in IK_METHODS:

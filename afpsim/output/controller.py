@@ -31,7 +31,7 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class BlendedMotion:
-    """Block points and times run by the controller model; a :class:`~afpsim.simulate.JointTrajectory`.
+    """Block points and times run by the controller model; a :class:`~afpsim.sim.plan_file.JointTrajectory`.
 
     Attributes:
         T: Programmed time of every block point [s], ``(n,)``, increasing;

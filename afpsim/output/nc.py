@@ -188,10 +188,10 @@ def course_sections(
 
     Returns:
         The G0 start (the approach point) and the three sections. The stand-offs
-        are those :func:`afpsim.simulate.build_program` uses, so the replay's
+        are those :func:`afpsim.sim.program.build_program` uses, so the replay's
         approach and retract are the programmed ones.
     """
-    from afpsim.sim.simulate import reachable_standoff, standoff_direction
+    from afpsim.planning.transit import reachable_standoff, standoff_direction
 
     sim = cfg.sim
     if not sim.approach_time_s > 0.0:

@@ -34,7 +34,7 @@ from afpsim.nc_profile import NCProfile
 from afpsim.output.chord import CourseReference
 from afpsim.output.controller import BlendedMotion
 from afpsim.output.nc import inverse_time, round_joints
-from afpsim.sim.simulate import JointTrajectory
+from afpsim.sim.plan_file import JointTrajectory
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

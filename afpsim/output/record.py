@@ -40,7 +40,8 @@ from afpsim.contracts import JOINT_NAMES, MANDREL_BODY
 from afpsim.files import atomic_path
 from afpsim.kinematics import quat_wxyz_to_matrix
 from afpsim.paths import Course
-from afpsim.sim.simulate import COURSE, SimResult
+from afpsim.sim.program import COURSE
+from afpsim.sim.simulate import SimResult
 
 FloatArray = NDArray[np.float64]
 

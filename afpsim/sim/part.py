@@ -1,7 +1,7 @@
 """MuJoCo simulation of a whole part program, measured course by course.
 
 The part program drives the same servos, feedforward and compaction unit as
-one course (:func:`afpsim.simulate.simulate_program`): the roller is pressed
+one course (:func:`afpsim.sim.simulate.simulate_program`): the roller is pressed
 on the part during lay-up and settle, and is off it in every retract, transit
 and approach. Errors are measured on the lay-up rows against the desired
 poses of the course being laid, at the program's arc length ``s`` on the
@@ -23,7 +23,8 @@ from afpsim.layup import PlyLayout
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.planning.part_program import APPROACH, LAYUP, RETRACT, SETTLE, TRANSIT, PartProgram, desired_poses
-from afpsim.sim.simulate import FORCE_BAND, LIFTOFF_FRACTION, PHASES, Program, SimResult, simulate_program
+from afpsim.sim.program import PHASES, Program
+from afpsim.sim.simulate import FORCE_BAND, LIFTOFF_FRACTION, SimResult, simulate_program
 
 FloatArray = NDArray[np.float64]
 

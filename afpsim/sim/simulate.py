@@ -34,283 +34,47 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import CubicSpline
+from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from afpsim.config import Config
 from afpsim.contracts import (
     COMPACTION_JOINT,
     JOINT_NAMES,
-    MANDREL_BODY,
     NIP_CONTACT_SENSOR,
-    ROLLER_CARRIER_BODY,
     SIMULATED_PATH_HEADER,
     TCP_POS_SENSOR,
     TCP_QUAT_SENSOR,
-    TCP_SITE,
-    TRAJECTORY_HEADER,
 )
-from afpsim.errors import ConfigError, InfeasiblePathError
-from afpsim.files import read_text_file, write_csv
+from afpsim.errors import ConfigError
+from afpsim.files import write_csv
 from afpsim.intervals import true_runs
 from afpsim.kinematics import T_mandrel_tcp, quat_wxyz_to_matrix, rotation_angle
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
-from afpsim.planning.transit import reachable_standoff, standoff_direction
 from afpsim.sim.contacts import ContactLog
+from afpsim.sim.plan_file import JointTrajectory
+from afpsim.sim.program import COURSE, Program, build_program, feedforward
 
 FloatArray = NDArray[np.float64]
 
-PHASES = ("approach", "settle", "course", "retract")
-"""Phase names; ``SimResult.phase`` holds their index."""
-COURSE = PHASES.index("course")
 FORCE_BAND = 0.10
 """Compaction force tolerance, a fraction of the set point (the issue's +-10 %)."""
 LIFTOFF_FRACTION = 0.01
 """A contact force below this share of the set point counts as lift-off."""
-MAX_PLAN_FILE_BYTES = 256_000_000
-"""Largest plan file read [bytes]: about 2 million rows, over half an hour of lay-up at 1 kHz."""
-
-
-class JointTrajectory(Protocol):
-    """A time-parameterised joint plan (:class:`afpsim.planning.timing.Trajectory` or :class:`PlanFile`)."""
-
-    @property
-    def duration(self) -> float: ...
-
-    @property
-    def t_waypoints(self) -> FloatArray: ...
-
-    def sample(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]: ...
 
 
 # ------------------------------------------------------------------ plan files
-@dataclass(frozen=True)
-class PlanFile:
-    """A ``joint_trajectory.csv`` read back: joint samples interpolated by a cubic spline in time.
-
-    Attributes:
-        t: Sample times, from 0 [s], ``(n,)``; they are also the waypoints
-            (the recording's ``waypoint`` timeline counts rows).
-        q: Joint vectors at the samples [rad or m], ``(n, 7)``.
-        source: The file it was read from.
-    """
-
-    t: FloatArray
-    q: FloatArray
-    source: str = ""
-    _spline: CubicSpline = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "_spline", CubicSpline(self.t, self.q, axis=0, bc_type="not-a-knot"))
-
-    @property
-    def duration(self) -> float:
-        return float(self.t[-1])
-
-    @property
-    def t_waypoints(self) -> FloatArray:
-        return self.t
-
-    def sample(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Joint positions, velocities and accelerations at times t, each ``(K, 7)``."""
-        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
-        return self._spline(tt), self._spline(tt, 1), self._spline(tt, 2)
-
-
-def read_plan_file(path: str | Path, machine: Machine) -> PlanFile:
-    """Read a ``joint_trajectory.csv`` (header ``t,mandrel,x,...,wrist3``) and check it against the machine.
-
-    The course is checked separately (:func:`afpsim.sim.verify.verify_trajectory`).
-
-    Raises:
-        ConfigError: one line naming the file and what is wrong with it (header,
-            row, column, value and the allowed range): unreadable or not UTF-8,
-            larger than :data:`MAX_PLAN_FILE_BYTES`, wrong columns, a
-            non-number (:class:`afpsim.errors.PlanFileError` for the rest:
-            a non-finite value, fewer than 4 rows, time not strictly
-            increasing, a joint outside its range, a velocity or acceleration
-            over the machine's limits).
-    """
-    from afpsim.sim.verify import check_trajectory_values
-
-    p = Path(path)
-    where = f"plan file {p}"
-    lines = read_text_file(p, "plan file", MAX_PLAN_FILE_BYTES).splitlines()
-    expected = ",".join(TRAJECTORY_HEADER)
-    header = lines[0].strip() if lines else ""
-    if header != expected:
-        raise ConfigError(f"{where}: header {header[:80]!r} is not allowed; allowed: {expected!r}")
-    body = lines[1:]
-    while body and not body[-1].strip():
-        body.pop()
-    rows: list[list[float]] = []
-    for i, line in enumerate(body, start=2):
-        cells = line.split(",")
-        if not line.strip():
-            raise ConfigError(f"{where}: line {i} is empty; allowed: one row per line")
-        if len(cells) != len(TRAJECTORY_HEADER):
-            raise ConfigError(f"{where}: line {i} has {len(cells)} columns; allowed: {len(TRAJECTORY_HEADER)}")
-        try:
-            rows.append([float(c) for c in cells])
-        except ValueError:
-            raise ConfigError(f"{where}: line {i} is not all numbers ({line[:80]!r})") from None
-    data = np.array(rows).reshape(-1, len(TRAJECTORY_HEADER))
-    check_trajectory_values(data[:, 0], data[:, 1:], machine, source=str(p))
-    return PlanFile(data[:, 0] - data[0, 0], data[:, 1:], str(p))
 
 
 # --------------------------------------------------------------- the program
-@dataclass(frozen=True)
-class Program:
-    """The reference motion at every control step, on the plan's clock.
-
-    Attributes:
-        t: Control step times [s], ``(K,)``; 0 where the course starts.
-        phase: Index into :data:`PHASES` of every step, ``(K,)``.
-        q: Reference joint vectors [rad or m], ``(K, 7)``.
-        standoff: Planned distance of the nominal nip from the part along
-            -z_T (approach and retract) [m], ``(K,)``.
-        timestep: Control step = physics step [s].
-        standoffs: Stand-off of the approach and of the retract [m]
-            (``sim.approach_m`` unless a joint range shortened it).
-    """
-
-    t: FloatArray
-    phase: NDArray[np.int8]
-    q: FloatArray
-    standoff: FloatArray
-    timestep: float
-    standoffs: tuple[float, float]
-
-    @property
-    def n_steps(self) -> int:
-        return int(self.t.shape[0])
-
-
-def _min_jerk(u: FloatArray) -> FloatArray:
-    u = np.clip(u, 0.0, 1.0)
-    out: FloatArray = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
-    return out
-
-
-def build_program(trajectory: JointTrajectory, machine: Machine, cfg: Config, timestep: float) -> Program:
-    """Approach, settle, course and retract as one reference sampled every ``timestep``.
-
-    A plan that starts or ends with a linear axis near its limit cannot back
-    off the full ``sim.approach_m`` there; that move's stand-off is shortened
-    to what the range allows (``Program.standoffs``).
-
-    Raises:
-        InfeasiblePathError: if the roller cannot even be lifted clear of the
-            part (half the compaction stroke and 1 mm) at the start or the end.
-    """
-    sim = cfg.sim
-    q_first = trajectory.sample(np.array([0.0]))[0][0]
-    q_last = trajectory.sample(np.array([trajectory.duration]))[0][0]
-    n_app = round(sim.approach_time_s / timestep)
-    n_set = round(sim.settle_time_s / timestep)
-    n_course = int(math.floor(trajectory.duration / timestep + 1e-9)) + 1
-    n_ret = n_app
-    t_start = -(n_app + n_set) * timestep
-    k = np.arange(n_app + n_set + n_course + n_ret)
-    t = np.asarray(t_start + k * timestep, dtype=np.float64)
-    phase = np.full(k.size, COURSE, dtype=np.int8)
-    phase[:n_app] = 0
-    phase[n_app : n_app + n_set] = 1
-    phase[n_app + n_set + n_course :] = 3
-    course = slice(n_app + n_set, n_app + n_set + n_course)
-
-    clear = min(sim.approach_m, 0.5 * sim.compaction_stroke_m + 1e-3)
-    standoffs = []
-    for name, q_end in (("approach", q_first), ("retract", q_last)):
-        d = reachable_standoff(machine, q_end, sim.approach_m)
-        if d < clear:
-            raise InfeasiblePathError(
-                f"the {name} move cannot lift the roller clear of the part ({clear * 1e3:.1f} mm along the tool "
-                f"axis): a linear axis is at its limit at the {'first' if name == 'approach' else 'last'} pose"
-            )
-        standoffs.append(d)
-    q = np.empty((k.size, 7))
-    q[course] = trajectory.sample(t[course])[0]
-    standoff = np.zeros(k.size)
-    if n_app:
-        standoff[:n_app] = standoffs[0] * (1.0 - _min_jerk(np.arange(n_app) / n_app))
-        standoff[course.stop :] = standoffs[1] * _min_jerk(np.arange(1, n_ret + 1) / n_ret)
-    before = slice(0, course.start)
-    q[before] = q_first + standoff[before, None] * standoff_direction(machine, q_first)[None, :]
-    after = slice(course.stop, k.size)
-    q[after] = q_last + standoff[after, None] * standoff_direction(machine, q_last)[None, :]
-    return Program(t, phase, q, standoff, timestep, (standoffs[0], standoffs[1]))
 
 
 # --------------------------------------------------------------- feedforward
-def feedforward(
-    model: mujoco.MjModel, program: Program, force_n: float, stroke_m: float
-) -> tuple[FloatArray, FloatArray]:
-    """Joint-force feedforward ``(K, nv)`` and cylinder command ``(K,)`` for a program.
-
-    Discrete-time inverse dynamics of the reference: with velocities and
-    accelerations taken as the finite differences that the semi-implicit
-    integrator reproduces exactly, ``mj_inverse`` (``mjENBL_INVDISCRETE``)
-    gives the force that makes one step land on the next reference sample.
-    Constraints are off; the planned contact (the set force along the
-    surface normal at the nip, where the plan has the roller on the part) is
-    added through the roller and mandrel Jacobians. The servos' own force on
-    the reference, ``-kv qd``, is given back, so PD acts on errors only.
-    """
-    flags = (model.opt.disableflags, model.opt.enableflags)
-    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
-    model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_INVDISCRETE)
-    try:
-        return _feedforward(model, program, force_n, stroke_m)
-    finally:
-        model.opt.disableflags, model.opt.enableflags = flags
-
-
-def _differences(x: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
-    """Velocities (backward) and accelerations (forward of those) that semi-implicit Euler reproduces exactly."""
-    v = np.zeros_like(x)
-    v[1:] = np.diff(x, axis=0) / h
-    a = np.zeros_like(x)
-    a[:-1] = np.diff(v, axis=0) / h
-    return v, a
-
-
-def _feedforward(m: mujoco.MjModel, program: Program, force_n: float, stroke_m: float) -> tuple[FloatArray, FloatArray]:
-    d = mujoco.MjData(m)
-    n = program.n_steps
-    in_contact = program.standoff < 0.5 * stroke_m
-    qpos = np.column_stack([program.q, np.minimum(program.standoff, 0.5 * stroke_m)])
-    qvel, qacc = _differences(qpos, program.timestep)
-    kv = -m.actuator_biasprm[:7, 2]
-    carrier = m.body(ROLLER_CARRIER_BODY).id
-    mandrel = m.body(MANDREL_BODY).id
-    site = m.site(TCP_SITE).id
-    tau = np.zeros((n, m.nv))
-    no_torque = np.zeros(3)
-    for k in range(n):
-        d.qpos[:] = qpos[k]
-        d.qvel[:] = qvel[k]
-        d.qacc[:] = qacc[k]
-        mujoco.mj_inverse(m, d)
-        tau[k] = d.qfrc_inverse
-        if in_contact[k]:
-            # the part pushes the roller out along the normal, -z_T, and the roller pushes the part back
-            push = -force_n * d.site_xmat[site][2::3]
-            contact = np.zeros(m.nv)
-            mujoco.mj_applyFT(m, d, push, no_torque, d.site_xpos[site], carrier, contact)
-            mujoco.mj_applyFT(m, d, -push, no_torque, d.site_xpos[site], mandrel, contact)
-            tau[k] -= contact
-    qfrc = np.zeros_like(tau)
-    qfrc[:, :7] = tau[:, :7] + kv * qvel[:, :7]
-    cylinder = np.where(in_contact, tau[:, 7], force_n)
-    return qfrc, cylinder
 
 
 # ---------------------------------------------------------------- simulation
