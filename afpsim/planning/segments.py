@@ -9,7 +9,7 @@ segments at the branch seams: every tow is cut where one segment ends and
 added again where the next starts, one course sample on (the first pose the
 other branch reaches), and the head changes branch off the part in between.
 
-Each segment is planned by :func:`afpsim.plan.plan_course` (the global DP
+Each segment is planned by :func:`afpsim.planning.planner.plan_course` (the global DP
 through the manifold). Its route can then be moved along the self-motion by
 a constant mandrel offset (every other joint from the closed form, so the tool
 path is unchanged) and re-timed; the sequencer picks among these offsets the
