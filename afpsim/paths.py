@@ -422,6 +422,50 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
     """
     s_lo, s_hi = _check_inputs(duct, course, process)
     dense, length, stop_reason = _integrate(duct, course, s_lo, s_hi)
+    n = _sample_count(course, length, s_lo, s_hi)
+    arc = np.arange(n, dtype=np.float64) * np.float64(course.spacing_m)
+    state = dense(np.minimum(arc, length))
+    s, phi = state[0], state[1]
+    theta = np.full(n, math.radians(course.alpha_deg)) if course.kind == "constant_angle" else state[2]
+
+    d = duct.derivatives(s, phi)
+    R_mandrel_tcp = _tool_frames(d, theta)
+    rate = np.zeros(n) if course.kind == "constant_angle" else _geodesic_rate(d, theta)
+    kappa_g = _in_plane_curvature(d, theta, rate, R_mandrel_tcp[:, :, 1])
+
+    width = process.tow_count * process.tow_width_m
+    # both edges in one batch: the RK4 cost is per-call overhead as much as arithmetic
+    s_edge, phi_edge = geodesic_offset(
+        duct, np.tile(s, 2), np.tile(phi, 2), np.concatenate([theta + 0.5 * np.pi, theta - 0.5 * np.pi]), 0.5 * width
+    )
+    out = assemble_course(
+        duct,
+        arc,
+        np.stack([s, phi, theta]),
+        d.X,
+        R_mandrel_tcp,
+        kappa_g,
+        (np.stack([s_edge[:n], phi_edge[:n]], axis=-1), np.stack([s_edge[n:], phi_edge[n:]], axis=-1)),
+        length,
+        stop_reason,
+        course,
+        process,
+    )
+    if out.violations:
+        worst = int(np.argmax(np.abs(kappa_g)))
+        spans = ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in out.violations)
+        warnings.warn(
+            f"course bends tighter than process.min_steering_radius_m = {process.min_steering_radius_m:g} m: "
+            f"smallest radius {out.min_radius_m:.3g} m at l = {arc[worst]:.3f} m; "
+            f"violating arc-length intervals [m]: {spans}",
+            SteeringRadiusWarning,
+            stacklevel=2,
+        )
+    return out
+
+
+def _sample_count(course: CourseConfig, length: float, s_lo: float, s_hi: float) -> int:
+    """Samples of a course ``length`` [m] long at ``course.spacing_m``; refuse a degenerate or oversized course."""
     spacing = course.spacing_m
     if length <= 1e-12:
         raise ConfigError(
@@ -441,25 +485,19 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
             f"alone, planning far more); allowed: course.spacing_m >= {1.0005 * length / (MAX_SAMPLES - 1):.4g} "
             f"(at most {MAX_SAMPLES} samples)"
         )
-    arc = np.arange(n, dtype=np.float64) * np.float64(spacing)
-    state = dense(np.minimum(arc, length))
-    s, phi = state[0], state[1]
-    if course.kind == "constant_angle":
-        theta = np.full(n, math.radians(course.alpha_deg))
-    else:
-        theta = state[2]
+    return n
 
-    d = duct.derivatives(s, phi)
+
+def _in_plane_curvature(d: SurfaceDerivatives, theta: FloatArray, rate: FloatArray, y_t: FloatArray) -> FloatArray:
+    """kappa_g = X'' . (N x t) [1/m] of a curve with feed angle theta and angle rate dtheta/dl, ``(n,)``.
+
+    By the chain rule on exact second derivatives, not by Liouville's formula:
+    for a geodesic the angle rate is the ODE's, so this shows whether that rate
+    really zeroes the in-plane curvature.
+    """
     sqrt_e = np.linalg.norm(d.X_s, axis=-1)
     sqrt_g = np.linalg.norm(d.X_phi, axis=-1)
-    R_mandrel_tcp = _tool_frames(d, theta)
     c, sn = np.cos(theta), np.sin(theta)
-    y_t = R_mandrel_tcp[:, :, 1]
-
-    # kappa_g = X'' . (N x t) by the chain rule on exact second derivatives, not
-    # by Liouville's formula: for a geodesic the angle rate is the ODE's, so this
-    # shows whether that rate really zeroes the in-plane curvature.
-    rate = np.zeros(n) if course.kind == "constant_angle" else _geodesic_rate(d, theta)
     s1, p1 = c / sqrt_e, sn / sqrt_g
     E, G = sqrt_e**2, sqrt_g**2
     dE = 2.0 * (np.einsum("ij,ij->i", d.X_s, d.X_ss) * s1 + np.einsum("ij,ij->i", d.X_s, d.X_sphi) * p1)
@@ -473,48 +511,58 @@ def generate_course(duct: SDuct, course: CourseConfig, process: ProcessConfig) -
         + d.X_s * s2[:, None]
         + d.X_phi * p2[:, None]
     )
-    kappa_g = np.einsum("ij,ij->i", accel, -y_t)
+    out: FloatArray = np.einsum("ij,ij->i", accel, -y_t)
+    return out
 
-    width = process.tow_count * process.tow_width_m
-    # both edges in one batch: the RK4 cost is per-call overhead as much as arithmetic
-    s_edge, phi_edge = geodesic_offset(
-        duct, np.tile(s, 2), np.tile(phi, 2), np.concatenate([theta + 0.5 * np.pi, theta - 0.5 * np.pi]), 0.5 * width
-    )
-    s_left, s_right = s_edge[:n], s_edge[n:]
-    phi_left, phi_right = phi_edge[:n], phi_edge[n:]
 
-    kappa_peak = float(np.max(np.abs(kappa_g)))
-    min_radius = math.inf if kappa_peak == 0.0 else 1.0 / kappa_peak
-    violations = steering_violations(arc, kappa_g, 1.0 / process.min_steering_radius_m)
-    if violations:
-        worst = int(np.argmax(np.abs(kappa_g)))
-        spans = ", ".join(f"[{a:.3f}, {b:.3f}]" for a, b in violations)
-        warnings.warn(
-            f"course bends tighter than process.min_steering_radius_m = {process.min_steering_radius_m:g} m: "
-            f"smallest radius {min_radius:.3g} m at l = {arc[worst]:.3f} m; "
-            f"violating arc-length intervals [m]: {spans}",
-            SteeringRadiusWarning,
-            stacklevel=2,
-        )
+def assemble_course(
+    duct: SDuct,
+    arc: FloatArray,
+    s_phi_theta: FloatArray,
+    p_mandrel_tcp: FloatArray,
+    R_mandrel_tcp: FloatArray,
+    kappa_g: FloatArray,
+    edges_sphi: tuple[FloatArray, FloatArray],
+    length: float,
+    stop_reason: str,
+    course: CourseConfig,
+    process: ProcessConfig,
+) -> Course:
+    """The :class:`Course` of a sampled surface curve: frozen arrays, quaternions, steering facts.
 
+    Args:
+        duct: The surface.
+        arc: Arc length of the samples [m], ``(n,)``.
+        s_phi_theta: Surface parameters and feed angle of the samples [m, rad, rad], ``(3, n)``.
+        p_mandrel_tcp: Surface points in M [m], ``(n, 3)``.
+        R_mandrel_tcp: Tool frames in M, ``(n, 3, 3)``.
+        kappa_g: In-plane curvature [1/m], ``(n,)``.
+        edges_sphi: ``(s, phi)`` of the left and the right band edge, each ``(n, 2)``.
+        length: Arc length of the whole course [m].
+        stop_reason: Why it ends (``trim_end``, ``trim_start``, ``turns``).
+        course, process: What it was generated from and checked against.
+    """
+    s, phi, theta = s_phi_theta
+    left, right = edges_sphi
+    peak = float(np.max(np.abs(kappa_g)))
     return Course(
         arc_length=_frozen(arc),
         s=_frozen(s),
         phi=_frozen(phi),
         alpha=_frozen(theta),
-        p_mandrel_tcp=_frozen(d.X),
+        p_mandrel_tcp=_frozen(p_mandrel_tcp),
         R_mandrel_tcp=_frozen(R_mandrel_tcp),
         quat_wxyz=_frozen(continuous_quaternions(R_mandrel_tcp)),
         kappa_g=_frozen(kappa_g),
-        p_mandrel_left=_frozen(duct.point(s_left, phi_left)),
-        p_mandrel_right=_frozen(duct.point(s_right, phi_right)),
-        sphi_left=_frozen(np.stack([s_left, phi_left], axis=-1)),
-        sphi_right=_frozen(np.stack([s_right, phi_right], axis=-1)),
+        p_mandrel_left=_frozen(duct.point(left[:, 0], left[:, 1])),
+        p_mandrel_right=_frozen(duct.point(right[:, 0], right[:, 1])),
+        sphi_left=_frozen(np.ascontiguousarray(left)),
+        sphi_right=_frozen(np.ascontiguousarray(right)),
         length_m=length,
-        width_m=width,
-        spacing_m=spacing,
-        min_radius_m=min_radius,
-        violations=violations,
+        width_m=process.tow_count * process.tow_width_m,
+        spacing_m=course.spacing_m,
+        min_radius_m=math.inf if peak == 0.0 else 1.0 / peak,
+        violations=steering_violations(arc, kappa_g, 1.0 / process.min_steering_radius_m),
         stop_reason=stop_reason,
         course=course,
         process=process,

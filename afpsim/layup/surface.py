@@ -13,7 +13,6 @@ Everything here is vectorised over many curves at once (fixed-step RK4).
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -21,7 +20,7 @@ from numpy.typing import NDArray
 
 from afpsim.config import CourseConfig, ProcessConfig
 from afpsim.mandrel import SDuct
-from afpsim.paths import Course, SteeringRadiusWarning, continuous_quaternions, generate_course, steering_violations
+from afpsim.paths import Course, SteeringRadiusWarning, assemble_course, generate_course, tool_poses
 
 FloatArray = NDArray[np.float64]
 
@@ -135,45 +134,25 @@ def course_from_curve(
         course: Describes the course (its start and the strategy's angle).
         process: Tow width and count, minimum steering radius.
     """
-    n = len(s)
     spacing = course.spacing_m
-    arc = np.arange(n, dtype=float) * spacing
-    d = duct.derivatives(s, phi)
-    sqrt_e = np.linalg.norm(d.X_s, axis=-1)
-    sqrt_g = np.linalg.norm(d.X_phi, axis=-1)
-    e_s, e_phi = d.X_s / sqrt_e[:, None], d.X_phi / sqrt_g[:, None]
-    normal = np.cross(e_s, e_phi)
-    normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
-    x_t = np.cos(theta)[:, None] * e_s + np.sin(theta)[:, None] * e_phi
-    z_t = -normal
-    y_t = np.cross(z_t, x_t)
-    R_mandrel_tcp = np.stack([x_t, y_t, z_t], axis=-1)
+    arc = np.arange(len(s), dtype=float) * spacing
+    p_mandrel_tcp, R_mandrel_tcp = tool_poses(duct, s, phi, theta)
     free_rate = geodesic_rate(duct, np.stack([s, phi, theta]))[2]
     kappa_g = np.gradient(theta, spacing) - free_rate
-    width = process.tow_count * process.tow_width_m
-    fan_s, fan_phi, _ = lateral_fan(duct, s, phi, theta, 0.5 * width, 1)
-    peak = float(np.max(np.abs(kappa_g)))
-    return Course(
-        arc_length=_frozen(arc),
-        s=_frozen(s),
-        phi=_frozen(phi),
-        alpha=_frozen(theta),
-        p_mandrel_tcp=_frozen(d.X),
-        R_mandrel_tcp=_frozen(R_mandrel_tcp),
-        quat_wxyz=_frozen(continuous_quaternions(R_mandrel_tcp)),
-        kappa_g=_frozen(kappa_g),
-        p_mandrel_left=_frozen(duct.point(fan_s[0], fan_phi[0])),
-        p_mandrel_right=_frozen(duct.point(fan_s[2], fan_phi[2])),
-        sphi_left=_frozen(np.stack([fan_s[0], fan_phi[0]], axis=-1)),
-        sphi_right=_frozen(np.stack([fan_s[2], fan_phi[2]], axis=-1)),
-        length_m=float(arc[-1]),
-        width_m=width,
-        spacing_m=spacing,
-        min_radius_m=math.inf if peak == 0.0 else 1.0 / peak,
-        violations=steering_violations(arc, kappa_g, 1.0 / process.min_steering_radius_m),
-        stop_reason="trim_end",
-        course=course,
-        process=process,
+    fan_s, fan_phi, _ = lateral_fan(duct, s, phi, theta, 0.5 * process.tow_count * process.tow_width_m, 1)
+    edges = (np.stack([fan_s[0], fan_phi[0]], axis=-1), np.stack([fan_s[2], fan_phi[2]], axis=-1))
+    return assemble_course(
+        duct,
+        arc,
+        np.stack([s, phi, theta]),
+        p_mandrel_tcp,
+        R_mandrel_tcp,
+        kappa_g,
+        edges,
+        float(arc[-1]),
+        "trim_end",
+        course,
+        process,
     )
 
 
