@@ -12,7 +12,7 @@ from scipy.spatial import cKDTree
 from afpsim.config import Config, MandrelConfig, PartConfig
 from afpsim.layup import PlyCoverage, PlyLayout, analyse_coverage, build_ply
 from afpsim.mandrel import SDuct
-from afpsim.paths import geodesic_offset
+from afpsim.surface_curves import geodesic_offset
 
 W_TOW = 0.00635
 BAND = 8 * W_TOW

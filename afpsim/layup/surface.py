@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 
 from afpsim.config import CourseConfig, ProcessConfig
 from afpsim.mandrel import SDuct
-from afpsim.paths import Course, SteeringRadiusWarning, assemble_course, generate_course, tool_poses
+from afpsim.paths import Course, SteeringRadiusWarning, assemble_course, generate_course
+from afpsim.surface_curves import tool_poses
 
 FloatArray = NDArray[np.float64]
 

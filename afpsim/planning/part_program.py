@@ -28,7 +28,7 @@ from scipy.interpolate import CubicSpline
 from afpsim.layup import TowSegments
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
-from afpsim.paths import Course, tool_poses
+from afpsim.paths import Course
 from afpsim.planning.manifold import ClosedFormIK
 from afpsim.planning.segments import Segment
 from afpsim.planning.sequencing import PlySequence
@@ -41,6 +41,7 @@ from afpsim.planning.transit import (
     sample_move,
     standoff_direction,
 )
+from afpsim.surface_curves import tool_poses
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
