@@ -261,9 +261,9 @@ class PartConfig:
     sequencer picks one per course). ``continuous_mandrel`` plans the part on
     the unlimited mandrel of production rotators (a ply needs courses at
     every start angle). ``clearance_m``: least roller-part gap on a transit
-    (roller-only model). ``tow_areal_weight_kg_m2``: prepreg tow mass per
-    area (fibre 190 g/m^2 + 35 % resin) for the deposition rate. The
-    recording re-logs the laminate at ``laminate_record_rate_hz`` and the
+    (the head and arm bodies keep their ``head.*_min_clearance_m``).
+    ``tow_areal_weight_kg_m2``: prepreg tow mass per area (fibre 190 g/m^2 +
+    35 % resin) for the deposition rate. The recording re-logs the laminate at ``laminate_record_rate_hz`` and the
     plots at ``plot_rate_hz``.
     """
 

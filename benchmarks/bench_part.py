@@ -70,7 +70,7 @@ def main() -> None:
         runs[kind]["same_plans_as_serial"] = _same(results["serial"], results[kind])
         print(f"{kind:>6}: speed-up {runs[kind]['speedup']:.2f}x, same plans: {runs[kind]['same_plans_as_serial']}")
     machine = part_machine(cfg)
-    env, lim = PartEnvelope.of(SDuct.from_config(cfg.mandrel)), transit_limits(cfg, machine)
+    env, lim = PartEnvelope.of(SDuct.from_config(cfg.mandrel), machine=machine), transit_limits(cfg, machine)
     t0 = time.perf_counter()
     by = {}
     for r in results["serial"]:

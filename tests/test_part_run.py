@@ -51,6 +51,11 @@ def test_the_part_is_written_simulated_and_reported(small_run: tuple[Path, dict]
     assert [p["angle_deg"] for p in part["plies"]] == [45.0, 90.0]
     assert part["total_time_s"] == pytest.approx(part["layup_time_s"] + part["transit_time_s"])
     assert 0.0 < part["efficiency"] < 1.0 and part["deposition_rate_kg_h"] > 0.0
+    for p in part["plies"]:  # the transit clearance: every body of the head and arm, the least named
+        if p["transits"]:
+            by_body = p["transit_clearance_by_body_mm"]
+            assert p["min_transit_clearance_body"] in by_body and p["min_transit_margin_mm"] >= 0.0
+            assert p["min_transit_clearance_mm"] == pytest.approx(min(by_body.values()))
     sim = report["simulation"]
     assert len(sim["courses"]) >= 4
     assert sim["max_in_plane_err_mm"] <= 0.1 and sim["max_tool_axis_err_deg"] <= 0.05

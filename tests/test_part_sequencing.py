@@ -60,7 +60,7 @@ def test_a_transit_that_would_hit_the_part_goes_by_the_safe_retract(machine: Mac
     for q in (q_from, q_to):
         assert abs(env.distance(T_mandrel_tcp(machine, q[None])[:, :3, 3])[0]) < 0.02  # on the part
     tr = plan_transit(machine.with_continuous_mandrel(), env, q_from, q_to, _limits(machine))
-    assert tr.safe and tr.clearance_m >= 0.01
+    assert tr.safe and tr.margin_m >= 0.0 and tr.body_clearances_m["roller"] >= 0.01
     assert len(tr.waypoints) == 4 and tr.duration > 2 * 0.5 + 0.3
 
 

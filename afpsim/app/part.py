@@ -94,7 +94,7 @@ def _ply_row(
         "efficiency": seq.layup_time_s / seq.total_time_s,
         "seams": sum(len(p.segments) - 1 for p in seq.picks),
         "safe_retracts": sum(t.safe for t in seq.transits) + int(seq.entry is not None and seq.entry.safe),
-        "min_transit_clearance_mm": 1e3 * min([t.clearance_m for t in seq.transits] or [math.inf]),
+        **_transit_clearance(seq.transits_all),
         "order": [[p.course, "reverse" if p.reverse else "forward", math.degrees(p.offset_rad)] for p in seq.picks],
         "transit_move_time_s": seq.move_time_s,
         "transits": len(seq.transits_all),
@@ -102,6 +102,27 @@ def _ply_row(
         "naive_layup_time_s": naive.layup_time_s,
         "naive_transit_time_s": naive.transit_time_s,
         "naive_total_time_s": naive.total_time_s,
+    }
+
+
+def _transit_clearance(transits: Any) -> dict[str, Any]:
+    """The clearance of every transit of a ply (the entry, those between courses, the seams) [mm].
+
+    The least clearance and the body that has it, the least margin of a body
+    over its own minimum (>= 0: every body clear), and every body's least.
+    """
+    if not transits:
+        return {"min_transit_clearance_mm": math.inf, "min_transit_clearance_body": None}
+    worst = min(transits, key=lambda t: t.clearance_m)
+    per_body: dict[str, float] = {}
+    for t in transits:
+        for name, c in t.body_clearances_m.items():
+            per_body[name] = min(per_body.get(name, math.inf), 1e3 * c)
+    return {
+        "min_transit_clearance_mm": 1e3 * worst.clearance_m,
+        "min_transit_clearance_body": worst.clearance_body,
+        "min_transit_margin_mm": 1e3 * min(t.margin_m for t in transits),
+        "transit_clearance_by_body_mm": per_body,
     }
 
 
@@ -143,8 +164,9 @@ def part_report(cfg: Config, plan: PartPlan, ev: TowEvents, coverage: list[dict[
             "sequence_s": plan.timings["sequence_s"],
             "wall_per_job_s": plan.timings["plan_s"] / max(n_jobs, 1),
         },
-        "clearance_model": "roller only: a sphere round the roller centre vs the analytic S-duct "
-        "(head and arm not checked until the collision model lands)",
+        "clearance_model": "transits: every body (roller sphere vs part.clearance_m; nose, head body, "
+        "wrist housings and ram vs their head.*_min_clearance_m) on every joint-move sample, vs the analytic "
+        "S-duct and its axle stubs (afpsim.proxies)",
         "mandrel": "continuous (part.continuous_mandrel)" if cfg.part.continuous_mandrel else "limited",
     }
 

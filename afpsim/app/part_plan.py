@@ -129,7 +129,7 @@ def plan_part(
     if failed:
         raise PartInfeasibleError(failed)
     machine = part_machine(cfg)
-    envelope = PartEnvelope.of(SDuct.from_config(cfg.mandrel))
+    envelope = PartEnvelope.of(SDuct.from_config(cfg.mandrel), machine=machine)
     limits = transit_limits(cfg, machine)
     t0 = time.perf_counter()
     sequences: list[PlySequence] = []

@@ -12,13 +12,24 @@ begins (DESIGN.md section 7):
 3. approach: the mirror of the retract onto the next course's first pose;
 4. settle: hold in contact for ``sim.settle_time_s``.
 
-Clearance (roller-only model, until the collision model lands): the roller is
-a sphere round its centre (radius ``hypot(r, w/2)``), checked on the joint
-move against the analytic S-duct in M. A move that comes closer than
-``part.clearance_m`` goes by a safe retract instead: up along the tool axis
+Clearance (the collision issue's head-and-arm model, :mod:`afpsim.proxies`):
+every sample of the joint move is checked for every body against what turns
+with the mandrel (the analytic S-duct and its axle stubs):
+
+- the roller, a sphere round its centre (radius ``hypot(r, w/2)``), against
+  ``part.clearance_m``;
+- the tool-rigid bodies (nose, head body, wrist3 housing, the wrist2
+  housing's sphere), :func:`afpsim.proxies.tool_clearance`, each against its
+  own ``head.*_min_clearance_m``;
+- the column (wrist1 housing, ram) up world z from the wrist centre at the
+  sample's mandrel angle, :func:`afpsim.proxies.column_clearance`, against
+  ``head.wrist_min_clearance_m`` / ``head.ram_min_clearance_m``.
+
+A sample is clear when every body is at or above its own minimum. A move with
+a sample that is not goes by a safe retract instead: up along the tool axis
 until the roller is outside the part's swept radius about the mandrel axis
-plus the clearance, across, and down. The head body and the arm are not
-checked.
+plus the clearance, the ram raised until every leg is clear, across, and
+down. The check is pure and vectorised over the samples of a move.
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ from afpsim.contracts import PART_PHASES
 from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
+from afpsim.proxies import ClearanceModel, clearance_model, column_clearance, column_up, tool_clearance, wrist_centres
 
 FloatArray = NDArray[np.float64]
 
@@ -40,6 +52,8 @@ PHASES = PART_PHASES
 """Phase names of the part program (DESIGN.md section 7)."""
 CHECK_SAMPLES = 48
 """Samples of a joint move checked for clearance."""
+ROLLER = "roller"
+"""Name of the roller in the transit clearance (the other bodies are named as in the MJCF)."""
 
 
 def standoff_direction(machine: Machine, q: FloatArray) -> FloatArray:
@@ -112,29 +126,39 @@ def sample_move(
 # ---------------------------------------------------------------- clearance
 @dataclass(frozen=True)
 class PartEnvelope:
-    """The analytic part for clearance checks: circles of the sections, and the swept radius.
+    """The analytic part for clearance checks: circles of the sections, the swept radius, the body proxies.
 
     Attributes:
         centre: Section centres in M [m], ``(K, 3)``.
         tangent: Unit centreline tangents (section normals), ``(K, 3)``.
         radius: Section radii [m], ``(K,)``.
         swept_radius: Largest distance of the surface from the rotation axis (x of M) [m].
+        duct: The part.
+        model: The head and arm proxies of the machine against it (built from
+            the machine on each check when None: pass ``machine`` to :meth:`of`).
     """
 
     centre: FloatArray
     tangent: FloatArray
     radius: FloatArray
     swept_radius: float
+    duct: SDuct
+    model: ClearanceModel | None = None
 
     @classmethod
-    def of(cls, duct: SDuct, sections: int = 400) -> PartEnvelope:
+    def of(cls, duct: SDuct, sections: int = 400, machine: Machine | None = None) -> PartEnvelope:
         s = np.linspace(0.0, duct.length_m, sections)
         c = duct.centreline(s)
         dz = np.gradient(c[:, 2], s)
         t = np.stack([np.ones_like(s), np.zeros_like(s), dz], axis=1)
         t /= np.linalg.norm(t, axis=1, keepdims=True)
         r = duct.radius(s)
-        return cls(c, t, r, float(np.max(np.hypot(c[:, 1], c[:, 2]) + r)))
+        model = clearance_model(machine, duct) if machine is not None else None
+        return cls(c, t, r, float(np.max(np.hypot(c[:, 1], c[:, 2]) + r)), duct, model)
+
+    def proxies(self, machine: Machine) -> ClearanceModel:
+        """The head and arm proxies (:func:`afpsim.proxies.clearance_model`)."""
+        return self.model if self.model is not None else clearance_model(machine, self.duct)
 
     def distance(self, p_mandrel: FloatArray) -> FloatArray:
         """Distance of points ``(n, 3)`` in M from the part's surface [m], negative inside, ``(n,)``.
@@ -164,13 +188,82 @@ def roller_reach(machine: Machine) -> float:
     return math.hypot(machine.tool.roller_radius, 0.5 * machine.tool.roller_width)
 
 
+@dataclass(frozen=True)
+class MoveClearance:
+    """Least clearance of every body over a joint move, and each body's minimum.
+
+    Attributes:
+        bodies: Body names: the roller, the tool-rigid bodies, the column.
+        clearance_m: Least clearance of each body over the move's samples [m], ``(B,)``.
+        minimum_m: Each body's minimum [m], ``(B,)``: ``part.clearance_m`` for
+            the roller, ``head.*_min_clearance_m`` for the others.
+    """
+
+    bodies: tuple[str, ...]
+    clearance_m: FloatArray
+    minimum_m: FloatArray
+
+    @property
+    def margin_m(self) -> float:
+        """Least excess of a body's clearance over its minimum [m]: clear when >= 0."""
+        return float(np.min(self.clearance_m - self.minimum_m))
+
+    @property
+    def clear(self) -> bool:
+        return self.margin_m >= 0.0
+
+    @property
+    def least(self) -> tuple[str, float]:
+        """The body nearest the part and its clearance [m]."""
+        b = int(np.argmin(self.clearance_m))
+        return self.bodies[b], float(self.clearance_m[b])
+
+    @property
+    def critical(self) -> str:
+        """The body with the least margin over its own minimum."""
+        return self.bodies[int(np.argmin(self.clearance_m - self.minimum_m))]
+
+    @staticmethod
+    def worst(moves: list[MoveClearance]) -> MoveClearance:
+        """Body by body, the least clearance over several legs."""
+        return MoveClearance(moves[0].bodies, np.min([m.clearance_m for m in moves], axis=0), moves[0].minimum_m)
+
+
+def pose_clearance(machine: Machine, envelope: PartEnvelope, q: FloatArray, roller_min: float) -> MoveClearance:
+    """Clearance of every body at joint vectors ``(K, 7)``: ``clearance_m`` is ``(B, K)`` here [m].
+
+    The roller sphere against the section circles; the tool-rigid bodies and
+    the column (at each sample's mandrel angle) against the part and its axle
+    stubs (:mod:`afpsim.proxies`). Vectorised over the samples.
+    """
+    model = envelope.proxies(machine)
+    T = T_mandrel_tcp(machine, q)
+    roller = envelope.distance(roller_centres(machine, q)) - roller_reach(machine)
+    tool = tool_clearance(model, T, stride=1)
+    column = column_clearance(model, wrist_centres(machine, T), column_up(machine, q[:, 0]))
+    bodies = (ROLLER, *(b.name for b in model.tool_bodies), *(b.name for b in model.column_bodies))
+    minimum = np.array([roller_min, *(b.min_clearance for b in model.tool_bodies + model.column_bodies)])
+    return MoveClearance(bodies, np.vstack([roller[None], tool, column]), minimum)
+
+
 def move_clearance(
-    machine: Machine, envelope: PartEnvelope, q_from: FloatArray, q_to: FloatArray, v_max: FloatArray, a_max: FloatArray
-) -> float:
-    """Smallest gap between the roller and the part over a synchronised move [m]."""
+    machine: Machine,
+    envelope: PartEnvelope,
+    q_from: FloatArray,
+    q_to: FloatArray,
+    v_max: FloatArray,
+    a_max: FloatArray,
+    roller_min: float = 0.0,
+) -> MoveClearance:
+    """Least clearance of every body (roller, head, arm) over a synchronised move, on ``CHECK_SAMPLES`` samples.
+
+    ``roller_min``: the roller's minimum (``part.clearance_m``); the other
+    bodies' are the machine file's ``[head]`` minima.
+    """
     T = float(move_time(q_from, q_to, v_max, a_max))
     q = sample_move(q_from, q_to, v_max, a_max, np.linspace(0.0, T, CHECK_SAMPLES))
-    return float(np.min(envelope.distance(roller_centres(machine, q)))) - roller_reach(machine)
+    c = pose_clearance(machine, envelope, q, roller_min)
+    return MoveClearance(c.bodies, np.min(c.clearance_m, axis=1), c.minimum_m)
 
 
 # ------------------------------------------------------------------ transits
@@ -183,7 +276,8 @@ class TransitLimits:
         standoff_m: Retract and approach stand-off along the tool axis [m].
         approach_time_s: Duration of the retract and of the approach [s].
         settle_time_s: Hold in contact before lay-up [s].
-        clearance_m: Least roller-part gap on a joint move [m].
+        clearance_m: Least roller-part gap on a joint move [m] (the other
+            bodies keep their ``head.*_min_clearance_m``).
         continuous: The mandrel turns without limits (transits take its shortest way round).
     """
 
@@ -206,8 +300,11 @@ class Transit:
         turns: Whole mandrel turns added to the next lay-up so that the transit takes the short way.
         standoffs: Retract and approach stand-off [m].
         waypoints: Corners of the joint move ``(k, 7)``: retract pose, (safe poses,) approach pose.
-        safe: The move goes by the safe retract (the direct one came too close to the part).
-        clearance_m: Least roller-part gap over the joint move [m].
+        safe: The move goes by the safe retract (the direct one took a body below its minimum).
+        clearance_m: Least clearance of any body (roller, head, arm) over the joint move [m].
+        clearance_body: The body that has it.
+        margin_m: Least excess of a body's clearance over its own minimum [m] (>= 0: clear).
+        body_clearances_m: Every body's least clearance over the joint move [m], by name.
         move_times_s: Duration of each leg of the joint move [s].
         approach_time_s, settle_time_s: As in :class:`TransitLimits`.
     """
@@ -219,6 +316,9 @@ class Transit:
     waypoints: FloatArray
     safe: bool
     clearance_m: float
+    clearance_body: str
+    margin_m: float
+    body_clearances_m: dict[str, float]
     move_times_s: tuple[float, ...]
     approach_time_s: float
     settle_time_s: float
@@ -251,24 +351,31 @@ def _safe_standoff(machine: Machine, q: FloatArray, envelope: PartEnvelope, clea
 
 def _raised(
     machine: Machine, envelope: PartEnvelope, corners: list[FloatArray], v: FloatArray, a: FloatArray, clearance: float
-) -> tuple[float, list[FloatArray]]:
-    """Raise the ram at the two middle corners (world up) until every leg keeps the clearance, or the ram's range ends.
+) -> tuple[MoveClearance, list[FloatArray]]:
+    """Raise the ram at the two middle corners (world up) until every leg keeps every body clear, or the range ends.
 
     A straight joint move between two poses outside the swept radius is a
-    chord and may dip inside it; going over the top clears it.
+    chord and may dip inside it; going over the top clears it. The best try
+    (largest margin) when none is clear.
     """
-    best: tuple[float, list[FloatArray]] = (-math.inf, corners)
+    best: tuple[MoveClearance, list[FloatArray]] | None = None
     lo = machine.lower[3]
     for k in range(41):
         mid = [c.copy() for c in corners[1:3]]
         for c in mid:
             c[3] = max(c[3] - 0.05 * k, lo)
         trial = [corners[0], *mid, corners[3]]
-        gap = min(move_clearance(machine, envelope, p, n, v, a) for p, n in zip(trial[:-1], trial[1:], strict=True))
-        if gap > best[0]:
+        gap = MoveClearance.worst(
+            [
+                move_clearance(machine, envelope, p, n, v, a, clearance)
+                for p, n in zip(trial[:-1], trial[1:], strict=True)
+            ]
+        )
+        if best is None or gap.margin_m > best[0].margin_m:
             best = (gap, trial)
-        if gap >= clearance or all(c[3] <= lo for c in mid):
+        if gap.clear or all(c[3] <= lo for c in mid):
             break
+    assert best is not None
     return best
 
 
@@ -284,15 +391,16 @@ def plan_transit(
     u_from, u_to = standoff_direction(machine, q_from), standoff_direction(machine, q_to)
     q_ret, q_app = q_from + d_from * u_from, q_to + d_to * u_to  # as standoff_pose
     v, a = limits.v_max, limits.a_max
-    gap = move_clearance(machine, envelope, q_ret, q_app, v, a)
+    gap = move_clearance(machine, envelope, q_ret, q_app, v, a, limits.clearance_m)
     corners = [q_ret, q_app]
-    safe = gap < limits.clearance_m
+    safe = not gap.clear
     if safe:
         lift_from = _safe_standoff(machine, q_from, envelope, limits.clearance_m)
         lift_to = _safe_standoff(machine, q_to, envelope, limits.clearance_m)
         up_from, up_to = q_from + max(lift_from, d_from) * u_from, q_to + max(lift_to, d_to) * u_to
         gap, corners = _raised(machine, envelope, [q_ret, up_from, up_to, q_app], v, a, limits.clearance_m)
     times = tuple(float(move_time(p, n, v, a)) for p, n in zip(corners[:-1], corners[1:], strict=True))
+    body, least = gap.least
     return Transit(
         q_from,
         q_to,
@@ -300,7 +408,10 @@ def plan_transit(
         (d_from, d_to),
         np.array(corners),
         safe,
-        gap,
+        least,
+        body,
+        gap.margin_m,
+        {n: float(c) for n, c in zip(gap.bodies, gap.clearance_m, strict=True)},
         times,
         limits.approach_time_s,
         limits.settle_time_s,
