@@ -31,8 +31,8 @@ BENCH_MARKDOWN = "bench.md"
 BENCH_FIGURE = "bench.png"
 PROGRAM_FILE = "course.nc"
 """The NC program of one course (``afpsim post``, DESIGN.md section 8)."""
-PART_PROGRAM_FILE = "part.nc"
-"""The NC program of a part (once ``afpsim part`` lands)."""
+PART_NC_FILE = "part.nc"
+"""The NC program of a part (``afpsim post --part DIR``)."""
 POST_REPORT_FILE = "post.json"
 
 # ------------------------------------------------------------ plies (DESIGN.md 7)

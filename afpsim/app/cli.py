@@ -149,6 +149,21 @@ def _cmd_post(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.app.post import write_post_outputs
     from afpsim.contracts import PROGRAM_FILE
 
+    if args.part and args.plan:
+        raise ConfigError("--plan and --part are not allowed together; allowed: one of them")
+    if args.part:
+        from afpsim.app.post_part import write_part_post
+        from afpsim.contracts import PART_NC_FILE
+
+        rep = write_part_post(cfg, args.part, args.out)
+        prog, worst = rep["program"], rep["worst"]
+        _say(
+            args,
+            f"wrote {Path(args.out) / PART_NC_FILE}: {prog['motion_blocks']} blocks "
+            f"({prog['blocks_by_phase']['layup']} lay-up), {prog['tow_events']} tow events, {prog['bytes']} bytes; "
+            f"worst chord {worst['layup_chord_mm']:.4f} mm, {worst['layup_tool_axis_deg']:.4f} deg",
+        )
+        return 0
     report = write_post_outputs(cfg, args.out, plan_file=args.plan)
     prog, ad, fixed = report["program"], report["adaptive"], report["fixed_interval"]
     _say(
@@ -252,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--program", metavar="FILE", help="replay this NC program (afpsim post) instead of planning")
         if name == "post":
             p.add_argument("--plan", metavar="FILE", help="post this joint_trajectory.csv instead of planning")
+            p.add_argument("--part", metavar="DIR", help="post the part program of this afpsim part folder (part.nc)")
         if name == "ply":
             p.add_argument("--ply", type=int, default=None, metavar="K", help="only ply K of part.plies_deg")
             p.add_argument("--strict", action="store_true", help="exit 3 when a course breaks the steering radius")

@@ -8,10 +8,10 @@ times to the feed resolution) before anything is published. ``post.json``
 records the profile, the program's size, the block counts (adaptive and the
 fixed-interval post at the same tolerance) and the worst chord deviation.
 
-A part program (``--part DIR``, ``part.nc``) is left for the part issue: it is
-the same :func:`afpsim.output.nc.format_program` over one approach / lay-up /
-retract per course with transit sections between them and tow events at
-their own block points (``place_adaptive(forced=...)``).
+A part program (``--part DIR``, ``part.nc``) is :mod:`afpsim.app.post_part`:
+the same :func:`afpsim.output.nc.format_program` over every approach, settle,
+lay-up, retract and transit of ``afpsim part``'s program, tow events at their
+own block points.
 """
 
 from __future__ import annotations

@@ -144,17 +144,29 @@ def motion_deviation(
     return t, dev.distance, dev.tool_axis
 
 
-def _block_times(fine: FloatArray, mids: FloatArray, durations: FloatArray, slope: float) -> FloatArray:
+def _block_times(
+    fine: FloatArray, mids: FloatArray, durations: FloatArray, slope: float, forced: FloatArray | None = None
+) -> FloatArray:
     """Block times whose durations follow the smallest of the cones ``durations_k + slope |t - mid_k|``.
 
     The block density ``1 / D(t)`` is integrated over the fine time grid and
     the block times are its equal-count quantiles, so the last block ends at
     the end and neighbouring blocks differ by about ``slope`` in ratio.
+    ``forced`` times inside the span are breaks of the quantiles (each piece
+    between them gets whole blocks), so they are block points exactly.
     """
     D = np.min(durations[None, :] + slope * np.abs(fine[:, None] - mids[None, :]), axis=1)
     u = np.concatenate([[0.0], np.cumsum(0.5 * (1.0 / D[1:] + 1.0 / D[:-1]) * np.diff(fine))])
-    n = max(int(np.ceil(u[-1])), 1)
-    out: FloatArray = np.interp(np.linspace(0.0, u[-1], n + 1), u, fine)
+    inside = np.sort(forced[(forced > fine[0]) & (forced < fine[-1])]) if forced is not None else np.zeros(0)
+    if inside.size == 0:
+        n = max(int(np.ceil(u[-1])), 1)
+        out: FloatArray = np.interp(np.linspace(0.0, u[-1], n + 1), u, fine)
+        return out
+    # forced times are quantile breaks: each piece between them gets whole blocks of equal density share
+    breaks = np.unique(np.concatenate([[0.0], np.interp(inside, fine, u), [u[-1]]]))
+    pieces = [np.linspace(a, b, max(int(np.ceil(b - a)), 1) + 1) for a, b in zip(breaks[:-1], breaks[1:], strict=True)]
+    out = np.interp(np.unique(np.concatenate(pieces)), u, fine)
+    out[np.searchsorted(out, inside - 1e-12)] = inside
     return out
 
 
@@ -168,6 +180,7 @@ def place_blocks(
     tol: Tolerance,
     slope: float = 0.02,
     max_rounds: int = 30,
+    forced: FloatArray | None = None,
 ) -> tuple[FloatArray, IntArray]:
     """Block times of the lay-up: chord-limited, with smoothly varying durations, checked through the controller.
 
@@ -175,6 +188,8 @@ def place_blocks(
         trajectory: The plan, sampled at any block time.
         t, q: The plan on a fine grid (the control rate) for the chord search, ``(N,)`` and ``(N, 7)``.
         slope: How fast block durations may change (per second of program).
+        forced: Times [s] that must be block points (tow events): breaks of
+            the block-time quantiles (:func:`_block_times`); the check covers them.
 
     Returns:
         The block times [s] and the chord-search block points on the grid
@@ -187,7 +202,7 @@ def place_blocks(
     a_max = machine.acceleration_limits
     times = t[linear]
     for _ in range(max_rounds):
-        times = _block_times(fine, mids, durations, slope)
+        times = _block_times(fine, mids, durations, slope, forced)
         motion = written_motion(profile, machine, times, trajectory.sample(times)[0])
         ts, dist, angle = motion_deviation(ref, machine, motion, tol.spacing)
         bad = ts[(dist > tol.distance) | (angle > tol.angle)] + motion.t0 + times[0]

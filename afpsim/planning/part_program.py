@@ -90,8 +90,8 @@ def _steps(duration: float, h: float) -> int:
 
 
 class _Builder:
-    def __init__(self, machine: Machine, duct: SDuct, h: float) -> None:
-        self.machine, self.duct, self.h = machine, duct, h
+    def __init__(self, machine: Machine, duct: SDuct, h: float, limits: TransitLimits) -> None:
+        self.machine, self.duct, self.h, self.limits = machine, duct, h, limits
         self.ik = ClosedFormIK(machine)
         self.parts: list[tuple[FloatArray, int, int, int, FloatArray, FloatArray]] = []
         self.layups: list[LayupSpan] = []
@@ -133,7 +133,8 @@ class _Builder:
         corners = tr.waypoints
         for a, b, dur in zip(corners[:-1], corners[1:], tr.move_times_s, strict=True):
             k = _steps(dur, self.h)
-            q = sample_move(a, b, m.velocity_limits, m.acceleration_limits, np.arange(1, k + 1) * dur / k)
+            # the limits the leg was timed (and its clearance checked) with, not the machine's full ones
+            q = sample_move(a, b, self.limits.v_max, self.limits.a_max, np.arange(1, k + 1) * dur / k)
             self.add(q, ply, course, TRANSIT, np.full(k, np.nan), np.full(k, tr.standoffs[0]))
         self.turns += tr.turns
         self.approach(
@@ -178,7 +179,7 @@ def build_part_program(
     machine: Machine, duct: SDuct, sequences: Sequence[PlySequence], limits: TransitLimits, timestep: float
 ) -> PartProgram:
     """Sample every ply's sequence into one program (approach onto the first course, retract from the last)."""
-    b = _Builder(machine, duct, timestep)
+    b = _Builder(machine, duct, timestep, limits)
     for seq in sequences:
         if seq.entry is not None:
             b.transit(seq.entry, seq.ply, seq.picks[0].course)
