@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -190,3 +192,62 @@ def test_a_part_folder_of_another_configuration_is_refused(
     assert "off that course" in capsys.readouterr().err
     assert not (tmp_path / "nc").exists()
     assert config_to_toml(cfg)
+
+
+# ---------------------------------------------------------- afpsim part --program
+def _edit(text: str, phase: str, change: Any) -> tuple[str, int]:
+    """The program with the 5th G1 block of the first ``phase`` section changed; returns it and that line."""
+    lines = text.splitlines()
+    start = next(i for i, s in enumerate(lines) if s.startswith(f"(SECTION {phase.upper()}"))
+    n = [i for i in range(start, len(lines)) if " G1 " in f" {lines[i]} "][4]
+    lines[n] = change(lines[n])
+    return "\n".join(lines) + "\n", n + 1
+
+
+def test_the_part_program_replays_through_the_part_simulation(tiny: tuple[Config, Path, Path], tmp_path: Path) -> None:
+    """NC -> controller -> MuJoCo; every lay-up measured against its course (measured figures in the README)."""
+    _, _, nc = tiny
+    toml = nc.parent / "tiny.toml"
+    code = main(["part", "--config", str(toml), "--program", str(nc / PART_NC_FILE), "--out", str(tmp_path / "r"),
+                 "--quiet"])  # fmt: skip
+    assert code == 0
+    for name in ("simulated_path.csv", "report.json", "scene.xml"):
+        assert (tmp_path / "r" / name).stat().st_size > 0
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    sim, prog = report["simulation"], report["program"]
+    assert len(sim["courses"]) == 6 and {c["course"] for c in sim["courses"]} == {0, 1}
+    assert prog["max_chord_deviation_mm"] <= 0.05 * 1.001
+    assert max(prog["peak_acceleration_ratio"].values()) <= 1.0 + 1e-9
+    # the rows simulated directly reach 0.082 mm here; the program adds its chord tolerance
+    assert sim["max_in_plane_err_mm"] <= 0.15 and sim["max_tool_axis_err_deg"] <= 0.05
+    assert sim["min_force_within_band_share"] >= 0.95 and sim["liftoffs"] == 0 and sim["contact_steps_off_part"] == 0
+
+
+def test_a_too_fast_block_exits_3_naming_its_line(
+    tiny: tuple[Config, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, _, nc = tiny
+    feed = re.compile(r"F([0-9.]+)")
+    text, line = _edit((nc / PART_NC_FILE).read_text(), "transit",
+                       lambda s: feed.sub(lambda m: f"F{float(m.group(1)) * 4:.3f}", s))  # fmt: skip
+    (tmp_path / "fast.nc").write_text(text)
+    code = main(["part", "--config", str(nc.parent / "tiny.toml"), "--program", str(tmp_path / "fast.nc"),
+                 "--out", str(tmp_path / "r")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 3 and "allowed" in err and not (tmp_path / "r").exists()
+    assert abs(int(re.search(r"line (\d+)", err).group(1)) - line) <= 1, err  # type: ignore[union-attr]
+
+
+def test_a_layup_block_off_the_course_exits_2_naming_its_line(
+    tiny: tuple[Config, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _, _, nc = tiny
+    axis = re.compile(r"Z(-?[0-9.]+)")
+    text, line = _edit((nc / PART_NC_FILE).read_text(), "layup",
+                       lambda s: axis.sub(lambda m: f"Z{float(m.group(1)) + 0.2:.4f}", s))  # fmt: skip
+    (tmp_path / "off.nc").write_text(text)
+    code = main(["part", "--config", str(nc.parent / "tiny.toml"), "--program", str(tmp_path / "off.nc"),
+                 "--out", str(tmp_path / "r")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2 and "leaves ply 0 course 0" in err and not (tmp_path / "r").exists()
+    assert abs(int(re.search(r"line (\d+)", err).group(1)) - line) <= 1, err  # type: ignore[union-attr]

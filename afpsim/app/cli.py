@@ -189,6 +189,19 @@ def _cmd_part(args: argparse.Namespace, cfg: Config) -> int:
     changes = {k: v for k, v in (("workers", args.workers), ("executor", args.executor)) if v is not None}
     if changes:
         cfg = dataclasses.replace(cfg, part=dataclasses.replace(cfg.part, **changes))
+    if args.program:
+        from afpsim.app.part_replay import replay_part
+
+        rep = replay_part(cfg, args.program, args.out, quiet=args.quiet or not sys.stderr.isatty())
+        sim = rep["simulation"]
+        _say(
+            args,
+            f"replayed {args.program}: {rep['program']['motion_blocks']} blocks, worst chord "
+            f"{rep['program']['max_chord_deviation_mm']:.4f} mm; simulation: in-plane <= "
+            f"{sim['max_in_plane_err_mm']:.4f} mm, tool axis <= {sim['max_tool_axis_err_deg']:.4f} deg, force in band "
+            f">= {100 * sim['min_force_within_band_share']:.1f} %, lift-offs {sim['liftoffs']}",
+        )
+        return 0
     report = run_part(cfg, args.out, quiet=args.quiet or not sys.stderr.isatty(), simulate=not args.no_sim)
     _say(args, part_summary(report))
     return 0
@@ -263,6 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--workers", type=int, metavar="N", help="planning processes (part.workers; 0: per CPU)")
             p.add_argument("--executor", choices=("serial", "pool", "ray"), help="where courses are planned")
             p.add_argument("--no-sim", action="store_true", help="plan and program only (no simulation or recording)")
+            p.add_argument("--program", metavar="FILE", help="replay this part.nc (afpsim post --part) instead")
         if name == "run":
             p.add_argument("--program", metavar="FILE", help="replay this NC program (afpsim post) instead of planning")
         if name == "post":
