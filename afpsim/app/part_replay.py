@@ -43,7 +43,7 @@ from afpsim.nc_profile import load_nc_profile
 from afpsim.output.chord import CourseReference
 from afpsim.output.nc_blocks import motion_deviation
 from afpsim.output.nc_read import NCProgram, NCProgramError, read_program
-from afpsim.output.replay import _limits
+from afpsim.output.replay import controller_limits
 from afpsim.planning.part_program import APPROACH, LAYUP, RETRACT, SETTLE, TRANSIT, LayupSpan, PartProgram
 
 FloatArray = NDArray[np.float64]
@@ -75,7 +75,7 @@ def layup_sections(program: NCProgram) -> list[tuple[int, int]]:
 def check_part_program(program: NCProgram, cfg: Config, machine: Machine, plies: Any) -> dict[str, Any]:
     """The limits (exit 3) and the chord tolerance on every lay-up (exit 2); see the module docstring."""
     profile = load_nc_profile(cfg.post.profile or None)
-    limits = _limits(program, machine, profile)
+    limits = controller_limits(program, machine, profile)
     post = cfg.post
     worst_d, worst_a = 0.0, 0.0
     for first, last in layup_sections(program):

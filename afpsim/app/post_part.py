@@ -196,7 +196,7 @@ def place_joint_times(
     Returns:
         Block times [s] (on the rows' clock) and joints ``(n, 7)``.
     """
-    from afpsim.output.nc_blocks import _block_times
+    from afpsim.output.nc_blocks import block_times
 
     idx = place_joint_blocks(t, q, tol)
     if len(idx) == 2:
@@ -207,7 +207,7 @@ def place_joint_times(
     a_max = machine.acceleration_limits
     times, Q = t[idx], q[idx]
     for _ in range(max_rounds):
-        times = _block_times(fine, mids, durations, slope)
+        times = block_times(fine, mids, durations, slope)
         Q = np.column_stack([np.interp(times, t, q[:, j]) for j in range(q.shape[1])])
         motion = written_motion(profile, machine, times, Q)
         Tw = motion.T + times[0]
@@ -380,9 +380,9 @@ def post_part(cfg: Config, machine: Machine, rows: PartRows, profile: NCProfile,
                                          "afpsim part")  # fmt: skip
     program = parse_program(text, profile, machine, PART_NC_FILE, cfg.process.tow_count)
     check = _round_trip(program, profile, machine, placed, rows)
-    from afpsim.output.replay import _limits
+    from afpsim.output.replay import controller_limits
 
-    limits = _limits(program, machine, profile)
+    limits = controller_limits(program, machine, profile)
     report = {
         "profile": {"name": profile.name, "version": profile.version, "source": profile.source},
         "program": {

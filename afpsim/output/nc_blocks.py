@@ -144,7 +144,7 @@ def motion_deviation(
     return t, dev.distance, dev.tool_axis
 
 
-def _block_times(
+def block_times(
     fine: FloatArray, mids: FloatArray, durations: FloatArray, slope: float, forced: FloatArray | None = None
 ) -> FloatArray:
     """Block times whose durations follow the smallest of the cones ``durations_k + slope |t - mid_k|``.
@@ -189,7 +189,7 @@ def place_blocks(
         t, q: The plan on a fine grid (the control rate) for the chord search, ``(N,)`` and ``(N, 7)``.
         slope: How fast block durations may change (per second of program).
         forced: Times [s] that must be block points (tow events): breaks of
-            the block-time quantiles (:func:`_block_times`); the check covers them.
+            the block-time quantiles (:func:`block_times`); the check covers them.
 
     Returns:
         The block times [s] and the chord-search block points on the grid
@@ -202,7 +202,7 @@ def place_blocks(
     a_max = machine.acceleration_limits
     times = t[linear]
     for _ in range(max_rounds):
-        times = _block_times(fine, mids, durations, slope, forced)
+        times = block_times(fine, mids, durations, slope, forced)
         motion = written_motion(profile, machine, times, trajectory.sample(times)[0])
         ts, dist, angle = motion_deviation(ref, machine, motion, tol.spacing)
         bad = ts[(dist > tol.distance) | (angle > tol.angle)] + motion.t0 + times[0]

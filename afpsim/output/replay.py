@@ -59,7 +59,7 @@ class Replay:
     report: dict[str, Any]
 
 
-def _limits(program: NCProgram, machine: Machine, profile: NCProfile) -> dict[str, dict[str, float]]:
+def controller_limits(program: NCProgram, machine: Machine, profile: NCProfile) -> dict[str, dict[str, float]]:
     whole = program.motion(machine, profile.blend_fraction)
     acc = np.abs(whole.blend_acceleration) / machine.acceleration_limits
     vel = np.abs(np.diff(whole.Q, axis=0) / np.diff(whole.T)[:, None]) / machine.velocity_limits
@@ -112,7 +112,7 @@ def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Cour
     """
     profile = load_nc_profile(cfg.post.profile or None)
     program = read_program(path, profile, machine, max_tows=cfg.process.tow_count)
-    limits = _limits(program, machine, profile)
+    limits = controller_limits(program, machine, profile)
     first, last = _layup_span(program)
     motion = program.motion(machine, profile.blend_fraction, first, last)
     ref = CourseReference(course)
