@@ -187,19 +187,7 @@ def _simulate(
     assets, _, model = stage_scene(cfg, machine, out)
     sim = simulate_part(model, machine, program, plies, cfg, duct=assets.duct, progress=progress)
     write_simulated_path_csv(out.path(SIMULATED_PATH_FILE), sim.result)
-    c = sim.courses
-    report["simulation"] = {
-        "courses": list(c),
-        "max_in_plane_err_mm": max(x["max_in_plane_err_mm"] for x in c),
-        "max_tool_axis_err_deg": max(x["max_tool_axis_err_deg"] for x in c),
-        "min_force_within_band_share": min(x["force_within_band_share"] for x in c),
-        "liftoffs": sum(x["liftoffs"] for x in c),
-        "contact_steps_off_part": sim.transit_contact_steps,
-        "mujoco_warnings": sim.result.warnings,
-        "sim_time_s": sim.result.sim_time_s,
-        "wall_time_s": sim.result.wall_time_s,
-        "real_time_factor": sim.result.sim_time_s / max(sim.result.wall_time_s, 1e-9),
-    }
+    report["simulation"] = sim.report()
     return model, assets, sim
 
 

@@ -187,18 +187,7 @@ def replay_part(cfg: Config, program_file: str | Path, out_dir: str | Path, quie
         with progress.stage("simulate") as update:
             sim = simulate_part(model, machine, part, plies, cfg, duct=SDuct.from_config(cfg.mandrel), progress=update)
         write_simulated_path_csv(out.path(SIMULATED_PATH_FILE), sim.result)
-        c = sim.courses
-        report["simulation"] = {
-            "courses": list(c),
-            "max_in_plane_err_mm": max(x["max_in_plane_err_mm"] for x in c),
-            "max_tool_axis_err_deg": max(x["max_tool_axis_err_deg"] for x in c),
-            "min_force_within_band_share": min(x["force_within_band_share"] for x in c),
-            "liftoffs": sum(x["liftoffs"] for x in c),
-            "contact_steps_off_part": sim.transit_contact_steps,
-            "mujoco_warnings": sim.result.warnings,
-            "sim_time_s": sim.result.sim_time_s,
-            "wall_time_s": sim.result.wall_time_s,
-        }
+        report["simulation"] = sim.report()
         report["timings"] = {"total_s": time.perf_counter() - start}
         write_json(out.path(REPORT_FILE), report)
     return report

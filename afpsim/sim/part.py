@@ -57,6 +57,22 @@ class PartSimResult:
     courses: tuple[dict[str, Any], ...]
     transit_contact_steps: int
 
+    def report(self) -> dict[str, Any]:
+        """``report.json`` ``simulation`` of a part: per course, and the worst over the part."""
+        c, r = self.courses, self.result
+        return {
+            "courses": list(c),
+            "max_in_plane_err_mm": max(x["max_in_plane_err_mm"] for x in c),
+            "max_tool_axis_err_deg": max(x["max_tool_axis_err_deg"] for x in c),
+            "min_force_within_band_share": min(x["force_within_band_share"] for x in c),
+            "liftoffs": sum(x["liftoffs"] for x in c),
+            "contact_steps_off_part": self.transit_contact_steps,
+            "mujoco_warnings": r.warnings,
+            "sim_time_s": r.sim_time_s,
+            "wall_time_s": r.wall_time_s,
+            "real_time_factor": r.sim_time_s / max(r.wall_time_s, 1e-9),
+        }
+
 
 def to_sim_program(program: PartProgram) -> Program:
     """The part program as the simulator's reference (phases mapped; stand-off kept)."""
