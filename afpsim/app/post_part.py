@@ -60,8 +60,9 @@ from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile, load_nc_profile
 from afpsim.output.chord import CourseReference
+from afpsim.output.controller import BlendedMotion
 from afpsim.output.nc import Function, Move, Section, feed_resolution, format_program, inverse_time
-from afpsim.output.nc_blocks import Tolerance, motion_deviation, place_blocks, written_motion
+from afpsim.output.nc_blocks import Tolerance, motion_deviation, place_blocks, shrink_until_clear, written_motion
 from afpsim.output.nc_read import NCProgram, parse_program
 
 FloatArray = NDArray[np.float64]
@@ -196,30 +197,21 @@ def place_joint_times(
     Returns:
         Block times [s] (on the rows' clock) and joints ``(n, 7)``.
     """
-    from afpsim.output.nc_blocks import block_times
-
     idx = place_joint_blocks(t, q, tol)
     if len(idx) == 2:
         return t[idx], q[idx]
     mids = 0.5 * (t[idx[:-1]] + t[idx[1:]])
-    durations = np.diff(t[idx])
-    fine = np.linspace(t[0], t[-1], max(20 * len(t), 2000))
-    a_max = machine.acceleration_limits
-    times, Q = t[idx], q[idx]
-    for _ in range(max_rounds):
-        times = block_times(fine, mids, durations, slope)
-        Q = np.column_stack([np.interp(times, t, q[:, j]) for j in range(q.shape[1])])
-        motion = written_motion(profile, machine, times, Q)
-        Tw = motion.T + times[0]
-        line = np.column_stack([np.interp(t, Tw, motion.Q[:, j]) for j in range(q.shape[1])])
-        bad = t[(np.abs(line - q) > tol).any(axis=1)]
-        over = (np.abs(motion.blend_acceleration) > a_max * (1.0 + 1e-9)).any(axis=1)
-        bad = np.concatenate([bad, times[over]])
-        if bad.size == 0:
-            break
-        near = (np.abs(mids[:, None] - bad[None, :]) <= durations[:, None] * 1.5).any(axis=1)
-        durations = np.where(near, 0.85 * durations, durations)
-    return times, Q
+
+    def joints_at(times: FloatArray) -> FloatArray:
+        return np.column_stack([np.interp(times, t, q[:, j]) for j in range(q.shape[1])])
+
+    def failures(times: FloatArray) -> tuple[FloatArray, BlendedMotion]:
+        motion = written_motion(profile, machine, times, joints_at(times))
+        line = np.column_stack([np.interp(t, motion.T + times[0], motion.Q[:, j]) for j in range(q.shape[1])])
+        return t[(np.abs(line - q) > tol).any(axis=1)], motion
+
+    times = shrink_until_clear(t, mids, np.diff(t[idx]), machine, slope, max_rounds, failures)
+    return times, joints_at(times)
 
 
 class _RowTrajectory:

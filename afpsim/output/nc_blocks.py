@@ -22,7 +22,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -197,19 +197,49 @@ def place_blocks(
     """
     linear = place_adaptive(ref, machine, q, tol)
     mids = 0.5 * (t[linear[:-1]] + t[linear[1:]])
-    durations = np.diff(t[linear])
-    fine = np.linspace(t[0], t[-1], max(20 * len(t), 2000))
-    a_max = machine.acceleration_limits
-    times = t[linear]
-    for _ in range(max_rounds):
-        times = block_times(fine, mids, durations, slope, forced)
+
+    def failures(times: FloatArray) -> tuple[FloatArray, BlendedMotion]:
         motion = written_motion(profile, machine, times, trajectory.sample(times)[0])
         ts, dist, angle = motion_deviation(ref, machine, motion, tol.spacing)
-        bad = ts[(dist > tol.distance) | (angle > tol.angle)] + motion.t0 + times[0]
+        return ts[(dist > tol.distance) | (angle > tol.angle)] + motion.t0 + times[0], motion
+
+    times = shrink_until_clear(t, mids, np.diff(t[linear]), machine, slope, max_rounds, failures, forced)
+    return times, linear
+
+
+def shrink_until_clear(
+    t: FloatArray,
+    mids: FloatArray,
+    durations: FloatArray,
+    machine: Machine,
+    slope: float,
+    max_rounds: int,
+    failures: Callable[[FloatArray], tuple[FloatArray, BlendedMotion]],
+    forced: FloatArray | None = None,
+) -> FloatArray:
+    """Shrink block durations by 15 % near every failure until the written program passes.
+
+    Args:
+        t: The fine time grid of the section [s], ``(N,)``.
+        mids, durations: Centre and length of each block of the initial placement [s].
+        slope: How fast block durations may change (per second of program), :func:`block_times`.
+        failures: For block times, the times [s] where the written motion leaves its
+            tolerance, and that motion (its blend accelerations are checked here too).
+        forced: Times [s] that must be block points.
+
+    Returns:
+        The block times [s] of the last round.
+    """
+    fine = np.linspace(t[0], t[-1], max(20 * len(t), 2000))
+    a_max = machine.acceleration_limits
+    times = t[:1]
+    for _ in range(max(1, max_rounds)):
+        times = block_times(fine, mids, durations, slope, forced)
+        bad, motion = failures(times)
         over = (np.abs(motion.blend_acceleration) > a_max * (1.0 + 1e-9)).any(axis=1)
         bad = np.concatenate([bad, times[over]])
         if bad.size == 0:
             break
         near = (np.abs(mids[:, None] - bad[None, :]) <= durations[:, None] * 1.5).any(axis=1)
         durations = np.where(near, 0.85 * durations, durations)
-    return times, linear
+    return times
