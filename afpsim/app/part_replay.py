@@ -41,9 +41,8 @@ from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import Machine
 from afpsim.nc_profile import load_nc_profile
 from afpsim.output.chord import CourseReference
-from afpsim.output.nc_blocks import motion_deviation
 from afpsim.output.nc_read import NCProgram, NCProgramError, read_program
-from afpsim.output.replay import controller_limits
+from afpsim.output.replay import check_layup, controller_limits
 from afpsim.planning.part_program import APPROACH, LAYUP, RETRACT, SETTLE, TRANSIT, LayupSpan, PartProgram
 
 FloatArray = NDArray[np.float64]
@@ -85,19 +84,8 @@ def check_part_program(program: NCProgram, cfg: Config, machine: Machine, plies:
                 program.source, int(program.lines[last]), f"ply {ply} course {course} is not in this ply book"
             )
         ref = CourseReference(plies[ply].courses[course], spacing=min(1.0e-4, 0.5 * post.check_spacing_m))
-        motion = program.motion(machine, profile.blend_fraction, first, last)
-        t, dist, angle = motion_deviation(ref, machine, motion, post.check_spacing_m)
-        worst_d, worst_a = max(worst_d, float(dist.max())), max(worst_a, float(angle.max()))
-        w = int(np.argmax(np.maximum(dist / post.chord_tolerance_m, angle / math.radians(post.angle_tolerance_deg))))
-        if dist[w] > post.chord_tolerance_m or angle[w] > math.radians(post.angle_tolerance_deg):
-            k = first + int(np.clip(np.searchsorted(motion.t_waypoints, t[w]), 1, last - first))
-            raise NCProgramError(
-                program.source,
-                int(program.lines[k]),
-                f"the programmed motion leaves ply {ply} course {course} by {dist[w] * 1e3:.4f} mm / "
-                f"{math.degrees(angle[w]):.4f} deg; allowed: <= {post.chord_tolerance_m * 1e3:g} mm / "
-                f"{post.angle_tolerance_deg:g} deg (post.chord_tolerance_m, post.angle_tolerance_deg)",
-            )
+        _, d_max, a_max = check_layup(program, machine, profile, post, ref, first, last, f"ply {ply} course {course}")
+        worst_d, worst_a = max(worst_d, d_max), max(worst_a, a_max)
     return {
         **limits,
         "max_chord_deviation_mm": worst_d * 1e3,

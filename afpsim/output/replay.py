@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from afpsim.config import Config
+from afpsim.config import Config, PostConfig
 from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import InfeasiblePathError
 from afpsim.kinematics import T_mandrel_tcp
@@ -114,20 +114,9 @@ def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Cour
     program = read_program(path, profile, machine, max_tows=cfg.process.tow_count)
     limits = controller_limits(program, machine, profile)
     first, last = _layup_span(program)
-    motion = program.motion(machine, profile.blend_fraction, first, last)
-    ref = CourseReference(course)
-    t, dist, angle = motion_deviation(ref, machine, motion, cfg.post.check_spacing_m)
-    post = cfg.post
-    worst = int(np.argmax(np.maximum(dist / post.chord_tolerance_m, angle / math.radians(post.angle_tolerance_deg))))
-    if dist[worst] > post.chord_tolerance_m or angle[worst] > math.radians(post.angle_tolerance_deg):
-        k = first + int(np.clip(np.searchsorted(motion.t_waypoints, t[worst]), 1, last - first))
-        raise NCProgramError(
-            program.source,
-            int(program.lines[k]),
-            f"the programmed motion leaves the course by {dist[worst] * 1e3:.4f} mm / "
-            f"{math.degrees(angle[worst]):.4f} deg; allowed: <= {post.chord_tolerance_m * 1e3:g} mm / "
-            f"{post.angle_tolerance_deg:g} deg (post.chord_tolerance_m, post.angle_tolerance_deg)",
-        )
+    motion, d_max, a_max = check_layup(
+        program, machine, profile, cfg.post, CourseReference(course), first, last, "the course"
+    )
     standoff, approach_time, settle = _approach(program, machine, first)
     sim = dataclasses.replace(cfg.sim, approach_m=standoff, approach_time_s=approach_time, settle_time_s=settle)
     tows = {e.tow for e in program.events if e.kind == "tow_add" and e.t <= program.T[first]}
@@ -141,9 +130,43 @@ def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Cour
         "programmed_layup_time_s": float(program.T[last] - program.T[first]),
         "controller": f"linear joint interpolation, {profile.blending} blends at the acceleration limits, at most "
         f"{profile.blend_fraction:g} x the shorter block",
-        "max_chord_deviation_mm": float(dist.max() * 1e3),
-        "max_chord_tool_axis_deg": float(np.degrees(angle.max())),
+        "max_chord_deviation_mm": d_max * 1e3,
+        "max_chord_tool_axis_deg": float(np.degrees(a_max)),
         "tows_added": sorted(tows),
         **limits,
     }
     return Replay(program, motion, dataclasses.replace(cfg, sim=sim), report)
+
+
+def check_layup(
+    program: NCProgram,
+    machine: Machine,
+    profile: NCProfile,
+    post: PostConfig,
+    ref: CourseReference,
+    first: int,
+    last: int,
+    what: str,
+) -> tuple[BlendedMotion, float, float]:
+    """The controller's motion over blocks ``first..last``, checked against the course ``ref`` (``what``).
+
+    Returns:
+        The motion, its largest distance [m] and tool-axis angle [rad] from the course.
+
+    Raises:
+        NCProgramError: the motion leaves the chord or angle tolerance; names the block's line.
+    """
+    motion = program.motion(machine, profile.blend_fraction, first, last)
+    t, dist, angle = motion_deviation(ref, machine, motion, post.check_spacing_m)
+    angle_tol = math.radians(post.angle_tolerance_deg)
+    worst = int(np.argmax(np.maximum(dist / post.chord_tolerance_m, angle / angle_tol)))
+    if dist[worst] > post.chord_tolerance_m or angle[worst] > angle_tol:
+        k = first + int(np.clip(np.searchsorted(motion.t_waypoints, t[worst]), 1, last - first))
+        raise NCProgramError(
+            program.source,
+            int(program.lines[k]),
+            f"the programmed motion leaves {what} by {dist[worst] * 1e3:.4f} mm / "
+            f"{math.degrees(angle[worst]):.4f} deg; allowed: <= {post.chord_tolerance_m * 1e3:g} mm / "
+            f"{post.angle_tolerance_deg:g} deg (post.chord_tolerance_m, post.angle_tolerance_deg)",
+        )
+    return motion, float(dist.max()), float(angle.max())
