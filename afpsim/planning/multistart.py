@@ -39,8 +39,16 @@ def seed_angles(machine: Machine, count: int) -> NDArray[np.float64]:
     return out
 
 
+def _mink(plan: Plan) -> MinkMetrics:
+    """The typed metrics of a mink plan."""
+    if not isinstance(plan.metrics, MinkMetrics):
+        raise TypeError("a mink plan without mink metrics")
+    return plan.metrics
+
+
 def _ok(plan: Plan) -> bool:
-    return plan.report.get("failure") is None and plan.report["limit_violations"] == 0
+    m = _mink(plan)
+    return m.failure is None and m.limit_violations == 0
 
 
 def plan_course_mink_multistart(
@@ -80,24 +88,21 @@ def plan_course_mink_multistart(
     best = (
         min(good, key=lambda p: p.trajectory.duration)
         if good
-        else min(plans, key=lambda p: p.report["non_converged_poses"])
+        else min(plans, key=lambda p: _mink(p).non_converged_poses)
     )
-    timings = {
-        k: float(sum(p.report["timings"].get(k, 0.0) for p in plans)) for k in ("track_s", "timing_s", "model_s")
-    }
+    timings = {k: float(sum(_mink(p).timings.get(k, 0.0) for p in plans)) for k in ("track_s", "timing_s", "model_s")}
     timings["total_s"] = time.perf_counter() - t_start
     seeds = [
         {
             "mandrel_deg": float(np.degrees(psi)),
             "success": _ok(p),
             "layup_time_s": float(p.trajectory.duration),
-            "non_converged_poses": int(p.report["non_converged_poses"]),
-            "track_s": float(p.report["timings"]["track_s"]),
+            "non_converged_poses": _mink(p).non_converged_poses,
+            "track_s": float(_mink(p).timings["track_s"]),
         }
         for p, psi in zip(plans, seed_angles(machine, len(plans)), strict=True)
     ]
-    assert isinstance(best.metrics, MinkMetrics)
-    metrics = dataclasses.replace(best.metrics, method="mink-multistart", seeds=seeds, timings=timings)
+    metrics = dataclasses.replace(_mink(best), method="mink-multistart", seeds=seeds, timings=timings)
     return dataclasses.replace(best, metrics=metrics)
 
 

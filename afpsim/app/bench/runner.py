@@ -40,6 +40,8 @@ from afpsim.files import OutputDir, write_json, write_text
 from afpsim.machine import Machine, machine_for
 from afpsim.output.bench_figure import plot_bench
 from afpsim.paths import Course, SteeringRadiusWarning, course_for
+from afpsim.planning.ladder import LadderMetrics
+from afpsim.planning.metrics import MinkMetrics, PlanMetrics
 from afpsim.planning.planner import Plan
 from afpsim.planning.registry import METHODS, plan_with
 
@@ -101,7 +103,7 @@ def _timed(run: Callable[[], Plan], repeats: int, rec: BenchRecord) -> tuple[Pla
         wall = time.perf_counter() - t0
         rec.plan_times_s.append(wall)
         if plan is not None:
-            t = plan.report["timings"]
+            t = _timings(plan)
             works.append(wall - t.get("timing_s", 0.0) - t.get("topology_s", 0.0))
         if time.perf_counter() - t_all > REPEAT_BUDGET_S:
             break
@@ -110,33 +112,39 @@ def _timed(run: Callable[[], Plan], repeats: int, rec: BenchRecord) -> tuple[Pla
     return plan, error
 
 
-def _mink_details(r: dict[str, Any], build_s: float) -> MinkDetails:
-    it = r["iterations"]
+def _timings(plan: Plan) -> dict[str, float]:
+    """The stage timings every planner's metrics carry (the plain path metrics of a plan file have none)."""
+    timings: dict[str, float] = getattr(plan.metrics, "timings", {})
+    return dict(timings)
+
+
+def _mink_details(m: MinkMetrics, build_s: float) -> MinkDetails:
+    it = m.iterations
     return MinkDetails(
         iterations_mean=it["mean"],
-        iterations_max=it["max"],
-        iterations_first_pose=it["first_pose"],
-        non_converged_poses=r["non_converged_poses"],
-        stalled_poses=r["stalled_poses"],
-        capped_poses=r["capped_poses"],
-        non_converged_intervals_m=r["non_converged_intervals_m"],
-        pressed_at_first_failure=r["pressed_at_first_failure"],
-        speed_bound_at_first_failure=r["speed_bound_at_first_failure"],
-        soft_steps=r["soft_steps"],
-        mink_failure=r.get("failure"),
+        iterations_max=int(it["max"]),
+        iterations_first_pose=int(it["first_pose"]),
+        non_converged_poses=m.non_converged_poses,
+        stalled_poses=m.stalled_poses,
+        capped_poses=m.capped_poses,
+        non_converged_intervals_m=m.non_converged_intervals_m,
+        pressed_at_first_failure=m.pressed_at_first_failure,
+        speed_bound_at_first_failure=m.speed_bound_at_first_failure,
+        soft_steps=m.soft_steps,
+        mink_failure=m.failure,
         model_build_s=build_s,
-        seeds=r.get("seeds"),
+        seeds=m.seeds,
     )
 
 
-def _ladder_details(r: dict[str, Any]) -> LadderDetails:
+def _ladder_details(m: LadderMetrics) -> LadderDetails:
     return LadderDetails(
-        ladder_psi_samples=r["psi_samples"],
-        ladder_dp_stages=r["dp_stages"],
-        ladder_nodes_per_stage=r["nodes_per_stage"],
-        ladder_ik_solves=r["ik_solves"],
-        ladder_edges=r["edges"],
-        ladder_extrapolated=r["extrapolated"],
+        ladder_psi_samples=m.psi_samples,
+        ladder_dp_stages=m.dp_stages,
+        ladder_nodes_per_stage=m.nodes_per_stage,
+        ladder_ik_solves=m.ik_solves,
+        ladder_edges=m.edges,
+        ladder_extrapolated=m.extrapolated,
     )
 
 
@@ -160,26 +168,28 @@ def run_method(
     if plan is None:
         rec.failure = f"infeasible: {error}"
         return rec, None
-    r = plan.report
-    rec.timings = r["timings"]
-    rec.ik_time_s = r["timings"]["track_s"] if method in MINK_METHODS else rec.planner_work_s
-    if method == "manifold":
-        rec.route_branch_switches = r.get("branch_switches")
-    if method in MINK_METHODS:
-        rec.mink = _mink_details(r, model[1])
-    if method == "ladder":
-        rec.ladder = _ladder_details(r)
+    m = plan.metrics
+    rec.timings = _timings(plan)
+    if isinstance(m, MinkMetrics):
+        rec.ik_time_s = m.timings["track_s"]
+        rec.mink = _mink_details(m, model[1])
+    else:
+        rec.ik_time_s = rec.planner_work_s
+    if isinstance(m, PlanMetrics):
+        rec.route_branch_switches = m.branch_switches
+    if isinstance(m, LadderMetrics):
+        rec.ladder = _ladder_details(m)
     rec.metrics = path_metrics(machine, course, plan.q)
     rec.layup_time_s = float(plan.trajectory.duration)
-    vel = r.get("max_velocity_fraction") or {}
+    vel = m.max_velocity_fraction
     rec.max_velocity_fraction = max(vel.values()) if vel else None
     rec.plan_time_per_pose_ms = rec.plan_time_s / course.n_samples * 1e3
     failed = []
     if rec.mink is not None and rec.mink.non_converged_poses:
-        m = rec.mink
+        mk = rec.mink
         failed.append(
-            f"did not converge at {m.non_converged_poses} poses ({m.stalled_poses} stalled, "
-            f"{m.capped_poses} at the iteration cap)"
+            f"did not converge at {mk.non_converged_poses} poses ({mk.stalled_poses} stalled, "
+            f"{mk.capped_poses} at the iteration cap)"
         )
     if rec.metrics.limit_violations:
         failed.append(f"left the limits at {rec.metrics.limit_violations} poses")
