@@ -36,22 +36,29 @@ FloatArray = NDArray[np.float64]
 FRAMES = ("tool", "ram")
 
 
-def _section_gap(duct: SDuct, p: FloatArray, s: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Squared distance of points ``(n, 3)`` from the section circles at stations ``s`` ``(n,)``, and the sign.
+def _section_gap(duct: SDuct, x: FloatArray, y2: FloatArray, pz: FloatArray, s: FloatArray) -> FloatArray:
+    """Signed distance of points from the section circles at stations ``s`` ``(..., n)``, squared, with its sign.
 
-    The section at s is the circle of radius R(s) round c(s) in the plane
-    normal to the centreline: a point at axial offset ``a`` and in-plane
-    distance ``rho`` from c(s) is ``sqrt(a^2 + (rho - R)^2)`` from it.
+    The points are given by their axial station ``x`` (``p_x + L/2``), ``y2``
+    (``p_y^2``) and ``pz`` ``(n,)``. The section at s is the circle of radius
+    R(s) round c(s) in the plane normal to the centreline: a point at axial
+    offset ``a`` and in-plane distance ``rho`` from c(s) is
+    ``sqrt(a^2 + (rho - R)^2)`` from it. Returns ``copysign(a^2 + gap^2, gap)``.
     """
     L, h2 = duct.length_m, 0.5 * duct.offset_m
     w = math.pi / L
-    z, z1 = h2 * np.cos(w * s), -h2 * w * np.sin(w * s)
-    inv = 1.0 / np.sqrt(1.0 + z1 * z1)
-    vx, vy, vz = p[:, 0] + 0.5 * L - s, p[:, 1], p[:, 2] - z
-    a = (vx + vz * z1) * inv  # along the unit tangent (1, 0, z1) / |c'|
-    rho = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz - a * a, 0.0))
-    gap = rho - duct.radius(s)
-    return a * a + gap * gap, np.sign(gap)
+    ws = w * s
+    z1 = (-h2 * w) * np.sin(ws)
+    vx, vz = x - s, pz - h2 * np.cos(ws)
+    a2 = vx + vz * z1
+    a2 *= a2
+    a2 /= 1.0 + z1 * z1  # squared distance along the unit tangent (1, 0, z1) / |c'|
+    rho2 = vx * vx + y2 + vz * vz - a2
+    v = 1.0 - s / L
+    radius = duct.throat_radius_m + (duct.face_radius_m - duct.throat_radius_m) * (1.0 + v * v * v * (3.0 * v - 4.0))
+    gap = np.sqrt(np.maximum(rho2, 0.0)) - radius
+    out: FloatArray = np.copysign(a2 + gap * gap, gap)
+    return out
 
 
 def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
@@ -77,24 +84,23 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     L, h2 = duct.length_m, 0.5 * duct.offset_m
     w = math.pi / L
     x = p[:, 0] + 0.5 * L  # axial station of the point's plane
+    y2, pz = p[:, 1] * p[:, 1], np.ascontiguousarray(p[:, 2])
     s = np.clip(x, 0.0, L)
     for _ in range(3):  # foot of the point on the centreline: (p - c(s)) . c'(s) = 0
         c, sn = np.cos(w * s), np.sin(w * s)
-        z, z1, z2 = h2 * c, -h2 * w * sn, -h2 * w * w * c  # centreline height in M and its derivatives
-        g = (x - s) + (p[:, 2] - z) * z1
-        dg = -1.0 - z1 * z1 + (p[:, 2] - z) * z2
+        dz = pz - h2 * c
+        z1 = (-h2 * w) * sn  # centreline slope; its height is h2 c, its curvature term -h2 w^2 c
+        g = (x - s) + dz * z1
+        dg = -1.0 - z1 * z1 - dz * (h2 * w * w) * c
         s = np.clip(s - g / dg, 0.0, L)
-    step = 1e-3
-    for _ in range(3):  # the section circle nearest the point: parabola through s - step, s, s + step
-        g0, _ = _section_gap(duct, p, s)
-        gm, _ = _section_gap(duct, p, np.clip(s - step, 0.0, L))
-        gp, _ = _section_gap(duct, p, np.clip(s + step, 0.0, L))
+    offsets = np.array([-1.0, 0.0, 1.0])[:, None]
+    for step in (1e-3, 2e-4, 2e-4):  # the section circle nearest the point: parabola through s - step, s, s + step
+        gm, g0, gp = np.abs(_section_gap(duct, x, y2, pz, np.clip(s + step * offsets, 0.0, L)))
         curv = gp - 2.0 * g0 + gm
         move = np.where(curv > 0.0, -0.5 * step * (gp - gm) / np.where(curv > 0.0, curv, 1.0), 0.0)
         s = np.clip(s + np.clip(move, -0.05, 0.05), 0.0, L)
-        step = 2e-4
-    g2, sign = _section_gap(duct, p, s)
-    d = sign * np.sqrt(g2)
+    g2 = _section_gap(duct, x, y2, pz, s)
+    d = np.copysign(np.sqrt(np.abs(g2)), g2)
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
     beyond = np.maximum(-x, x - L)
     for end, out in ((0.0, x < 0.0), (L, x > L)):

@@ -52,6 +52,7 @@ class ClearanceModel:
         axle_radius: Their radius [m].
         axis_z: Where the rotation axis crosses M's z axis [m]: Table 1's a0
             (0 unless the part is mounted off-axis).
+        patches: The tool bodies' patches (:func:`tool_patches`; built when None).
     """
 
     duct: SDuct
@@ -61,6 +62,7 @@ class ClearanceModel:
     axle_x: tuple[float, float]
     axle_radius: float
     axis_z: float = 0.0
+    patches: ToolPatches | None = None
 
 
 def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
@@ -143,7 +145,7 @@ def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     r_bound = float(np.max(np.hypot(duct.centreline(s)[:, 1], duct.centreline(s)[:, 2] - a0) + duct.radius(s)))
     half = 0.5 * duct.length_m
     axle_x = (half + cell.axle_gap, half + cell.stock_offset - cell.stock_half_size[0])
-    return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius, a0)
+    return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius, a0, tool_patches(tool))
 
 
 def tool_clearance(
@@ -151,9 +153,9 @@ def tool_clearance(
 ) -> FloatArray:
     """Clearance of every tool-rigid body at every pose [m], ``(n_bodies, N)``.
 
-    Measured at every ``stride``-th pose (and the last), then at every pose
-    round each body's smallest, linear in between: the course's samples are
-    2 mm apart by default, and a clearance follows the part's curvature,
+    Measured at every ``stride``-th pose (and the last), then, for each body,
+    at every pose round its smallest, linear in between: the course's samples
+    are 2 mm apart by default, and a clearance follows the part's curvature,
     which changes over tens of millimetres, not from one 10 mm step to the next.
     ``exact`` measures every body's sampled minimum exactly, also far above its
     soft threshold (see :func:`_tool_clearance_at`).
@@ -162,73 +164,110 @@ def tool_clearance(
     n = T.shape[0]
     idx = np.unique(np.append(np.arange(0, n, stride), n - 1))
     coarse = _tool_clearance_at(model, T[idx], exact)
-    fine = np.zeros(n, dtype=bool)
-    for i in idx[np.argmin(coarse, axis=1)]:
-        fine[max(i - stride, 0) : i + stride + 1] = True
-    fine[idx] = False
-    rows = np.flatnonzero(fine)
-    at = np.concatenate([idx, rows])
-    order = np.argsort(at)
-    values = np.concatenate([coarse, _tool_clearance_at(model, T[rows], exact)], axis=1)[:, order]
-    out: FloatArray = np.stack([np.interp(np.arange(n), at[order], v) for v in values])
+    out = np.empty((len(model.tool_bodies), n))
+    near = np.zeros(n, dtype=bool)
+    for b, i in enumerate(idx[np.argmin(coarse, axis=1)]):
+        # only body b is measured round its own minimum; the others are interpolated there
+        near[:] = False
+        near[max(i - stride, 0) : i + stride + 1] = True
+        near[idx] = False
+        rows = np.flatnonzero(near)
+        at = np.concatenate([idx, rows])
+        order = np.argsort(at)
+        fine = _tool_clearance_at(model, T[rows], exact, body=b)[0] if rows.size else np.zeros(0)
+        out[b] = np.interp(np.arange(n), at[order], np.concatenate([coarse[b], fine])[order])
     return out
 
 
-def _patches(body: ClearanceBody) -> tuple[NDArray[np.int64], FloatArray, FloatArray]:
-    """Patch of every sample, patch centres ``(P, 3)`` and radii ``(P,)`` of a body's samples."""
-    cell = np.floor(body.points / (PATCH_CELLS * max(body.spacing, 1e-9))).astype(np.int64)
-    _, patch = np.unique(cell, axis=0, return_inverse=True)
-    patch = patch.reshape(-1)
-    centres = np.array([body.points[patch == k].mean(axis=0) for k in range(patch.max() + 1)])
-    radii = np.array([np.linalg.norm(body.points[patch == k] - centres[k], axis=1).max() for k in range(len(centres))])
-    return patch, centres, radii
+@dataclass(frozen=True)
+class ToolPatches:
+    """The tool bodies' samples grouped in patches (the head check's lower bounds), built once per model.
 
-
-def _tool_clearance_at(model: ClearanceModel, T: FloatArray, exact: bool = False) -> FloatArray:
-    """Sampled minimum clearance of every tool-rigid body at poses ``(n, 4, 4)`` [m], ``(n_bodies, n)``.
-
-    Each body's samples are grouped in patches, and a patch's centre distance
-    minus its radius bounds its samples' from below. A patch is measured point
-    by point where that bound is under the soft threshold, or under the
-    smallest minimum measured so far less a tolerance that grows with the
-    distance above the soft threshold (0 at it, at most 10 mm; 0 everywhere
-    with ``exact``): the minimum is exact near the thresholds and within that
-    tolerance above them. One
-    distance call per round for all bodies.
+    Attributes:
+        owner: Body of every patch, ``(P,)``.
+        centres: Patch centres in T [m], ``(P, 3)``.
+        radii: Largest distance of a patch's samples from its centre [m], ``(P,)``.
+        points: Every patch's samples one after the other [m], ``(K, 3)``.
+        start: First sample of every patch in ``points``, ``(P,)``.
+        size: Samples of every patch, ``(P,)``.
     """
-    parts = [_patches(body) for body in model.tool_bodies]
-    sizes = [len(c) for _, c, _ in parts]
-    centres = np.concatenate([c for _, c, _ in parts])
-    pc = np.einsum("nij,kj->nki", T[:, :3, :3], centres) + T[:, None, :3, 3]
-    bound = solid_distance(model, pc) - np.concatenate([r for _, _, r in parts])
-    owner = np.repeat(np.arange(len(sizes)), sizes)
-    soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])[owner]
+
+    owner: NDArray[np.int64]
+    centres: FloatArray
+    radii: FloatArray
+    points: FloatArray
+    start: NDArray[np.int64]
+    size: NDArray[np.int64]
+
+    def samples(self, patches: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Indices into ``points`` of the samples of ``patches`` ``(n,)``, and each run's start in them."""
+        size = self.size[patches]
+        first = np.concatenate([[0], np.cumsum(size)[:-1]])
+        flat = np.repeat(self.start[patches] - first, size) + np.arange(int(size.sum()))
+        return flat, first
+
+
+def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
+    """Patches of :data:`PATCH_CELLS` sample spacings of every body's samples."""
+    owner, centres, radii, groups = [], [], [], []
+    for b, body in enumerate(bodies):
+        cell = np.floor(body.points / (PATCH_CELLS * max(body.spacing, 1e-9))).astype(np.int64)
+        _, patch = np.unique(cell, axis=0, return_inverse=True)
+        patch = patch.reshape(-1)
+        for k in range(int(patch.max()) + 1):
+            pts = body.points[patch == k]
+            c = pts.mean(axis=0)
+            owner.append(b)
+            centres.append(c)
+            radii.append(float(np.linalg.norm(pts - c, axis=1).max()))
+            groups.append(pts)
+    size = np.array([g.shape[0] for g in groups], dtype=np.int64)
+    start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
+    points = np.concatenate(groups)
+    return ToolPatches(np.array(owner, dtype=np.int64), np.array(centres), np.array(radii), points, start, size)
+
+
+def _tool_clearance_at(
+    model: ClearanceModel, T: FloatArray, exact: bool = False, body: int | None = None
+) -> FloatArray:
+    """Sampled minimum clearance of every tool-rigid body (or of ``body`` alone) at poses ``(n, 4, 4)`` [m].
+
+    Returns ``(n_bodies, n)`` (``(1, n)`` for one body). Each body's samples
+    are grouped in patches (:class:`ToolPatches`), and a patch's centre
+    distance minus its radius bounds its samples' from below. A patch is
+    measured point by point where that bound is under the soft threshold, or
+    under the smallest minimum measured so far less a tolerance that grows
+    with the distance above the soft threshold (0 at it, at most 10 mm; 0
+    everywhere with ``exact``): the minimum is exact near the thresholds and
+    within that tolerance above them. One distance call per round for all
+    bodies and patches.
+    """
+    tp = model.patches if model.patches is not None else tool_patches(model.tool_bodies)
+    keep = np.arange(tp.owner.size) if body is None else np.flatnonzero(tp.owner == body)
+    bodies = list(range(len(model.tool_bodies))) if body is None else [body]
+    owner = np.searchsorted(bodies, tp.owner[keep])  # local body index per kept patch
+    R, t = T[:, :3, :3], T[:, :3, 3]
+    pc = np.einsum("nij,kj->nki", R, tp.centres[keep]) + t[:, None]
+    bound = solid_distance(model, pc) - tp.radii[keep]
+    soft = np.array([model.tool_bodies[b].soft_clearance + model.tool_bodies[b].radius for b in bodies])[owner]
     value = np.full_like(bound, np.inf)
     need = bound < soft
-    for b in range(len(sizes)):
-        cols = np.flatnonzero(owner == b)
-        need[np.arange(T.shape[0]), cols[np.argmin(bound[:, cols], axis=1)]] = True
-    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    rows_all = np.arange(T.shape[0])
+    members = [np.flatnonzero(owner == b) for b in range(len(bodies))]
+    for cols in members:
+        need[rows_all, cols[np.argmin(bound[:, cols], axis=1)]] = True
     while need.any():
-        jobs, pts = [], []
-        for col in np.flatnonzero(need.any(axis=0)):
-            b = int(owner[col])
-            patch = parts[b][0]
-            rows = np.flatnonzero(need[:, col])
-            local = model.tool_bodies[b].points[patch == col - first[b]]
-            pts.append((np.einsum("nij,kj->nki", T[rows, :3, :3], local) + T[rows, None, :3, 3]).reshape(-1, 3))
-            jobs.append((col, rows, local.shape[0]))
-        d = solid_distance(model, np.concatenate(pts))
-        at = 0
-        for col, rows, k in jobs:
-            value[rows, col] = d[at : at + rows.size * k].reshape(rows.size, k).min(axis=1)
-            at += rows.size * k
-        best = np.stack([value[:, owner == b].min(axis=1) for b in range(len(sizes))], axis=1)[:, owner]
+        r, c = np.nonzero(need)
+        flat, first = tp.samples(keep[c])
+        pose = np.repeat(r, tp.size[keep[c]])
+        pts = np.einsum("nij,nj->ni", R[pose], tp.points[flat]) + t[pose]
+        value[r, c] = np.minimum.reduceat(solid_distance(model, pts), first)
+        best = np.stack([value[:, cols].min(axis=1) for cols in members], axis=1)[:, owner]
         tol = 0.0 if exact else np.clip(0.25 * (best - soft), 0.0, 0.01)
         need = np.isinf(value) & (bound < best - tol)
-    out = np.empty((len(sizes), T.shape[0]))
-    for b, body in enumerate(model.tool_bodies):
-        out[b] = value[:, owner == b].min(axis=1) - body.radius
+    out = np.empty((len(bodies), T.shape[0]))
+    for i, b in enumerate(bodies):
+        out[i] = value[:, members[i]].min(axis=1) - model.tool_bodies[b].radius
     return out
 
 

@@ -115,10 +115,14 @@ class NodeMap:
     cost: FloatArray
 
 
+def map_index(n: int) -> NDArray[np.int64]:
+    """The course samples of the node map's rows: every k-th of ``n``, at most :data:`MAP_ROWS`."""
+    return np.arange(0, n, max(1, math.ceil(n / MAP_ROWS)))
+
+
 def manifold_map(cfg: Config, problem: Problem, T: FloatArray) -> NodeMap:
     """The manifold of (at most :data:`MAP_ROWS`) course samples on the coarse grid."""
-    n = T.shape[0]
-    index = np.arange(0, n, max(1, math.ceil(n / MAP_ROWS)))
+    index = map_index(T.shape[0])
     grid = Grid(levels(cfg.plan.psi_samples, cfg.plan.coarse_psi_samples)[0])
     L = layer(problem, T[index], grid, np.zeros(len(index), dtype=np.int64), grid.samples)
     feasible = np.isfinite(L.node)

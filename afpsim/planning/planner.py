@@ -47,6 +47,7 @@ from afpsim.planning.maps import (
     PoseManifold,
     feasible_share,
     manifold_map,
+    map_index,
     map_topology,
     pose_manifold,
     pose_manifold_of,
@@ -92,6 +93,7 @@ __all__ = [
     "take_poses",
     "tightest_pose",
     "tightest_pose_manifold",
+    "with_analysis",
     "write_trajectory_csv",
 ]
 """The planner's API; the maps and the refinement live in :mod:`~afpsim.planning.maps` and
@@ -167,13 +169,18 @@ def search_problem(cfg: Config, machine: Machine) -> Problem:
     )
 
 
-def plan_course(cfg: Config, machine: Machine | None = None, course: Course | None = None) -> Plan:
+def plan_course(
+    cfg: Config, machine: Machine | None = None, course: Course | None = None, *, analysis: bool = True
+) -> Plan:
     """Plan one course with the parameterized self-motion manifold.
 
     Args:
         cfg: Validated configuration.
         machine: The cell; default: the one ``cfg`` names.
         course: The desired course; default: generated from ``cfg``.
+        analysis: Also the report's analysis of the course's manifold (:func:`with_analysis`: the
+            manifold map, the tightest pose, the topology), which the route does not need; without
+            it the plan's map fields are None and its metrics' map fields empty.
 
     Raises:
         ConfigError: the search would exceed ``plan.memory_budget_gb`` or
@@ -196,10 +203,6 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     t0 = time.perf_counter()
     guard = ClearancePlan(cfg, machine, course, T, grid)  # refuses a pose where the head hits the part
     timings["clearance_s"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    node_map = manifold_map(cfg, problem, T)
-    timings["manifold_s"] = time.perf_counter() - t0
 
     def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], tuple[FloatArray, FloatArray] | None]:
         t0 = time.perf_counter()
@@ -236,30 +239,58 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
     t0 = time.perf_counter()
     clearance = guard.along(q)
     timings["clearance_s"] += time.perf_counter() - t0
+    metrics = plan_metrics(cfg, machine, course, None, route, stages, grid, q, traj, problem.cost, timings)
+    if clearance is not None:
+        metrics = dataclasses.replace(metrics, clearance=clearance.report())
+    plan = Plan(course, q, sin6, route, stages, grid, traj, metrics, clearance=clearance)
+    return with_analysis(cfg, machine, plan) if analysis else plan
+
+
+def with_analysis(cfg: Config, machine: Machine, plan: Plan) -> Plan:
+    """A manifold plan with the report's analysis of its course: manifold map, tightest pose, topology.
+
+    What ``report.json`` and the figures show and the route does not need: the
+    node map of (at most :data:`MAP_ROWS`) course samples on the coarse grid,
+    the manifold of its tightest pose on the full grid, and the disjoint
+    feasible components of every pose (eq. 4). Its times go to the metrics'
+    ``timings`` (``manifold_s``, ``topology_s``).
+    """
+    assert isinstance(plan.metrics, PlanMetrics) and plan.psi_grid is not None
+    course, timings = plan.course, dict(plan.metrics.timings)
+    T = course_poses(course)
+    problem = search_problem(cfg, machine)
+    t0 = time.perf_counter()
+    node_map = manifold_map(cfg, problem, T)
+    timings["manifold_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     topology = map_topology(cfg, problem, T, course, problem.continuous)
     timings["topology_s"] = time.perf_counter() - t0
-    metrics = plan_metrics(
-        cfg, machine, course, node_map, route, stages, grid, q, traj, problem.cost, timings, topology
-    )
-    if clearance is not None:
-        metrics = dataclasses.replace(metrics, clearance=clearance.report())
+    metrics = dataclasses.replace(plan.metrics, **_map_fields(node_map, course), timings=timings)
+    metrics = dataclasses.replace(metrics, topology=topology.report())
     tight = metrics.tightest_pose.index
     one, one_feasible = pose_manifold(cfg, machine, T[tight : tight + 1])
-    return Plan(
-        course,
-        q,
-        sin6,
-        route,
-        stages,
-        grid,
-        traj,
-        metrics,
+    return dataclasses.replace(
+        plan,
+        metrics=metrics,
         manifold_map=ManifoldMap(course.arc_length[node_map.index], node_map.psi, node_map.cost.astype(np.float32)),
-        tightest=PoseManifold(tight, float(course.arc_length[tight]), grid, one, one_feasible),
+        tightest=PoseManifold(tight, float(course.arc_length[tight]), plan.psi_grid, one, one_feasible),
         topology=topology,
-        clearance=clearance,
     )
+
+
+def _map_fields(node_map: NodeMap | None, course: Course) -> dict[str, Any]:
+    """The metrics that come from the node map (empty without one)."""
+    if node_map is None:
+        return {"feasible_share_per_slot": [], "branches_feasible": 0, "tightest_pose": TightestPose(-1, math.nan, 0.0)}
+    width = feasible_share(node_map.feasible)
+    tight_row = int(np.argmin(width))
+    tight = int(node_map.index[tight_row])
+    slot_share = node_map.feasible.mean(axis=(1, 2))
+    return {
+        "feasible_share_per_slot": [float(v) for v in slot_share],
+        "branches_feasible": int(sum(1 for b in range(2) if slot_share[3 * b : 3 * b + 3].sum() > 0)),
+        "tightest_pose": TightestPose(tight, float(course.arc_length[tight]), float(width[tight_row])),
+    }
 
 
 def search_route(
@@ -384,7 +415,7 @@ def plan_metrics(
     cfg: Config,
     machine: Machine,
     course: Course,
-    node_map: NodeMap,
+    node_map: NodeMap | None,
     route: Route,
     stages: NDArray[np.int64],
     grid: FloatArray,
@@ -394,11 +425,7 @@ def plan_metrics(
     timings: dict[str, float],
     topology: CourseTopology | None = None,
 ) -> PlanMetrics:
-    """Metrics of a manifold plan for ``report.json``; the feasible shares from the node map's grid."""
-    width = feasible_share(node_map.feasible)
-    tight_row = int(np.argmin(width))
-    tight = int(node_map.index[tight_row])
-    slot_share = node_map.feasible.mean(axis=(1, 2))
+    """Metrics of a manifold plan for ``report.json``; the feasible shares from the node map's grid (if given)."""
     timed = path_metrics(machine, course, q, traj, cfg.plan.control_rate_hz)
     return PlanMetrics(
         **{f: getattr(timed, f) for f in TimedPathMetrics.__dataclass_fields__},
@@ -413,8 +440,7 @@ def plan_metrics(
             float(machine.velocity_limits[0]),
         ),
         slots=int(N_SLOTS),
-        feasible_share_per_slot=[float(v) for v in slot_share],
-        branches_feasible=int(sum(1 for b in range(2) if slot_share[3 * b : 3 * b + 3].sum() > 0)),
+        **_map_fields(node_map, course),
         route_branch="b=+1" if int(route.branch[0]) == 0 else "b=-1",
         branch_switches=int(np.count_nonzero(np.diff(route.branch))),
         route_cost=float(route.cost),
@@ -425,15 +451,14 @@ def plan_metrics(
             "singularity": weights.singularity,
             "singularity_threshold": weights.singularity_threshold,
         },
-        tightest_pose=TightestPose(tight, float(course.arc_length[tight]), float(width[tight_row])),
         timings=timings,
         search={
             "kind": cfg.plan.search,
             "levels": levels(grid.size, cfg.plan.coarse_psi_samples) if cfg.plan.search == "coarse_to_fine" else [],
             "window": cfg.plan.search_window,
             "time_weight": cfg.plan.time_weight,
-            "map_psi_samples": int(node_map.psi.size),
-            "map_rows": int(node_map.index.size),
+            "map_psi_samples": int(levels(grid.size, cfg.plan.coarse_psi_samples)[0]),
+            "map_rows": int(map_index(course.n_samples).size),
         },
         topology=topology.report() if topology is not None else None,
     )
