@@ -76,8 +76,24 @@ def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     return out
 
 
+_MODELS: dict[tuple[int, SDuct], tuple[Machine, ClearanceModel]] = {}
+"""The last few models built, by machine (identity) and mandrel: a batch plans many courses on one cell."""
+
+
 def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
-    """Proxies from the machine file's ``[head]`` and ``[cell]`` sections."""
+    """Proxies from the machine file's ``[head]`` and ``[cell]`` sections (built once per machine and mandrel)."""
+    key = (id(machine), duct)
+    hit = _MODELS.get(key)
+    if hit is not None and hit[0] is machine:
+        return hit[1]
+    model = _build_model(machine, duct)
+    if len(_MODELS) >= 8:
+        _MODELS.pop(next(iter(_MODELS)))
+    _MODELS[key] = (machine, model)
+    return model
+
+
+def _build_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     head, cell, h = machine.head, machine.cell, machine.head.sample_spacing
     wc = np.array([0.0, 0.0, -machine.tool.length])  # wrist centre in T
     z7 = machine.tool.R_flange_tool[2, :]  # z7 in T

@@ -125,7 +125,10 @@ class ColumnGuard:
 
     def penalty(self) -> FloatArray:
         """Node penalty of the evaluated rows (0 elsewhere), ``(n_stages, M)``."""
-        return clearance_cost(self.model.column_bodies, self.clear, self.weight)
+        out = np.zeros(self.clear.shape[1:])
+        if self.done.any():
+            out[self.done] = clearance_cost(self.model.column_bodies, self.clear[:, self.done], self.weight)
+        return out
 
     def route(self, dp: Callable[[FloatArray], R | None], psi_index: Callable[[R], NDArray[np.int64]]) -> R | None:
         """Run ``dp(extra node penalty (n_stages, M))`` until its route's nodes are all known; the last route.

@@ -54,7 +54,8 @@ class Layer:
         gantry: Joints x, y, z [m], ``(3, n, C)``.
         bw: Wrist joints of both branches [rad], ``(2, 3, n, C)``.
         node: Node penalties, inf where infeasible, ``(N_SLOTS, n, C)``.
-        lo: Global grid index of column 0 per stage (unwrapped), ``(n,)``.
+        lo: Global grid index of column 0 per stage (unwrapped) of each of the B windows side by side
+            in the C columns (``C / B`` columns each), ``(n, B)``.
     """
 
     psi: FloatArray
@@ -126,15 +127,16 @@ def layer(
 ) -> Layer:
     """Nodes of stages with poses ``T`` ``(n, 4, 4)`` on columns ``lo[i] .. lo[i] + width - 1``.
 
+    ``lo`` ``(n,)``, or ``(n, B)`` for B windows of ``width`` columns side by side.
     ``T`` may also be the poses' :meth:`ClosedFormIK.coefficients` ``(n, 8, 3)`` (for a window).
     ``samples``: the stages' course samples ``(n,)``, for ``problem.penalty``.
     """
-    lo = np.asarray(lo, dtype=np.int64)
-    if width == grid.samples and not np.any(lo):
+    lo = np.asarray(lo, dtype=np.int64).reshape(T.shape[0], -1)
+    if width == grid.samples and not np.any(lo) and lo.shape[1] == 1:
         sol, feasible = problem.ik.manifold(T, grid.psi)
         inside = None
     else:
-        j = lo[:, None] + np.arange(width)[None, :]
+        j = (lo[:, :, None] + np.arange(width)[None, None, :]).reshape(T.shape[0], -1)
         C = T if T.shape[1:] == (8, 3) else problem.ik.coefficients(T)
         sol = problem.ik.solve_coefficients(C, grid.at(j))
         feasible = sol.feasible()
@@ -154,24 +156,28 @@ def _edges(
     """Banded edges of a layer's steps: cost, flat source node and back-pointer code.
 
     For step r (stage r to r + 1), target slot s, offset index di and target
-    column c the source column is ``c + lo[r + 1] - lo[r] - deltas[di]``;
-    returns ``(cost, source, code)`` each ``(n - 1, N_SLOTS, D, C)`` with
-    ``source = slot_s * C + col_s`` and ``code = slot_s * D + di``.
+    column c of window b the source column is ``c + lo[r + 1, b] - lo[r, b] - deltas[di]``
+    (in the same window); returns ``(cost, source, code)`` each ``(n - 1, N_SLOTS, D, C)``
+    with ``source = slot_s * C + col_s`` and ``code = slot_s * D + di``.
     """
     n, C = L.psi.shape
+    B = L.lo.shape[1]
+    W = C // B  # columns per window
     D = len(deltas)
     lim = dt[:, None] * problem.v_max[None, :]  # (n-1, 7)
     w, inv_v = problem.weights, 1.0 / problem.v_max
-    shift = (L.lo[1:] - L.lo[:-1])[:, None, None]
-    cs = np.arange(C)[None, None, :] + shift - deltas[None, :, None]  # (n-1, D, C)
+    shift = (L.lo[1:] - L.lo[:-1])[:, None, :, None]
+    cs = np.arange(W)[None, None, None, :] + shift - deltas[None, :, None, None]  # (n-1, D, B, W)
     if wrap:
         valid = np.ones(cs.shape, dtype=bool)
-        cs %= C
+        cs %= W
     else:
-        valid = (cs >= 0) & (cs < C)
-        np.clip(cs, 0, C - 1, out=cs)
-    rows = np.arange(n - 1)[:, None, None]
-    dpsi = L.psi[1:, None, :] - L.psi[rows, cs]
+        valid = (cs >= 0) & (cs < W)
+        np.clip(cs, 0, W - 1, out=cs)
+    cs = (cs + (np.arange(B) * W)[None, None, :, None]).reshape(n - 1, D, C)
+    valid = valid.reshape(n - 1, D, C)
+    flat = cs + (np.arange(n - 1) * C)[:, None, None]  # source node of every edge in a (n, C) array
+    dpsi = L.psi[1:, None, :] - L.psi.reshape(-1).take(flat)
     if wrap and problem.continuous:
         dpsi -= TWO_PI * np.rint(dpsi / TWO_PI)
     adpsi = np.abs(dpsi)
@@ -180,15 +186,16 @@ def _edges(
     slow = adpsi * inv_v[0] if problem.time_weight > 0.0 else None
     for k in range(3):
         g = L.gantry[k]
-        d = np.abs(g[1:, None, :] - g[rows, cs])
+        d = np.abs(g[1:, None, :] - g.reshape(-1).take(flat))
         ok &= d <= lim[:, 1 + k, None, None]
         cost += w[1 + k] * d
         if slow is not None:
             np.maximum(slow, d * inv_v[1 + k], out=slow)
     # a wrist branch without a feasible node in the layer has no edge worth computing
     live = [b for b in range(2) if np.isfinite(L.node[b * _NW : (b + 1) * _NW]).any()] or [0]
-    now = L.bw[live][:, :, 1:, None, :]  # (B, 3, n-1, 1, C)
-    prev = L.bw[live][:, :, rows, cs]  # (B, 3, n-1, D, C)
+    bw = L.bw[live]
+    now = bw[:, :, 1:, None, :]  # (B, 3, n-1, 1, C)
+    prev = bw.reshape(len(live), 3, -1).take(flat, axis=2)  # (B, 3, n-1, D, C)
     d1 = np.abs(now[:, 0] - prev[:, 0])
     d2 = np.abs(now[:, 1] - prev[:, 1])
     raw3 = now[:, 2] - prev[:, 2]
@@ -238,7 +245,7 @@ def layer_table(
     Args:
         layers: Builds the :class:`Layer` of stages ``i0..i1`` inclusive.
         n_stages: Number of stages.
-        width: Columns per stage, C.
+        width: Columns per stage, C (all windows).
         dt: Time between consecutive stages at lay-up speed [s], ``(n_stages - 1,)``.
         problem: Weights, limits and the cell.
         k: Band half-width: a step moves the mandrel at most k samples.
@@ -251,39 +258,42 @@ def layer_table(
     D = len(deltas)
     block = max(4, BLOCK_EDGES // (N_SLOTS * D * width))
     back = np.zeros((n_stages, N_SLOTS, width), dtype=np.int16)
-    lo_all = np.zeros(n_stages, dtype=np.int64)
+    lo_all: IntArray | None = None
     cost: FloatArray | None = None
-    slots = np.arange(N_SLOTS)[:, None]
-    cols = np.arange(width)[None, :]
+    # flat index of (slot, offset 0, column) in a step's (N_SLOTS, D, C) edges; + pick * C picks the offset
+    base = (np.arange(N_SLOTS)[:, None] * D * width + np.arange(width)[None, :]).reshape(-1)
     for i0 in range(0, max(n_stages - 1, 1), block):
         i1 = min(i0 + block, n_stages - 1)
         L = layers(i0, i1)
+        if lo_all is None:
+            lo_all = np.zeros((n_stages, L.lo.shape[1]), dtype=np.int64)
         lo_all[i0 : i1 + 1] = L.lo
         if cost is None:
             cost = L.node[:, 0].reshape(-1).copy()
         if i1 == i0:
             break
         edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
+        node = L.node[:, 1:].transpose(1, 0, 2).reshape(i1 - i0, -1)  # (steps, S * C)
         for r in range(i1 - i0):
-            cand = cost[source[r]] + edge_cost[r]  # (S, D, C)
-            pick = np.argmin(cand, axis=1)  # (S, C)
-            cost = (cand[slots, pick, cols] + L.node[:, r + 1]).reshape(-1)
-            back[i0 + r + 1] = code[r][slots, pick, cols]
+            cand = cost.take(source[r]) + edge_cost[r]  # (S, D, C)
+            at = base + np.argmin(cand, axis=1).reshape(-1) * width
+            cost = cand.reshape(-1).take(at) + node[r]
+            back[i0 + r + 1] = code[r].reshape(-1).take(at).reshape(N_SLOTS, width)
         if not np.isfinite(cost).any():
             return None
-    assert cost is not None
-    return _Table(cost, back, lo_all, deltas, width, wrap)
+    assert cost is not None and lo_all is not None
+    return _Table(cost, back, lo_all, deltas, width // lo_all.shape[1], wrap)
 
 
 @dataclass(frozen=True)
 class _Table:
-    """The DP's final costs and back-pointers: any end node's cheapest route."""
+    """The DP's final costs and back-pointers: any end node's cheapest route (B windows side by side)."""
 
-    cost: FloatArray  # (N_SLOTS * C,)
-    back: NDArray[np.int16]  # (n, N_SLOTS, C)
-    lo: IntArray  # (n,)
+    cost: FloatArray  # (N_SLOTS * B * C,)
+    back: NDArray[np.int16]  # (n, N_SLOTS, B * C)
+    lo: IntArray  # (n, B)
     deltas: IntArray  # (D,)
-    width: int
+    width: int  # C, columns per window
     wrap: bool
 
     def best(self) -> Found | None:
@@ -291,16 +301,29 @@ class _Table:
         end = int(np.argmin(self.cost))
         return self.route(end) if math.isfinite(self.cost[end]) else None
 
+    def best_each(self) -> list[Found | None]:
+        """The cheapest route of every window (None where no end node is reached)."""
+        B = self.lo.shape[1]
+        cost = self.cost.reshape(N_SLOTS, B, self.width)
+        out: list[Found | None] = []
+        for b in range(B):
+            slot, col = np.unravel_index(int(np.argmin(cost[:, b])), (N_SLOTS, self.width))
+            end = (int(slot) * B + b) * self.width + int(col)
+            out.append(self.route(end) if math.isfinite(self.cost[end]) else None)
+        return out
+
     def route(self, end: int) -> Found:
-        n, D = self.back.shape[0], len(self.deltas)
+        n, D, B = self.back.shape[0], len(self.deltas), self.lo.shape[1]
         slot = np.empty(n, dtype=np.int64)
         col = np.empty(n, dtype=np.int64)
-        slot[-1], col[-1] = divmod(end, self.width)
+        slot[-1], at = divmod(end, B * self.width)
+        b, col[-1] = divmod(at, self.width)
+        lo = self.lo[:, b]
         for i in range(n - 1, 0, -1):
-            ss, di = divmod(int(self.back[i, slot[i], col[i]]), D)
-            c = col[i] + self.lo[i] - self.lo[i - 1] - self.deltas[di]
+            ss, di = divmod(int(self.back[i, slot[i], b * self.width + col[i]]), D)
+            c = col[i] + lo[i] - lo[i - 1] - self.deltas[di]
             slot[i - 1], col[i - 1] = ss, (c % self.width if self.wrap else c)
-        return Found(self.lo + col, slot, float(self.cost[end]))
+        return Found(lo + col, slot, float(self.cost[end]))
 
     def candidates(self, count: int, separation: int, within: float) -> list[Found]:
         """Up to ``count`` routes ending apart: each end at least ``separation`` columns from the ones
@@ -387,16 +410,30 @@ def window_search(
 
     ``T``: the stages' poses ``(n, 4, 4)`` or their closed-form coefficients ``(n, 8, 3)``.
     """
+    return window_searches(problem, T, grid, dt, [center], half, samples)[0]
+
+
+def window_searches(
+    problem: Problem,
+    T: FloatArray,
+    grid: Grid,
+    dt: FloatArray,
+    centers: list[FloatArray],
+    half: int,
+    samples: IntArray | None = None,
+) -> list[Found | None]:
+    """:func:`window_search` round each of ``centers`` in one DP (the windows side by side, each on its own)."""
     n = T.shape[0]
-    lo = np.rint((center + math.pi) / grid.step).astype(np.int64) - half
+    lo = np.stack([np.rint((c + math.pi) / grid.step).astype(np.int64) - half for c in centers], axis=1)
     width = 2 * half + 1
 
     def layers(i0: int, i1: int) -> Layer:
         rows = None if samples is None else samples[i0 : i1 + 1]
         return layer(problem, T[i0 : i1 + 1], grid, lo[i0 : i1 + 1], width, rows)
 
-    table = layer_table(layers, n, width, dt, problem, _band(grid, dt, float(problem.v_max[0])), False)
-    return None if table is None else table.best()
+    k = _band(grid, dt, float(problem.v_max[0]))
+    table = layer_table(layers, n, width * len(centers), dt, problem, k, False)
+    return [None] * len(centers) if table is None else table.best_each()
 
 
 def levels(samples: int, coarse: int) -> list[int]:
@@ -462,12 +499,8 @@ def coarse_to_fine(
         dt = np.diff(s[stages]) / layup_speed
         half = int(math.ceil(window * prev_grid.step / grid.step))
         assert C_all is not None
-        refined = [
-            window_search(
-                problem, C_all[stages], grid, dt, np.interp(s[stages], prev_s, prev_grid.at(f.j)), half, stages
-            )
-            for f in beam
-        ]
+        centers = [np.interp(s[stages], prev_s, prev_grid.at(f.j)) for f in beam]
+        refined = window_searches(problem, C_all[stages], grid, dt, centers, half, stages) if beam else []
         within /= 4.0
         found = [f for f in refined if f is not None]
         best = min((f.cost for f in found), default=math.inf)
