@@ -165,7 +165,7 @@ def _build_model(machine: Machine, duct: SDuct) -> ClearanceModel:
 
 
 def tool_clearance(
-    model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int = 5, exact: bool = False
+    model: ClearanceModel, T_mandrel_tcp: FloatArray, stride: int = 5, exact: bool = False, minimum: bool = False
 ) -> FloatArray:
     """Clearance of every tool-rigid body at every pose [m], ``(n_bodies, N)``.
 
@@ -174,12 +174,15 @@ def tool_clearance(
     are 2 mm apart by default, and a clearance follows the part's curvature,
     which changes over tens of millimetres, not from one 10 mm step to the next.
     ``exact`` measures every body's sampled minimum exactly, also far above its
-    soft threshold (see :func:`_tool_clearance_at`).
+    soft threshold (see :func:`_tool_clearance_at`). ``minimum`` measures only
+    what each body's smallest clearance along the course needs: exact below the
+    soft threshold, the course minimum within the tolerance, and elsewhere an
+    upper bound (what :func:`afpsim.planning.clearance.check_head` reports).
     """
     T = np.asarray(T_mandrel_tcp, dtype=float)
     n = T.shape[0]
     idx = np.unique(np.append(np.arange(0, n, stride), n - 1))
-    coarse = _tool_clearance_at(model, T[idx], exact)
+    coarse = _tool_clearance_at(model, T[idx], exact, over_poses=minimum)
     out = np.empty((len(model.tool_bodies), n))
     near = np.zeros(n, dtype=bool)
     for b, i in enumerate(idx[np.argmin(coarse, axis=1)]):
@@ -190,7 +193,7 @@ def tool_clearance(
         rows = np.flatnonzero(near)
         at = np.concatenate([idx, rows])
         order = np.argsort(at)
-        fine = _tool_clearance_at(model, T[rows], exact, body=b)[0] if rows.size else np.zeros(0)
+        fine = _tool_clearance_at(model, T[rows], exact, b, minimum)[0] if rows.size else np.zeros(0)
         out[b] = np.interp(np.arange(n), at[order], np.concatenate([coarse[b], fine])[order])
     return out
 
@@ -244,7 +247,7 @@ def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
 
 
 def _tool_clearance_at(
-    model: ClearanceModel, T: FloatArray, exact: bool = False, body: int | None = None
+    model: ClearanceModel, T: FloatArray, exact: bool = False, body: int | None = None, over_poses: bool = False
 ) -> FloatArray:
     """Sampled minimum clearance of every tool-rigid body (or of ``body`` alone) at poses ``(n, 4, 4)`` [m].
 
@@ -256,14 +259,20 @@ def _tool_clearance_at(
     with the distance above the soft threshold (0 at it, at most 10 mm; 0
     everywhere with ``exact``): the minimum is exact near the thresholds and
     within that tolerance above them. One distance call per round for all
-    bodies and patches.
+    bodies and patches. ``over_poses`` takes "the smallest minimum so far"
+    over all the poses instead of per pose: a pose whose patches' bounds stay
+    above the body's smallest clearance at any pose (less the tolerance) keeps
+    an upper bound, measured on its patches under the soft threshold and its
+    nearest one; the minimum over the poses stays what it was.
     """
     tp = model.patches if model.patches is not None else tool_patches(model.tool_bodies)
     keep = np.arange(tp.owner.size) if body is None else np.flatnonzero(tp.owner == body)
     bodies = list(range(len(model.tool_bodies))) if body is None else [body]
     owner = np.searchsorted(bodies, tp.owner[keep])  # local body index per kept patch
     R, t = T[:, :3, :3], T[:, :3, 3]
-    pc = np.einsum("nij,kj->nki", R, tp.centres[keep]) + t[:, None]
+    pc = np.matmul(R, tp.centres[keep].T).transpose(0, 2, 1) + t[:, None]
+    K = tp.points.shape[0]
+    placed: FloatArray | None = None  # every sample at every pose, (n * K, 3), once a round needs them
     bound = solid_distance(model, pc) - tp.radii[keep]
     soft = np.array([model.tool_bodies[b].soft_clearance + model.tool_bodies[b].radius for b in bodies])[owner]
     value = np.full_like(bound, np.inf)
@@ -275,10 +284,12 @@ def _tool_clearance_at(
     while need.any():
         r, c = np.nonzero(need)
         flat, first = tp.samples(keep[c])
-        pose = np.repeat(r, tp.size[keep[c]])
-        pts = np.einsum("nij,nj->ni", R[pose], tp.points[flat]) + t[pose]
+        if placed is None:
+            placed = (np.matmul(R, tp.points.T).transpose(0, 2, 1) + t[:, None]).reshape(-1, 3)
+        pts = placed[np.repeat(r * K, tp.size[keep[c]]) + flat]
         value[r, c] = np.minimum.reduceat(solid_distance(model, pts), first)
-        best = np.stack([value[:, cols].min(axis=1) for cols in members], axis=1)[:, owner]
+        best = np.stack([value[:, cols].min(axis=1) for cols in members], axis=1)
+        best = (best.min(axis=0, keepdims=True) if over_poses else best)[:, owner]
         tol = 0.0 if exact else np.clip(0.25 * (best - soft), 0.0, 0.01)
         need = np.isinf(value) & (bound < best - tol)
     out = np.empty((len(bodies), T.shape[0]))

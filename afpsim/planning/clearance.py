@@ -74,7 +74,7 @@ def check_head(model: ClearanceModel, course: Course, T_mandrel_tcp: FloatArray)
         InfeasiblePathError: a body is below its minimum at some pose (no
             mandrel angle or slot changes that); names the interval and body.
     """
-    clear = tool_clearance(model, T_mandrel_tcp)
+    clear = tool_clearance(model, T_mandrel_tcp, minimum=True)
     for b, body in enumerate(model.tool_bodies):
         bad = clear[b] < body.min_clearance
         if bad.any():
