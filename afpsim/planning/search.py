@@ -158,39 +158,38 @@ def _edges(
     For step r (stage r to r + 1), target slot s, offset index di and target
     column c of window b the source column is ``c + lo[r + 1, b] - lo[r, b] - deltas[di]``
     (in the same window); returns ``(cost, source, code)`` each ``(n - 1, N_SLOTS, D, C)``
-    with ``source = slot_s * C + col_s`` and ``code = slot_s * D + di``.
+    with ``source = slot_s * C + col_s`` and ``code = slot_s * D + di`` (an edge of cost inf
+    has some valid ``source``). An edge is feasible where the slowest joint's time at its
+    velocity limit, ``max_j |dq_j| / v_j``, fits the step's ``dt``.
     """
     n, C = L.psi.shape
     B = L.lo.shape[1]
     W = C // B  # columns per window
     D = len(deltas)
-    lim = dt[:, None] * problem.v_max[None, :]  # (n-1, 7)
     w, inv_v = problem.weights, 1.0 / problem.v_max
     shift = (L.lo[1:] - L.lo[:-1])[:, None, :, None]
     cs = np.arange(W)[None, None, None, :] + shift - deltas[None, :, None, None]  # (n-1, D, B, W)
     if wrap:
-        valid = np.ones(cs.shape, dtype=bool)
+        valid = None
         cs %= W
     else:
         valid = (cs >= 0) & (cs < W)
         np.clip(cs, 0, W - 1, out=cs)
-    cs = (cs + (np.arange(B) * W)[None, None, :, None]).reshape(n - 1, D, C)
-    valid = valid.reshape(n - 1, D, C)
-    flat = cs + (np.arange(n - 1) * C)[:, None, None]  # source node of every edge in a (n, C) array
+    cs = (cs + (np.arange(B) * W)[None, None, :, None]).reshape(n - 1, D, C).astype(np.int32)
+    flat = cs + (np.arange(n - 1, dtype=np.int32) * C)[:, None, None]  # source node of every edge in (n, C)
     dpsi = L.psi[1:, None, :] - L.psi.reshape(-1).take(flat)
     if wrap and problem.continuous:
         dpsi -= TWO_PI * np.rint(dpsi / TWO_PI)
     adpsi = np.abs(dpsi)
-    ok = valid & (adpsi <= lim[:, 0, None, None])
     cost = w[0] * adpsi
-    slow = adpsi * inv_v[0] if problem.time_weight > 0.0 else None
+    slow = adpsi * inv_v[0]  # the slowest joint's time for the move [s]
     for k in range(3):
         g = L.gantry[k]
         d = np.abs(g[1:, None, :] - g.reshape(-1).take(flat))
-        ok &= d <= lim[:, 1 + k, None, None]
         cost += w[1 + k] * d
-        if slow is not None:
-            np.maximum(slow, d * inv_v[1 + k], out=slow)
+        np.maximum(slow, d * inv_v[1 + k], out=slow)
+    if valid is not None:
+        np.copyto(slow, np.inf, where=~valid.reshape(n - 1, D, C))
     # a wrist branch without a feasible node in the layer has no edge worth computing
     live = [b for b in range(2) if np.isfinite(L.node[b * _NW : (b + 1) * _NW]).any()] or [0]
     bw = L.bw[live]
@@ -202,17 +201,17 @@ def _edges(
     # continuity: k_source = k_target + n_wrap (see selection.stage_edges)
     n_wrap = np.rint(raw3 / TWO_PI)
     d3 = np.abs(raw3 - TWO_PI * n_wrap)
-    shift3 = n_wrap.astype(np.int64)
-    edge_ok = ok[None] & (d1 <= lim[None, :, 4, None, None]) & (d2 <= lim[None, :, 5, None, None])
-    edge_ok &= d3 <= lim[None, :, 6, None, None]
+    shift3 = n_wrap.astype(np.int32)
     edge_cost = cost[None] + w[4] * d1 + w[5] * d2 + w[6] * d3
-    if slow is not None:
-        wrist_slow = np.maximum(np.maximum(d1 * inv_v[4], d2 * inv_v[5]), d3 * inv_v[6])
-        edge_cost += problem.time_weight * np.maximum(slow[None], wrist_slow)
+    wrist_slow = np.maximum(np.maximum(d1 * inv_v[4], d2 * inv_v[5]), d3 * inv_v[6])
+    np.maximum(wrist_slow, slow[None], out=wrist_slow)
+    if problem.time_weight > 0.0:
+        edge_cost += problem.time_weight * wrist_slow
+    np.copyto(edge_cost, np.inf, where=wrist_slow > dt[None, :, None, None])
     out_cost = np.empty((n - 1, N_SLOTS, D, C))
     out_src = np.empty((n - 1, N_SLOTS, D, C), dtype=np.int32)
     out_code = np.empty((n - 1, N_SLOTS, D, C), dtype=np.int16)
-    di = np.arange(D, dtype=np.int64)[None, :, None]
+    di = np.arange(D, dtype=np.int32)[None, :, None]
     for b in range(2):
         if b not in live:
             out_cost[:, b * _NW : (b + 1) * _NW] = np.inf
@@ -220,14 +219,24 @@ def _edges(
             out_code[:, b * _NW : (b + 1) * _NW] = b * _NW * D + di[:, None]
             continue
         i = live.index(b)
+        sh = shift3[i]
+        src0 = sh * C + cs + b * _NW * C  # source node of wrap kt = 0; kt adds kt * C
+        code0 = sh * D + di + b * _NW * D
+        lowest, highest = int(sh.min()), int(sh.max())
         for kt in range(_NW):
-            ks = kt + shift3[i]
-            good = edge_ok[i] & (ks >= 0) & (ks < _NW)
-            src_slot = b * _NW + np.clip(ks, 0, _NW - 1)
             s = b * _NW + kt
-            out_cost[:, s] = np.where(good, edge_cost[i], np.inf)
-            out_src[:, s] = src_slot * C + cs
-            out_code[:, s] = src_slot * D + di
+            out_cost[:, s] = edge_cost[i]
+            out_src[:, s] = src0 + kt * C
+            out_code[:, s] = code0 + kt * D
+            outside = None  # the source wrap k_target + n_wrap off the slots
+            if kt + lowest < 0:
+                outside = sh < -kt
+            if kt + highest > _NW - 1:
+                high = sh > _NW - 1 - kt
+                outside = high if outside is None else outside | high
+            if outside is not None:
+                np.copyto(out_cost[:, s], np.inf, where=outside)
+                np.copyto(out_src[:, s], 0, where=outside)
     return out_cost, out_src, out_code
 
 
