@@ -390,3 +390,19 @@ class ClosedFormIK:
         near = np.asarray(q7_near, dtype=float)
         q[:, 6] = base + TWO_PI * np.round((near - base) / TWO_PI)
         return q
+
+
+_IK: dict[int, tuple[Machine, ClosedFormIK]] = {}
+"""The closed forms of the last few machines, by identity (a batch plans many courses on one cell)."""
+
+
+def closed_form(machine: Machine) -> ClosedFormIK:
+    """The :class:`ClosedFormIK` of ``machine``, built once per machine object."""
+    hit = _IK.get(id(machine))
+    if hit is not None and hit[0] is machine:
+        return hit[1]
+    ik = ClosedFormIK(machine)
+    if len(_IK) >= 8:
+        _IK.pop(next(iter(_IK)))
+    _IK[id(machine)] = (machine, ik)
+    return ik

@@ -17,7 +17,7 @@ from afpsim.config import Config
 from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.diagnose import feasible_nodes
-from afpsim.planning.manifold import ClosedFormIK, IKSolutions
+from afpsim.planning.manifold import IKSolutions, closed_form
 from afpsim.planning.metrics import (
     course_poses,
 )
@@ -83,7 +83,7 @@ def pose_manifold(cfg: Config, machine: Machine, T_mandrel_tcp: FloatArray) -> t
         The solutions and their feasibility ``(N_SLOTS, N, M)`` with the
         singularity floor applied.
     """
-    sol, feasible = ClosedFormIK(machine).manifold(T_mandrel_tcp, psi_grid(cfg.plan.psi_samples))
+    sol, feasible = closed_form(machine).manifold(T_mandrel_tcp, psi_grid(cfg.plan.psi_samples))
     return sol, feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
 
 

@@ -38,7 +38,7 @@ from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
 from afpsim.planning.clearance import ClearancePlan, RouteClearance
 from afpsim.planning.diagnose import diagnose
-from afpsim.planning.manifold import N_SLOTS, TWO_PI, ClosedFormIK
+from afpsim.planning.manifold import N_SLOTS, TWO_PI, closed_form
 from afpsim.planning.maps import (
     MAP_CELLS,
     MAP_ROWS,
@@ -159,7 +159,7 @@ def step_times(course: Course, layup_speed: float) -> FloatArray:
 def search_problem(cfg: Config, machine: Machine) -> Problem:
     """The route search's weights and limits for a configuration."""
     return Problem(
-        ClosedFormIK(machine),
+        closed_form(machine),
         cost_weights(cfg, machine),
         machine.velocity_limits,
         machine.cost_weights,

@@ -328,10 +328,17 @@ class _Table:
         slot[-1], at = divmod(end, B * self.width)
         b, col[-1] = divmod(at, self.width)
         lo = self.lo[:, b]
+        step = (lo[1:] - lo[:-1]).tolist()
+        item = self.back.reshape(n, -1).item
+        deltas = self.deltas.tolist()
+        row, C, W = B * self.width, b * self.width, self.width
+        ss, cc = int(slot[-1]), int(col[-1])
         for i in range(n - 1, 0, -1):
-            ss, di = divmod(int(self.back[i, slot[i], b * self.width + col[i]]), D)
-            c = col[i] + lo[i] - lo[i - 1] - self.deltas[di]
-            slot[i - 1], col[i - 1] = ss, (c % self.width if self.wrap else c)
+            ss, di = divmod(item(i, ss * row + C + cc), D)
+            cc = cc + step[i - 1] - deltas[di]
+            if self.wrap:
+                cc %= W
+            slot[i - 1], col[i - 1] = ss, cc
         return Found(lo + col, slot, float(self.cost[end]))
 
     def candidates(self, count: int, separation: int, within: float) -> list[Found]:
