@@ -323,13 +323,17 @@ def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> F
     """
     wc, up = np.broadcast_arrays(np.asarray(wc, float), np.asarray(up, float))
     out = np.empty((len(model.column_bodies), *wc.shape[:-1]))
+    wy, wz = wc[..., 1, None], wc[..., 2, None] - model.axis_z
+    uy, uz = up[..., 1, None], up[..., 2, None]
     for b, body in enumerate(model.column_bodies):
         t = body.points[:, 2]
-        p = wc[..., None, :] + t[:, None] * up[..., None, :]  # (..., K, 3)
-        r_yz = np.hypot(p[..., 1], p[..., 2] - model.axis_z)  # from the rotation axis
+        y, z = wy + t * uy, wz + t * uz  # (..., K): the samples' offsets from the rotation axis
+        r_yz = np.sqrt(y * y + z * z)
         near = r_yz < model.r_bound + body.soft_clearance + body.radius + body.spacing
         d = r_yz - model.r_bound  # lower bound outside the cylinder
         if near.any():
-            d[near] = solid_distance(model, p[near])
+            at = np.nonzero(near)
+            p = wc[at[:-1]] + t[at[-1], None] * up[at[:-1]]
+            d[near] = solid_distance(model, p)
         out[b] = d.min(axis=-1) - body.radius
     return out
