@@ -152,12 +152,12 @@ def layer(
 
 def _edges(
     L: Layer, dt: FloatArray, problem: Problem, deltas: IntArray, wrap: bool
-) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int16]]:
+) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.int16]]:
     """Banded edges of a layer's steps: cost, flat source node and back-pointer code.
 
     For step r (stage r to r + 1), target slot s, offset index di and target
     column c of window b the source column is ``c + lo[r + 1, b] - lo[r, b] - deltas[di]``
-    (in the same window); returns ``(cost, source, code)`` each ``(n - 1, N_SLOTS, D, C)``
+    (in the same window); returns ``(cost, source, code)`` each ``(n - 1, N_SLOTS, C, D)``
     with ``source = slot_s * C + col_s`` and ``code = slot_s * D + di`` (an edge of cost inf
     has some valid ``source``). An edge is feasible where the slowest joint's time at its
     velocity limit, ``max_j |dq_j| / v_j``, fits the step's ``dt``.
@@ -167,17 +167,17 @@ def _edges(
     W = C // B  # columns per window
     D = len(deltas)
     w, inv_v = problem.weights, 1.0 / problem.v_max
-    shift = (L.lo[1:] - L.lo[:-1])[:, None, :, None]
-    cs = np.arange(W)[None, None, None, :] + shift - deltas[None, :, None, None]  # (n-1, D, B, W)
+    shift = (L.lo[1:] - L.lo[:-1])[:, :, None, None]
+    cs = np.arange(W)[None, None, :, None] + shift - deltas[None, None, None, :]  # (n-1, B, W, D)
     if wrap:
         valid = None
         cs %= W
     else:
         valid = (cs >= 0) & (cs < W)
         np.clip(cs, 0, W - 1, out=cs)
-    cs = (cs + (np.arange(B) * W)[None, None, :, None]).reshape(n - 1, D, C).astype(np.int32)
+    cs = (cs + (np.arange(B) * W)[None, :, None, None]).reshape(n - 1, C, D).astype(np.int32)
     flat = cs + (np.arange(n - 1, dtype=np.int32) * C)[:, None, None]  # source node of every edge in (n, C)
-    dpsi = L.psi[1:, None, :] - L.psi.reshape(-1).take(flat)
+    dpsi = L.psi[1:, :, None] - L.psi.reshape(-1).take(flat)
     if wrap and problem.continuous:
         dpsi -= TWO_PI * np.rint(dpsi / TWO_PI)
     adpsi = np.abs(dpsi)
@@ -185,16 +185,16 @@ def _edges(
     slow = adpsi * inv_v[0]  # the slowest joint's time for the move [s]
     for k in range(3):
         g = L.gantry[k]
-        d = np.abs(g[1:, None, :] - g.reshape(-1).take(flat))
+        d = np.abs(g[1:, :, None] - g.reshape(-1).take(flat))
         cost += w[1 + k] * d
         np.maximum(slow, d * inv_v[1 + k], out=slow)
     if valid is not None:
-        np.copyto(slow, np.inf, where=~valid.reshape(n - 1, D, C))
+        np.copyto(slow, np.inf, where=~valid.reshape(n - 1, C, D))
     # a wrist branch without a feasible node in the layer has no edge worth computing
     live = [b for b in range(2) if np.isfinite(L.node[b * _NW : (b + 1) * _NW]).any()] or [0]
     bw = L.bw[live]
-    now = bw[:, :, 1:, None, :]  # (B, 3, n-1, 1, C)
-    prev = bw.reshape(len(live), 3, -1).take(flat, axis=2)  # (B, 3, n-1, D, C)
+    now = bw[:, :, 1:, :, None]  # (B, 3, n-1, C, 1)
+    prev = bw.reshape(len(live), 3, -1).take(flat, axis=2)  # (B, 3, n-1, C, D)
     d1 = np.abs(now[:, 0] - prev[:, 0])
     d2 = np.abs(now[:, 1] - prev[:, 1])
     raw3 = now[:, 2] - prev[:, 2]
@@ -208,10 +208,10 @@ def _edges(
     if problem.time_weight > 0.0:
         edge_cost += problem.time_weight * wrist_slow
     np.copyto(edge_cost, np.inf, where=wrist_slow > dt[None, :, None, None])
-    out_cost = np.empty((n - 1, N_SLOTS, D, C))
-    out_src = np.empty((n - 1, N_SLOTS, D, C), dtype=np.int32)
-    out_code = np.empty((n - 1, N_SLOTS, D, C), dtype=np.int16)
-    di = np.arange(D, dtype=np.int32)[None, :, None]
+    out_cost = np.empty((n - 1, N_SLOTS, C, D))
+    out_src = np.empty((n - 1, N_SLOTS, C, D), dtype=np.intp)
+    out_code = np.empty((n - 1, N_SLOTS, C, D), dtype=np.int16)
+    di = np.arange(D, dtype=np.int32)[None, None, :]
     for b in range(2):
         if b not in live:
             out_cost[:, b * _NW : (b + 1) * _NW] = np.inf
@@ -269,8 +269,8 @@ def layer_table(
     back = np.zeros((n_stages, N_SLOTS, width), dtype=np.int16)
     lo_all: IntArray | None = None
     cost: FloatArray | None = None
-    # flat index of (slot, offset 0, column) in a step's (N_SLOTS, D, C) edges; + pick * C picks the offset
-    base = (np.arange(N_SLOTS)[:, None] * D * width + np.arange(width)[None, :]).reshape(-1)
+    # flat index of (slot, column, offset 0) in a step's (N_SLOTS, C, D) edges; + pick picks the offset
+    base = np.arange(N_SLOTS * width) * D
     for i0 in range(0, max(n_stages - 1, 1), block):
         i1 = min(i0 + block, n_stages - 1)
         L = layers(i0, i1)
@@ -284,8 +284,8 @@ def layer_table(
         edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
         node = L.node[:, 1:].transpose(1, 0, 2).reshape(i1 - i0, -1)  # (steps, S * C)
         for r in range(i1 - i0):
-            cand = cost.take(source[r]) + edge_cost[r]  # (S, D, C)
-            at = base + np.argmin(cand, axis=1).reshape(-1) * width
+            cand = cost.take(source[r]) + edge_cost[r]  # (S, C, D)
+            at = base + cand.argmin(axis=2).reshape(-1)
             cost = cand.reshape(-1).take(at) + node[r]
             back[i0 + r + 1] = code[r].reshape(-1).take(at).reshape(N_SLOTS, width)
         if not np.isfinite(cost).any():
