@@ -40,9 +40,10 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _NW = len(WRAPS)
-BLOCK_EDGES = 1 << 16
-"""Edges (stage steps x slots x band x samples) per block (at least 4 steps): the block's ~20 temporaries
-stay in the CPU caches (measured: 2^16 beats 2^21 by 1.5x at 2880 samples)."""
+BLOCK_EDGES = 1 << 18
+"""Edges (stage steps x slots x band x samples) per block (at least 4 steps): the block's temporaries
+stay in the L2 cache, and a window level's few hundred stages take a few blocks (measured on the
+default course: 2^18 beats 2^16 by 1.1-1.5x at 720 and 2880 samples; 2^16 beat 2^21 by 1.5x at 2880)."""
 
 
 @dataclass(frozen=True)
