@@ -5,7 +5,9 @@ Two checks (the geometry is in :mod:`afpsim.clearance` and :mod:`afpsim.proxies`
 1. :func:`check_head`: the bodies rigid to the tool frame (nose, head body,
    wrist2/wrist3 housings) have one clearance per course pose, so no route can
    help them; a pose below a body's minimum makes the course infeasible
-   (:class:`InfeasiblePathError` naming the interval and the body).
+   (:class:`InfeasiblePathError` naming the interval and the body). Only what
+   that refusal and each body's course minimum need is measured
+   (``tool_clearance(minimum=True)``).
 2. :class:`ColumnGuard`: the wrist1 housing and the ram move with the mandrel
    angle psi. Their clearance is a function of (pose, psi), the same for every
    slot. The DP gets it lazily: the route is planned with the nodes not yet
@@ -158,7 +160,9 @@ class RouteClearance:
 
     Attributes:
         bodies: The proxies, tool-rigid first, then the column.
-        clear: Clearance of every body at every course sample [m], ``(B, N)``.
+        clear: Clearance of every body at every course sample [m], ``(B, N)`` (a tool-rigid body's:
+            measured below its soft threshold and round its minimum, an upper bound elsewhere;
+            :func:`check_head`).
         s: Arc length of the samples [m], ``(N,)``.
         mode: ``plan.clearance``.
         stages: The DP stages of the blocked map, ``(n_stages,)``.

@@ -270,14 +270,15 @@ class ClosedFormIK:
         p_M_wc = T[:, :3, 3] - self._length * R_MT[:, :, 2]
         p_M_wc[:, 2] -= self._a0  # from M's origin to the foot of the rotation axis
         P = _rot_x_basis()
-        # wrist centre in frame 1 per basis term (R_MB^T P_k p), then to joint values: A^-1 R_MB^T P_k p
-        to_g = np.einsum("ij,aj,kal->kil", self._A_inv, R_MANDREL_BASE, P).reshape(9, 3)  # (3 terms x 3 joints, 3)
-        g = (p_M_wc @ to_g.T).reshape(-1, 3, 3).transpose(0, 2, 1).copy()  # (N, 3 joints, 3 terms)
+        # wrist centre in frame 1 per basis term, then to joint values
+        B = np.einsum("ji,kjl,nl->nki", R_MANDREL_BASE, P, p_M_wc)  # (N, 3 terms, 3 coords)
+        g = np.einsum("ij,nkj->nik", self._A_inv, B)
         g[:, :, 0] -= self._A_inv @ self._p0_wc
-        # R_4_7 = R_4_1 R_MB^T P_k R_MT R_T7 per term: row a of (R_4_1 R_MB^T P_k) times column b of R_MT R_T7
-        LP = np.einsum("ij,kjl->kil", self._R_1_4.T @ R_MANDREL_BASE.T, P)  # (3 terms, 3, 3)
-        right = R_MT @ self._R_tool_flange
-        r = np.stack([sign * (right[:, :, b] @ LP[:, a, :].T) for a, b, sign in _R_ENTRIES], axis=1)  # (N, 5, 3)
+        # R_4_7 = R_4_1 R_MB^T P_k R_MT R_T7 per term
+        left = self._R_1_4.T @ R_MANDREL_BASE.T
+        right = np.einsum("nij,jk->nik", R_MT, self._R_tool_flange)
+        R_terms = np.einsum("ij,kjl,nlm->nkim", left, P, right)  # (N, 3 terms, 3, 3)
+        r = np.stack([sign * R_terms[:, :, a, b] for a, b, sign in _R_ENTRIES], axis=1)  # (N, 5, 3)
         return np.concatenate([g, r], axis=1)
 
     def solve(self, T_mandrel_tcp: ArrayLike, psi: ArrayLike) -> IKSolutions:
