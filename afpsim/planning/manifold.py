@@ -270,14 +270,16 @@ class ClosedFormIK:
         p_M_wc = T[:, :3, 3] - self._length * R_MT[:, :, 2]
         p_M_wc[:, 2] -= self._a0  # from M's origin to the foot of the rotation axis
         P = _rot_x_basis()
-        # wrist centre in frame 1 per basis term, then to joint values
-        B = np.einsum("ji,kjl,nl->nki", R_MANDREL_BASE, P, p_M_wc)  # (N, 3 terms, 3 coords)
-        g = np.einsum("ij,nkj->nik", self._A_inv, B)
+        # wrist centre in frame 1 per basis term (R_MB^T P_k p), then to joint values (matmuls: the same
+        # numbers as the 3-operand einsum, 5x faster)
+        Pp = np.matmul(p_M_wc[:, None, None, :], np.transpose(P, (0, 2, 1))[None])[:, :, 0, :]  # (N, terms, 3)
+        B = Pp @ R_MANDREL_BASE  # (N, 3 terms, 3 coords)
+        g = (B @ self._A_inv.T).transpose(0, 2, 1).copy()
         g[:, :, 0] -= self._A_inv @ self._p0_wc
         # R_4_7 = R_4_1 R_MB^T P_k R_MT R_T7 per term
         left = self._R_1_4.T @ R_MANDREL_BASE.T
-        right = np.einsum("nij,jk->nik", R_MT, self._R_tool_flange)
-        R_terms = np.einsum("ij,kjl,nlm->nkim", left, P, right)  # (N, 3 terms, 3, 3)
+        right = np.einsum("nij,jk->nik", R_MT, self._R_tool_flange)  # (not @: that rounds differently)
+        R_terms = np.matmul(left, np.matmul(P[None], right[:, None]))  # (N, 3 terms, 3, 3)
         r = np.stack([sign * R_terms[:, :, a, b] for a, b, sign in _R_ENTRIES], axis=1)  # (N, 5, 3)
         return np.concatenate([g, r], axis=1)
 
