@@ -1,11 +1,16 @@
-"""TOPP-RA time parameterization: limits, the lay-up speed cap, and a bang-bang special case."""
+"""TOPP-RA time parameterization: limits, the lay-up speed cap, a bang-bang special case, and the
+numpy solver against toppra (same speeds on random paths in every regime and on the default plan)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
 
-from afpsim.planning.timing import time_parameterize
+from afpsim.errors import InfeasiblePathError
+from afpsim.planning import timing
+from afpsim.planning.planner import plan_course
+from afpsim.planning.timing import SOLVERS, Trajectory, time_parameterize
 
 V = np.full(7, 1.0)
 A = np.full(7, 2.0)
@@ -54,3 +59,99 @@ def test_arc_lengths_must_increase() -> None:
     s, q = _straight(0.1, n=5)
     with pytest.raises(ValueError, match="increase"):
         time_parameterize(s[::-1], q, V, A, path_speed=0.5)
+
+
+# --- the numpy solver against toppra (the reference) -------------------------------------------
+
+RTOL = 1e-10
+"""Agreement of the two solvers, relative, on sd at every waypoint and on the duration.
+
+Both solve the same LPs exactly (toppra's Seidel LP ends on a vertex, the numpy solver's closed
+form is that vertex), so they differ by rounding only: the largest measured on these tests and
+benchmarks/bench_timing.py is 1.1e-14 (sd) and 4.4e-16 (duration).
+"""
+V_CELL = np.array([3.0, 1.5, 1.0, 1.0, 3.0, 3.0, 3.0])
+A_CELL = np.array([6.0, 3.0, 3.0, 3.0, 10.0, 10.0, 10.0])
+
+
+def _smooth_path(seed: int, n: int = 700, length: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+    """Seven joints, each a sum of three sines of s, on unevenly spaced waypoints."""
+    rng = np.random.default_rng(seed)
+    s = np.concatenate([[0.0], np.cumsum(rng.uniform(0.5, 1.5, n - 1))])
+    s *= length / s[-1]
+    f = rng.uniform(0.5, 8.0, (3, 7))
+    amp = rng.uniform(0.0, 0.5, (3, 7)) / (1.0 + f / 4.0)
+    q = np.sum(amp * np.sin(f * s[:, None, None] + rng.uniform(0.0, 6.3, (3, 7))), axis=1)
+    return s, q
+
+
+def _both(monkeypatch: pytest.MonkeyPatch, s, q, v, a, speed):  # type: ignore[no-untyped-def]
+    """The toppra and numpy trajectories; the numpy one must not hand the case to toppra."""
+    ref = time_parameterize(s, q, v, a, speed, solver="toppra")
+    with monkeypatch.context() as m:
+        m.setattr(timing, "_speeds_toppra", lambda *args: pytest.fail("the numpy solver deferred to toppra"))
+        new = time_parameterize(s, q, v, a, speed, solver="numpy")
+    return ref, new
+
+
+def _assert_same(ref: Trajectory, new: Trajectory) -> None:
+    np.testing.assert_allclose(new.sd, ref.sd, rtol=RTOL, atol=0.0)
+    np.testing.assert_allclose(new.t_waypoints, ref.t_waypoints, rtol=RTOL, atol=0.0)
+    assert new.duration == pytest.approx(ref.duration, rel=RTOL, abs=0.0)
+
+
+def _binding(s: np.ndarray, q: np.ndarray, traj: Trajectory, v: np.ndarray, speed: float) -> tuple[float, float]:
+    """Largest share of the used velocity limits (0.95 v) and of the speed cap over the waypoints."""
+    dq = CubicSpline(s, q, bc_type="not-a-knot")(s, 1)
+    return float(np.max(np.abs(dq) * traj.sd[:, None] / (0.95 * v))), float(traj.sd.max() / speed)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize(
+    ("regime", "v_scale", "a_scale", "speed"),
+    [
+        ("cell", 1.0, 1.0, 0.5),
+        ("velocity", 0.1, 10.0, 5.0),
+        ("acceleration", 10.0, 0.05, 5.0),
+        ("speed", 10.0, 10.0, 0.2),
+    ],
+)
+def test_numpy_solver_gives_toppras_speeds_on_random_paths(monkeypatch, seed, regime, v_scale, a_scale, speed) -> None:  # type: ignore[no-untyped-def]
+    s, q = _smooth_path(seed)
+    v, a = V_CELL * v_scale, A_CELL * a_scale
+    ref, new = _both(monkeypatch, s, q, v, a, speed)
+    _assert_same(ref, new)
+    velocity_share, speed_share = _binding(s, q, ref, v, speed)
+    if regime == "velocity":  # a joint's velocity limit binds, the speed cap does not
+        assert velocity_share == pytest.approx(1.0, abs=1e-6) and speed_share < 0.9
+    elif regime == "acceleration":  # neither velocity limit nor speed cap is reached
+        assert velocity_share < 0.9 and speed_share < 0.9
+    elif regime == "speed":  # the lay-up speed caps it, no joint at its velocity limit
+        assert speed_share == pytest.approx(1.0, abs=1e-6) and velocity_share < 0.9
+
+
+def test_numpy_solver_gives_toppras_speeds_on_the_default_course_plan(monkeypatch, cfg, machine) -> None:  # type: ignore[no-untyped-def]
+    plan = plan_course(cfg, machine)
+    s, q = plan.course.arc_length, plan.q
+    ref, new = _both(
+        monkeypatch, s, q, machine.velocity_limits, machine.acceleration_limits, cfg.process.layup_speed_m_s
+    )
+    _assert_same(ref, new)
+    assert plan.trajectory.duration == pytest.approx(ref.duration, rel=RTOL)
+
+
+def test_a_path_below_toppras_resolution_is_infeasible_with_both_solvers() -> None:
+    # a 1e-10 rad/s^2 limit on a curving joint: speeds ~1e-7 m/s, below toppra's LP tolerances, where
+    # toppra fails; the numpy solver hands such paths to toppra, so both raise the same error
+    s = np.linspace(0.0, 0.2, 41)
+    q = np.zeros((41, 7))
+    q[:, 3] = 0.1 * np.sin(40.0 * s)
+    for solver in SOLVERS:
+        with pytest.raises(InfeasiblePathError, match="no velocity profile"):
+            time_parameterize(s, q, V, np.full(7, 1e-10), path_speed=0.5, solver=solver)
+
+
+def test_an_unknown_solver_is_refused() -> None:
+    s, q = _straight(0.1, n=5)
+    with pytest.raises(ValueError, match="toppra"):
+        time_parameterize(s, q, V, A, path_speed=0.5, solver="seidel")  # type: ignore[arg-type]
