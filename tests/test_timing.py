@@ -155,3 +155,18 @@ def test_an_unknown_solver_is_refused() -> None:
     s, q = _straight(0.1, n=5)
     with pytest.raises(ValueError, match="toppra"):
         time_parameterize(s, q, V, A, path_speed=0.5, solver="seidel")  # type: ignore[arg-type]
+
+
+def test_numpy_solver_reads_toppras_spline_derivatives_and_velocity_cap_bit_for_bit() -> None:
+    import toppra
+    from toppra._CythonUtils import _create_velocity_constraint
+
+    s, q = _smooth_path(5, n=300)
+    path_q = np.column_stack([q, s])
+    dq, ddq = timing._path_derivatives(s, path_q)
+    path = toppra.SplineInterpolator(s, path_q)
+    np.testing.assert_array_equal(dq, path(s, 1))
+    np.testing.assert_array_equal(ddq, path(s, 2))
+    vlim = np.append(0.95 * V_CELL, 0.5)
+    _, _, c = _create_velocity_constraint(dq, np.column_stack([-vlim, vlim]))
+    np.testing.assert_array_equal(timing._velocity_cap(dq, vlim), -c[:, 0])  # toppra rounds it to float32

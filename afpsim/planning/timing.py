@@ -178,9 +178,7 @@ def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Flo
         path_q: Path coordinates at the gridpoints ``(N, D)`` (joints, then s).
         vlim, alim: Velocity and acceleration limits ``(D,)``.
     """
-    spline = CubicSpline(s, path_q, bc_type="not-a-knot")  # toppra.SplineInterpolator's spline and derivatives
-    d1 = spline.derivative()
-    dq, ddq = d1(s), d1.derivative()(s)
+    dq, ddq = _path_derivatives(s, path_q)
     delta = np.diff(s)
     if not (np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq))) or 2.0 * delta.min() <= _A_TINY:
         return None
@@ -199,6 +197,20 @@ def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Flo
     if np.any(u_low > u):
         return None
     return np.sqrt(x)
+
+
+def _path_derivatives(s: FloatArray, path_q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """q'(s) and q''(s) at the gridpoints ``(N, D)``, bit for bit those of toppra's SplineInterpolator.
+
+    Its spline is scipy's not-a-knot CubicSpline, differentiated as PPolys: at a knot
+    starting a piece they are that piece's coefficients c1 and 2 c2, read here directly;
+    the last knot is evaluated as toppra evaluates it.
+    """
+    spline = CubicSpline(s, path_q, bc_type="not-a-knot")
+    d1 = spline.derivative()
+    dq = np.concatenate([spline.c[2], d1(s[-1:])])
+    ddq = np.concatenate([2.0 * spline.c[1], d1.derivative()(s[-1:])])
+    return dq, ddq
 
 
 def _velocity_cap(dq: FloatArray, vlim: FloatArray) -> FloatArray:
