@@ -170,3 +170,32 @@ def test_numpy_solver_reads_toppras_spline_derivatives_and_velocity_cap_bit_for_
     vlim = np.append(0.95 * V_CELL, 0.5)
     _, _, c = _create_velocity_constraint(dq, np.column_stack([-vlim, vlim]))
     np.testing.assert_array_equal(timing._velocity_cap(dq, vlim), -c[:, 0])  # toppra rounds it to float32
+
+
+def test_controllable_sets_are_each_stages_lp_optimum() -> None:
+    # every K_i against HiGHS on toppra's stage LP: max x s.t. |q'(s_i) u + q''(s_i) x| <= a,
+    # |(q'(s_i+1) + 2 ds q''(s_i+1)) u + q''(s_i+1) x| <= a, 0 <= x + 2 ds u <= K_i+1, 0 <= x <= x_cap
+    from scipy.optimize import linprog
+
+    s, q = _smooth_path(7, n=60, length=0.6)
+    path_q = np.column_stack([q, s])
+    vlim, alim = np.append(0.95 * V_CELL, 0.5), np.append(0.95 * A_CELL * 0.1, timing.S_ACCELERATION_LIMIT)
+    dq, ddq = timing._path_derivatives(s, path_q)
+    delta = np.diff(s)
+    x_cap = timing._velocity_cap(dq[:-1], vlim)
+    k_up = timing._controllable_sets(*timing._stage_bounds(delta, *timing._stage_rows(delta, dq, ddq, alim), x_cap))
+    assert np.sum(k_up[:-1] < x_cap) > 10  # acceleration binds on many stages
+    for i in range(delta.size):
+        a = np.concatenate([dq[i], dq[i + 1] + 2.0 * delta[i] * ddq[i + 1]])
+        b = np.concatenate([ddq[i], ddq[i + 1]])
+        rows = np.vstack([np.column_stack([a, b]), -np.column_stack([a, b]), [[2.0 * delta[i], 1.0]]])
+        limits = np.concatenate([alim, alim, alim, alim, [k_up[i + 1]]])
+        lp = linprog(
+            [0.0, -1.0],
+            A_ub=np.vstack([rows, [[-2.0 * delta[i], -1.0]]]),
+            b_ub=np.append(limits, 0.0),
+            bounds=[(None, None), (0.0, x_cap[i])],
+            method="highs",
+        )
+        assert lp.status == 0
+        assert k_up[i] == pytest.approx(lp.x[1], rel=1e-9)

@@ -35,7 +35,7 @@ joint velocity bounds collocated at the gridpoints, acceleration bounds
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -56,6 +56,7 @@ _MAX_SD = np.float32(1.0e8)  # JVEL_MAXSD, held in float32 (as are sdmax and its
 _A_TINY = 1.0e-10  # the 1-D LP of the forward pass ignores rows with |a| <= TINY
 _X_MARGIN = 1.0e-8  # the forward pass lowers each next x by max(TINY, 1e-4 x) (constants.TINY)
 _X_RESOLUTION = 1.0e-8  # interior x below this: toppra's tolerances decide, so ask toppra
+_ALPHA_ZERO = 1.0e-100  # a row's |q'| below this: a bound on x alone
 
 
 @dataclass(frozen=True)
@@ -236,13 +237,6 @@ def _stage_rows(
     return a * sign, b * sign, bound
 
 
-@lru_cache(maxsize=8)
-def _pairs(m: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """Index arrays of the unordered pairs of m rows."""
-    i, j = np.triu_indices(m, 1)
-    return i, j
-
-
 def _stage_bounds(
     delta: FloatArray, alpha: FloatArray, beta: FloatArray, bound: FloatArray, x_cap: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -259,24 +253,43 @@ def _stage_bounds(
     stop_cap = np.divide(two_delta * bound, -d, out=np.full_like(d, np.inf), where=d < 0.0).min(axis=1)
     slope = np.divide(alpha, d, out=np.zeros_like(d), where=d > 0.0)
     offset = np.divide(two_delta * bound, d, out=np.full_like(d, np.inf), where=d > 0.0)
-    cap = np.minimum(x_cap, stop_cap)
-    # a pair's cap (r_p + r_q) / |c_p - c_q| (r = bound / alpha, c = beta / alpha) is at least the
-    # smaller of the two rows' bound / |beta|: only stages where some row's is below the cap need pairs
+    return _pair_cap(alpha, beta, bound, np.minimum(x_cap, stop_cap)), slope, offset
+
+
+def _pair_cap(alpha: FloatArray, beta: FloatArray, bound: FloatArray, cap: FloatArray) -> FloatArray:
+    """Largest x <= cap [m^2/s^2] at which every row's u range still meets every other's, ``(n,)``.
+
+    Row p allows u in [-r_p - c_p x, r_p - c_p x] (r = bound / alpha, c = beta / alpha; a row
+    with alpha ~ 0 is the bound x <= bound / |beta|). The gap g(x) = max_p(-r_p - c_p x) -
+    min_q(r_q - c_q x) is convex with g(0) < 0, its root the smallest pair crossing
+    (r_p + r_q) / (c_q - c_p). Newton's method from x = cap steps down onto that root without
+    overshooting, each step the crossing of the pair active at the current x, and stops where
+    g <= 0 or x no longer falls; a few steps on the few stages where cap is too high.
+    """
+    moving = alpha > _ALPHA_ZERO
+    r = np.divide(bound, alpha, out=np.full_like(alpha, np.inf), where=moving)
+    c = np.divide(beta, alpha, out=np.zeros_like(alpha), where=moving)
     with np.errstate(divide="ignore"):
-        lowest = (bound / np.abs(beta)).min(axis=1)
-    near = np.flatnonzero(lowest < cap)
-    if near.size:
-        p, r = _pairs(alpha.shape[1])
-        al, be, bd = alpha[near], beta[near], bound[near]
-        num = al[:, p] * bd[:, r] + al[:, r] * bd[:, p]
-        den = np.abs(al[:, r] * be[:, p] - al[:, p] * be[:, r])
-        pair_cap = np.divide(num, den, out=np.full_like(num, np.inf), where=den > 0.0).min(axis=1)
-        cap[near] = np.minimum(cap[near], pair_cap)
-    return cap, slope, offset
+        alone = bound / np.abs(beta)
+    x = np.minimum(cap, np.where(moving, np.inf, alone).min(axis=1))
+    # a crossing is at least the smaller of its rows' bound / |beta| (a mediant): stages where
+    # every row's is above x need no step
+    todo = np.flatnonzero(alone.min(axis=1) < x)
+    while todo.size:
+        rr, cc, xx = r[todo], c[todo], x[todo, None]
+        low, high = -rr - cc * xx, rr - cc * xx
+        k = np.arange(todo.size)
+        p, q = np.argmax(low, axis=1), np.argmin(high, axis=1)
+        over = low[k, p] > high[k, q]
+        k, p, q, todo = k[over], p[over], q[over], todo[over]
+        crossing = (rr[k, p] + rr[k, q]) / (cc[k, q] - cc[k, p])
+        falls = crossing < x[todo]
+        x[todo[falls]] = crossing[falls]
+        todo = todo[falls]
+    return x
 
 
-_WIDTH = 4  # lines listed per stage (more left: the stage's whole row is evaluated)
-_BLOCK = 32  # stages listed at a time
+_BLOCK = 32  # stages listed at first, twice as many each time after
 
 
 class _StageLines:
@@ -285,31 +298,29 @@ class _StageLines:
     Only the lines that can be lowest for k in [0, hi_i] are listed: a line above the
     lowest one at k = 0 at both ends of the range, or above the lowest one at k = hi at
     both ends, never is (two lines cross once). The loops visit few stages, so the
-    lists are made ``_BLOCK`` stages at a time, ahead of the loop's direction.
+    lists are made a block at a time ahead of the loop's direction, ``_BLOCK`` stages
+    first and twice as many each time after.
     """
 
     def __init__(self, slope: FloatArray, offset: FloatArray, hi: FloatArray, *, descending: bool) -> None:
         self._slope, self._offset, self._hi, self._descending = slope, offset, hi, descending
         self._start = self._stop = 0
-        self._count: list[int] = []
-        self._slopes: list[list[float]] = []
-        self._offsets: list[list[float]] = []
+        self._block = _BLOCK
+        self._lines: list[tuple[list[float], list[float]]] = []
 
     def lowest(self, i: int, k: float) -> float:
         """The lowest line of stage i at k."""
         if not self._start <= i < self._stop:
             self._list(i)
-        j = i - self._start
-        count = self._count[j]
-        if count == 1:
-            return self._offsets[j][0] + self._slopes[j][0] * k
-        if count <= _WIDTH:
-            return min([o + m * k for m, o in zip(self._slopes[j], self._offsets[j], strict=True)])
-        return float(np.min(self._offset[i] + self._slope[i] * k))
+        slopes, offsets = self._lines[i - self._start]
+        if len(slopes) == 1:
+            return offsets[0] + slopes[0] * k
+        return min([o + m * k for m, o in zip(slopes, offsets, strict=True)])
 
     def _list(self, i: int) -> None:
-        start = max(0, i - _BLOCK + 1) if self._descending else i
-        stop = i + 1 if self._descending else min(i + _BLOCK, self._hi.size)
+        start = max(0, i - self._block + 1) if self._descending else i
+        stop = i + 1 if self._descending else min(i + self._block, self._hi.size)
+        self._block *= 2
         slope, offset = self._slope[start:stop], self._offset[start:stop]
         rows = np.arange(stop - start)[:, None]
         at_hi = offset + slope * self._hi[start:stop, None]
@@ -318,12 +329,12 @@ class _StageLines:
         keep = (at_hi < at_hi[rows, lo_0]) & (offset < offset[rows, lo_hi])
         keep[rows, lo_0] = True
         keep[rows, lo_hi] = True
-        order = np.argsort(~keep, axis=1, kind="stable")[:, :_WIDTH]
-        kept = np.take_along_axis(keep, order, axis=1)
+        order = np.argsort(~keep, axis=1, kind="stable")
+        counts = keep.sum(axis=1).tolist()
+        slopes = np.take_along_axis(slope, order, axis=1).tolist()
+        offsets = np.take_along_axis(offset, order, axis=1).tolist()
         self._start, self._stop = start, stop
-        self._count = keep.sum(axis=1).tolist()
-        self._slopes = np.where(kept, np.take_along_axis(slope, order, axis=1), 0.0).tolist()
-        self._offsets = np.where(kept, np.take_along_axis(offset, order, axis=1), np.inf).tolist()
+        self._lines = [(m[:n], o[:n]) for n, m, o in zip(counts, slopes, offsets, strict=True)]
 
 
 def _controllable_sets(cap: FloatArray, slope: FloatArray, offset: FloatArray) -> FloatArray:
