@@ -5,13 +5,15 @@
 On the default course's manifold plan and the first ``--courses`` plannable
 courses of the bench suite (each planned once), every call of
 ``time_parameterize`` is timed with both solvers, alternating toppra and numpy
-``--repeat`` times: best and median ms per call, the speed-up of the best and
-of the median, and the largest differences in the result, max |d sd| [m/s],
-max |d sd| / sd over the interior waypoints and |d duration| [s]. Target:
-numpy >= 5x faster, same results.
+``--repeat`` times: best and median wall time and best CPU time (this
+process's) per call, the speed-ups, and the largest differences in the result,
+max |d sd| [m/s], max |d sd| / sd over the interior waypoints and
+|d duration| [s]. Target: numpy >= 5x faster, same results.
 
-The machine may be shared: the times are indicative, the ratios less so (both
-solvers run interleaved under the same load).
+The machine may be shared: wall times are indicative, and a long call is
+preempted more often than a short one, which flatters the wall-time ratio; the
+CPU-time ratio is the fairer one (both solvers run interleaved under the same
+load, which is printed).
 """
 
 from __future__ import annotations
@@ -51,30 +53,34 @@ def calls(cfg: Config) -> tuple[Call, Call, int]:
 def compare(name: str, toppra: Call, numpy: Call, n: int, repeat: int) -> dict[str, float]:
     """Interleaved timings and the differences of one course; prints its row."""
     ref, new = toppra(), numpy()  # warm-up, and the results compared
-    times: dict[str, list[float]] = {"toppra": [], "numpy": []}
+    wall: dict[str, list[float]] = {"toppra": [], "numpy": []}
+    cpu: dict[str, list[float]] = {"toppra": [], "numpy": []}
     for _ in range(repeat):
         for key, fn in (("toppra", toppra), ("numpy", numpy)):
-            t0 = time.perf_counter()
+            w0, c0 = time.perf_counter(), time.process_time()
             fn()
-            times[key].append(time.perf_counter() - t0)
+            cpu[key].append(time.process_time() - c0)
+            wall[key].append(time.perf_counter() - w0)
     d_sd = np.abs(new.sd - ref.sd)
-    row = {
-        "n": n,
-        "toppra_ms": 1e3 * min(times["toppra"]),
-        "numpy_ms": 1e3 * min(times["numpy"]),
-        "toppra_median_ms": 1e3 * statistics.median(times["toppra"]),
-        "numpy_median_ms": 1e3 * statistics.median(times["numpy"]),
+    row: dict[str, float] = {"n": n, "duration": ref.duration}
+    for key in ("toppra", "numpy"):
+        row[f"{key}_ms"] = 1e3 * min(wall[key])
+        row[f"{key}_median_ms"] = 1e3 * statistics.median(wall[key])
+        row[f"{key}_cpu_ms"] = 1e3 * min(cpu[key])
+    for kind in ("", "_median", "_cpu"):
+        row[f"speedup{kind}"] = row[f"toppra{kind}_ms"] / row[f"numpy{kind}_ms"]
+    row |= {
         "max_d_sd": float(d_sd.max()),
         "max_rel_d_sd": float((d_sd[1:-1] / ref.sd[1:-1]).max()),
         "d_duration": abs(new.duration - ref.duration),
-        "duration": ref.duration,
     }
-    row["speedup"] = row["toppra_ms"] / row["numpy_ms"]
-    row["speedup_median"] = row["toppra_median_ms"] / row["numpy_median_ms"]
+    timings = " ".join(
+        f"{row[f'toppra{kind}_ms']:6.2f} {row[f'numpy{kind}_ms']:5.2f} {row[f'speedup{kind}']:5.1f}x"
+        for kind in ("", "_median", "_cpu")
+    )
     print(
-        f"{name:26s} {n:5d} {row['toppra_ms']:7.2f} {row['numpy_ms']:6.2f} {row['speedup']:5.1f}x"
-        f" {row['toppra_median_ms']:7.2f} {row['numpy_median_ms']:6.2f} {row['speedup_median']:5.1f}x"
-        f" {row['max_d_sd']:9.1e} {row['max_rel_d_sd']:9.1e} {row['d_duration']:9.1e} {row['duration']:7.3f}"
+        f"{name:18s} {n:4d} {timings} {row['max_d_sd']:8.1e} {row['max_rel_d_sd']:8.1e}"
+        f" {row['d_duration']:8.1e} {row['duration']:6.3f}"
     )
     return row
 
@@ -86,10 +92,14 @@ def main() -> None:
     args = ap.parse_args()
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, repeat {args.repeat}")
     print(
-        f"{'course':26s} {'N':>5s} {'toppra':>7s} {'numpy':>6s} {'gain':>6s} {'t med':>7s} {'n med':>6s}"
-        f" {'gain':>6s} {'max|dsd|':>9s} {'max rel':>9s} {'|d dur|':>9s} {'dur [s]':>7s}"
+        f"{'':23s} {'wall best [ms]':^19s} {'wall median [ms]':^19s} {'CPU best [ms]':^19s}"
+        f" {'max':>8s} {'max':>8s} {'':8s} {'':6s}"
     )
-    print(f"{'':26s} {'':5s} {'best [ms]':>14s} {'':6s} {'median [ms]':>14s}")
+    print(
+        f"{'course':18s} {'N':>4s}"
+        + " toppra numpy  gain" * 3
+        + f" {'|d sd|':>8s} {'rel':>8s} {'|d dur|':>8s} {'dur':>6s}"
+    )
     base = load_config(None)
     rows = [compare("default course", *calls(base), args.repeat)]
     for case in suite(base):
@@ -100,14 +110,17 @@ def main() -> None:
         except InfeasiblePathError:
             continue
         rows.append(compare(case.name, toppra, numpy, n, args.repeat))
-    gains = [r["speedup"] for r in rows]
     worst = {key: max(r[key] for r in rows) for key in ("max_d_sd", "max_rel_d_sd", "d_duration")}
+    for kind, what in (("_cpu", "CPU best"), ("", "wall best"), ("_median", "wall median")):
+        gains = [r[f"speedup{kind}"] for r in rows]
+        numpy_ms = [r[f"numpy{kind}_ms"] for r in rows]
+        print(
+            f"{what}: numpy {min(numpy_ms):.2f} .. {max(numpy_ms):.2f} ms per call, speed-up {min(gains):.1f}x .."
+            f" {max(gains):.1f}x, geometric mean {statistics.geometric_mean(gains):.1f}x"
+        )
     print(
-        f"speed-up (best) {min(gains):.1f}x .. {max(gains):.1f}x,"
-        f" geometric mean {statistics.geometric_mean(gains):.1f}x;"
-        f" numpy {min(r['numpy_ms'] for r in rows):.2f} .. {max(r['numpy_ms'] for r in rows):.2f} ms per call;"
-        f" max |d sd| {worst['max_d_sd']:.1e} m/s, max rel {worst['max_rel_d_sd']:.1e},"
-        f" max |d duration| {worst['d_duration']:.1e} s"
+        f"max |d sd| {worst['max_d_sd']:.1e} m/s, max |d sd| / sd {worst['max_rel_d_sd']:.1e},"
+        f" max |d duration| {worst['d_duration']:.1e} s; load average {os.getloadavg()[0]:.1f}"
     )
 
 

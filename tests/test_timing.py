@@ -169,7 +169,7 @@ def test_numpy_solver_reads_toppras_spline_derivatives_and_velocity_cap_bit_for_
     np.testing.assert_array_equal(ddq, path(s, 2))
     vlim = np.append(0.95 * V_CELL, 0.5)
     _, _, c = _create_velocity_constraint(dq, np.column_stack([-vlim, vlim]))
-    np.testing.assert_array_equal(timing._velocity_cap(dq, vlim), -c[:, 0])  # toppra rounds it to float32
+    np.testing.assert_array_equal(timing._velocity_cap(dq.T, vlim), -c[:, 0])  # toppra rounds it to float32
 
 
 def test_controllable_sets_are_each_stages_lp_optimum() -> None:
@@ -182,8 +182,9 @@ def test_controllable_sets_are_each_stages_lp_optimum() -> None:
     vlim, alim = np.append(0.95 * V_CELL, 0.5), np.append(0.95 * A_CELL * 0.1, timing.S_ACCELERATION_LIMIT)
     dq, ddq = timing._path_derivatives(s, path_q)
     delta = np.diff(s)
-    x_cap = timing._velocity_cap(dq[:-1], vlim)
-    k_up = timing._controllable_sets(*timing._stage_bounds(delta, *timing._stage_rows(delta, dq, ddq, alim), x_cap))
+    x_cap = timing._velocity_cap(dq.T[:, :-1], vlim)
+    stage_rows = timing._stage_rows(delta, dq.T, ddq.T, alim)
+    k_up = timing._controllable_sets(*timing._stage_bounds(delta, *stage_rows, x_cap))
     assert np.sum(k_up[:-1] < x_cap) > 10  # acceleration binds on many stages
     for i in range(delta.size):
         a = np.concatenate([dq[i], dq[i + 1] + 2.0 * delta[i] * ddq[i + 1]])

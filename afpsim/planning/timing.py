@@ -10,26 +10,28 @@ passes every waypoint is known exactly. Both planners (manifold and mink) use
 this one function, so their lay-up times compare like with like.
 
 Two solvers solve the same problem, toppra's: gridpoints at every waypoint,
-joint velocity bounds collocated at the gridpoints, acceleration bounds
-``|q'(s) u + q''(s) x| <= a`` at both ends of each stage (toppra's default
-"interpolation" discretization: at ``s_i`` with ``(u, x_i)`` and at
-``s_{i+1}`` with ``(u, x_i + 2 ds u)``), in ``u = s_ddot``, ``x = s_dot^2``.
+toppra's spline (scipy's not-a-knot CubicSpline), joint velocity bounds at the
+gridpoints, and acceleration bounds ``|q'(s) u + q''(s) x| <= a`` at both ends
+of each stage (toppra's default "interpolation" discretization: at ``s_i``
+with ``(u, x_i)`` and at ``s_{i+1}`` with ``(u, x_i + 2 ds u)``), in
+``u = s_ddot``, ``x = s_dot^2``:
 
-- ``"toppra"``: the toppra library (TOPPRA, its Seidel LP per stage), kept as
-  the reference.
+- ``"toppra"``: the toppra library (TOPPRA, a Seidel LP per stage and pass),
+  kept as the reference.
 - ``"numpy"`` (default): the same LPs in closed form. Eliminating u
-  (Fourier-Motzkin) turns each stage's LP "largest x from which some feasible u
-  leads into [0, K_{i+1}]" into ``K_i = min(C_i, min_p(n_p + m_p K_{i+1}))``:
-  the cap C_i (velocity cap, pairs of acceleration bounds, reaching x >= 0 at
-  the next gridpoint) and the lines (m_p, n_p) are computed for all stages at
-  once; the backward pass and the greedy forward pass (largest feasible u, with
-  toppra's own 1e-8 margin on every next x) are scalar loops over precomputed
-  lines, usually one line per stage (the one that is lowest at both ends of the
-  stage's range is the lowest throughout). It agrees with toppra to ~1e-14
-  relative (tests/test_timing.py) at ~10x the speed (benchmarks/bench_timing.py).
-  Where speeds fall to toppra's absolute tolerances (x < 1e-8 m^2/s^2 inside
-  the path), or its forward step finds no feasible u, it hands the case to
-  toppra, so even degenerate paths give toppra's answer or its failure.
+  (Fourier-Motzkin) turns the backward pass's LP "largest x_i from which some
+  feasible u leads into [0, K_{i+1}]" into ``K_i = min(cap_i, min_p(offset_p +
+  slope_p K_{i+1}))``. The caps (velocity cap, stopping at the next gridpoint,
+  every pair of acceleration rows, found by Newton steps on the convex gap of
+  the rows' u ranges) and the lines are computed for all stages at once. The
+  backward pass walks only the chains of stages where K_{i+1} binds, the
+  greedy forward pass (largest feasible u, toppra's 1e-8 margin on every next
+  x) only the stages where acceleration binds; elsewhere x follows the
+  controllable sets. It gives toppra's speeds to rounding (<= 1e-14 relative on
+  the courses, tests/test_timing.py) at ~10x its speed (benchmarks/
+  bench_timing.py). Where speeds sink to toppra's absolute tolerances (x <
+  1e-8 m^2/s^2 inside the path) or its forward step would find no feasible u,
+  it hands the path to toppra, so such paths get toppra's answer or failure.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ _A_TINY = 1.0e-10  # the 1-D LP of the forward pass ignores rows with |a| <= TIN
 _X_MARGIN = 1.0e-8  # the forward pass lowers each next x by max(TINY, 1e-4 x) (constants.TINY)
 _X_RESOLUTION = 1.0e-8  # interior x below this: toppra's tolerances decide, so ask toppra
 _ALPHA_ZERO = 1.0e-100  # a row's |q'| below this: a bound on x alone
+_TINY = 1.0e-300  # divisor standing in for <= 0: the bound it gives is huge, never the lowest
 
 
 @dataclass(frozen=True)
@@ -126,7 +129,7 @@ def time_parameterize(
         limit_fraction: Share of each limit the plan may use; the rest covers
             the spline between gridpoints and the servos' tracking.
         solver: ``"numpy"`` (closed form, default) or ``"toppra"`` (the
-            library, the reference); they agree to ~1e-14 relative.
+            library, the reference); they agree to rounding (~1e-14 relative).
 
     Raises:
         InfeasiblePathError: if no velocity profile meets the limits (toppra fails).
@@ -174,6 +177,9 @@ def _speeds_toppra(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Fl
 def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: FloatArray) -> FloatArray | None:
     """Gridpoint speeds ds/dt [m/s] ``(N,)``, toppra's problem in closed form; None: ask toppra.
 
+    Per-stage arrays are laid out ``(rows, stages)``, so that every min or max over a stage's
+    rows is a fast reduction over the first axis.
+
     Args:
         s: Gridpoints [m] ``(N,)``.
         path_q: Path coordinates at the gridpoints ``(N, D)`` (joints, then s).
@@ -181,20 +187,18 @@ def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Flo
     """
     dq, ddq = _path_derivatives(s, path_q)
     delta = np.diff(s)
-    if not (np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq))) or 2.0 * delta.min() <= _A_TINY:
+    if not (np.isfinite(dq).all() and np.isfinite(ddq).all()) or 2.0 * delta.min() <= _A_TINY:
         return None
-    alpha, beta, bound = _stage_rows(delta, dq, ddq, alim)
-    cap, slope, offset = _stage_bounds(delta, alpha, beta, bound, _velocity_cap(dq[:-1], vlim))
+    dq_t, ddq_t = np.ascontiguousarray(dq.T), np.ascontiguousarray(ddq.T)
+    alpha, beta, bound = _stage_rows(delta, dq_t, ddq_t, alim)
+    cap, slope, offset = _stage_bounds(delta, alpha, beta, bound, _velocity_cap(dq_t[:, :-1], vlim))
     k_up = _controllable_sets(cap, slope, offset)
     if k_up.size > 2 and k_up[1:-1].min() < _X_RESOLUTION:
         return None
-    # u <= r - c x for every row but those toppra's 1-D LP ignores (|a| <= 1e-10)
-    counted = alpha > _A_TINY
-    r_up = np.divide(bound, alpha, out=np.full_like(alpha, np.inf), where=counted)
-    c_up = np.divide(beta, alpha, out=np.zeros_like(alpha), where=counted)
+    r_up, c_up = _forward_rows(alpha, beta, bound)
     x, u = _forward_pass(delta, k_up, r_up, c_up)
     # toppra's forward step fails where the lowest feasible u (rows, x_{i+1} >= 0) exceeds the largest
-    u_low = np.maximum(np.max(-r_up - c_up * x[:-1, None], axis=1), -x[:-1] / (2.0 * delta))
+    u_low = np.maximum((-r_up - c_up * x[:-1]).max(axis=0), -x[:-1] / (2.0 * delta))
     if np.any(u_low > u):
         return None
     return np.sqrt(x)
@@ -214,45 +218,50 @@ def _path_derivatives(s: FloatArray, path_q: FloatArray) -> tuple[FloatArray, Fl
     return dq, ddq
 
 
-def _velocity_cap(dq: FloatArray, vlim: FloatArray) -> FloatArray:
-    """Cap on x [m^2/s^2] ``(n,)`` from the velocity limits, rounded as toppra's cython rounds it (float32)."""
+def _velocity_cap(dq_t: FloatArray, vlim: FloatArray) -> FloatArray:
+    """Cap on x [m^2/s^2] ``(n,)`` from the velocity limits and q' ``(D, n)``, rounded as toppra's cython rounds it.
+
+    toppra holds the largest speed and its square in float32.
+    """
     with np.errstate(divide="ignore"):
-        sd_max = np.minimum((vlim / np.abs(dq)).min(axis=1), _MAX_SD).astype(np.float32)
+        sd_max = np.minimum((vlim[:, None] / np.abs(dq_t)).min(axis=0), _MAX_SD).astype(np.float32)
     return np.minimum((sd_max * sd_max).astype(np.float64), _VAR_BOX)
 
 
 def _stage_rows(
-    delta: FloatArray, dq: FloatArray, ddq: FloatArray, alim: FloatArray
+    delta: FloatArray, dq_t: FloatArray, ddq_t: FloatArray, alim: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Every stage's acceleration rows ``|alpha u + beta x| <= bound``, each ``(n, 2D)``, alpha >= 0.
+    """Every stage's acceleration rows ``|alpha u + beta x| <= bound``: alpha >= 0, beta ``(2D, n)``, bound ``(2D, 1)``.
 
     Row p of stage i: coordinate p at s_i; row D + p: coordinate p at s_{i+1}, where
     x_{i+1} = x + 2 delta u. toppra's box |u| <= 1e8 is left out: the row of s itself
     (s' = 1, s'' = 0, bound 1e3) is tighter.
     """
-    a = np.concatenate([dq[:-1], dq[1:] + 2.0 * delta[:, None] * ddq[1:]], axis=1)
-    b = np.concatenate([ddq[:-1], ddq[1:]], axis=1)
-    sign = np.where(a < 0.0, -1.0, 1.0)
-    bound = np.broadcast_to(np.concatenate([alim, alim]), a.shape)
-    return a * sign, b * sign, bound
+    a = np.concatenate([dq_t[:, :-1], dq_t[:, 1:] + 2.0 * delta * ddq_t[:, 1:]])
+    b = np.concatenate([ddq_t[:, :-1], ddq_t[:, 1:]])
+    return np.abs(a), b * np.copysign(1.0, a), np.concatenate([alim, alim])[:, None]
 
 
 def _stage_bounds(
     delta: FloatArray, alpha: FloatArray, beta: FloatArray, bound: FloatArray, x_cap: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Each stage's LP with u eliminated: ``K_i = min(cap_i, min_p(offset_ip + slope_ip K_{i+1}))``.
+    """Each stage's LP with u eliminated: ``K_i = min(cap_i, min_p(offset_pi + slope_pi K_{i+1}))``.
+
+    Row p with d = alpha - 2 delta beta < 0 caps x at 2 delta bound / -d (x_{i+1} >= 0 must stay
+    reachable); with d > 0 it is the line (2 delta bound + alpha K_{i+1}) / d (x_{i+1} <= K_{i+1}).
 
     Returns:
-        cap ``(n,)`` [m^2/s^2]: the velocity cap, every row that must still allow
-        x + 2 delta u >= 0, and every pair of rows (their u ranges must meet);
-        slope ``(n, 2D)`` [-] and offset ``(n, 2D)`` [m^2/s^2]: the rows that
-        x + 2 delta u <= K_{i+1} tightens (offset inf: not one of them).
+        cap ``(n,)`` [m^2/s^2]: the velocity cap, those caps, and every pair of rows (their u
+        ranges must meet); slope [-] and offset [m^2/s^2] ``(2D, n)``: the lines (a row that is
+        none: slope 0, offset huge).
     """
-    two_delta = 2.0 * delta[:, None]
-    d = alpha - two_delta * beta
-    stop_cap = np.divide(two_delta * bound, -d, out=np.full_like(d, np.inf), where=d < 0.0).min(axis=1)
-    slope = np.divide(alpha, d, out=np.zeros_like(d), where=d > 0.0)
-    offset = np.divide(two_delta * bound, d, out=np.full_like(d, np.inf), where=d > 0.0)
+    two_delta_bound = 2.0 * delta * bound
+    d = alpha - 2.0 * delta * beta
+    with np.errstate(divide="ignore", over="ignore"):
+        stop_cap = (two_delta_bound / np.maximum(-d, _TINY)).min(axis=0)
+        d_line = np.maximum(d, _TINY)
+        offset = two_delta_bound / d_line
+        slope = alpha * ((d > 0.0) / d_line)
     return _pair_cap(alpha, beta, bound, np.minimum(x_cap, stop_cap)), slope, offset
 
 
@@ -264,42 +273,60 @@ def _pair_cap(alpha: FloatArray, beta: FloatArray, bound: FloatArray, cap: Float
     min_q(r_q - c_q x) is convex with g(0) < 0, its root the smallest pair crossing
     (r_p + r_q) / (c_q - c_p). Newton's method from x = cap steps down onto that root without
     overshooting, each step the crossing of the pair active at the current x, and stops where
-    g <= 0 or x no longer falls; a few steps on the few stages where cap is too high.
+    g <= 0 or x no longer falls. A crossing is at least the smaller of its rows' bound / |beta|
+    (a mediant), so only stages where one of those is below cap take steps.
     """
-    moving = alpha > _ALPHA_ZERO
-    r = np.divide(bound, alpha, out=np.full_like(alpha, np.inf), where=moving)
-    c = np.divide(beta, alpha, out=np.zeros_like(alpha), where=moving)
     with np.errstate(divide="ignore"):
         alone = bound / np.abs(beta)
-    x = np.minimum(cap, np.where(moving, np.inf, alone).min(axis=1))
-    # a crossing is at least the smaller of its rows' bound / |beta| (a mediant): stages where
-    # every row's is above x need no step
-    todo = np.flatnonzero(alone.min(axis=1) < x)
-    while todo.size:
-        rr, cc, xx = r[todo], c[todo], x[todo, None]
+    still = alpha <= _ALPHA_ZERO
+    x = cap.copy()
+    if still.any():
+        x = np.minimum(x, np.where(still, alone, np.inf).min(axis=0))
+    todo = np.flatnonzero(alone.min(axis=0) < x)
+    if todo.size == 0:
+        return x
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r, c = bound / alpha[:, todo], beta[:, todo] / alpha[:, todo]
+    if still.any():
+        r[still[:, todo]], c[still[:, todo]] = np.inf, 0.0
+    at = np.arange(todo.size)
+    while at.size:
+        rr, cc, xx = r[:, at], c[:, at], x[todo[at]]
         low, high = -rr - cc * xx, rr - cc * xx
-        k = np.arange(todo.size)
-        p, q = np.argmax(low, axis=1), np.argmin(high, axis=1)
-        over = low[k, p] > high[k, q]
-        k, p, q, todo = k[over], p[over], q[over], todo[over]
-        crossing = (rr[k, p] + rr[k, q]) / (cc[k, q] - cc[k, p])
-        falls = crossing < x[todo]
-        x[todo[falls]] = crossing[falls]
-        todo = todo[falls]
+        k = np.arange(at.size)
+        p, q = low.argmax(axis=0), high.argmin(axis=0)
+        over = low[p, k] > high[q, k]
+        k, p, q, at = k[over], p[over], q[over], at[over]
+        crossing = (rr[p, k] + rr[q, k]) / (cc[q, k] - cc[p, k])
+        falls = crossing < x[todo[at]]
+        x[todo[at[falls]]] = crossing[falls]
+        at = at[falls]
     return x
 
 
-_BLOCK = 32  # stages listed at first, twice as many each time after
+def _forward_rows(alpha: FloatArray, beta: FloatArray, bound: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The forward pass's u <= r - c x per row ``(2D, n)``: r = bound / alpha, c = beta / alpha.
+
+    The rows toppra's 1-D LP ignores (alpha <= 1e-10) get r = inf, c = 0.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r, c = bound / alpha, beta / alpha
+    ignored = alpha <= _A_TINY
+    if ignored.any():
+        r[ignored], c[ignored] = np.inf, 0.0
+    return r, c
+
+
+_BLOCK = 32  # stages listed at first, twice as many each time the loop runs on into the next block
 
 
 class _StageLines:
-    """Each stage's lines ``offset + slope k`` [m^2/s^2], listed on demand for the scalar loops.
+    """Each stage's lines ``offset + slope k`` [m^2/s^2] (``(rows, n)``), listed on demand for the scalar loops.
 
     Only the lines that can be lowest for k in [0, hi_i] are listed: a line above the
     lowest one at k = 0 at both ends of the range, or above the lowest one at k = hi at
     both ends, never is (two lines cross once). The loops visit few stages, so the
-    lists are made a block at a time ahead of the loop's direction, ``_BLOCK`` stages
-    first and twice as many each time after.
+    lists are made a block at a time ahead of the loop's direction.
     """
 
     def __init__(self, slope: FloatArray, offset: FloatArray, hi: FloatArray, *, descending: bool) -> None:
@@ -318,23 +345,23 @@ class _StageLines:
         return min([o + m * k for m, o in zip(slopes, offsets, strict=True)])
 
     def _list(self, i: int) -> None:
+        runs_on = i == (self._start - 1 if self._descending else self._stop)
+        self._block = 2 * self._block if runs_on else _BLOCK
         start = max(0, i - self._block + 1) if self._descending else i
         stop = i + 1 if self._descending else min(i + self._block, self._hi.size)
-        self._block *= 2
-        slope, offset = self._slope[start:stop], self._offset[start:stop]
-        rows = np.arange(stop - start)[:, None]
-        at_hi = offset + slope * self._hi[start:stop, None]
-        lo_0 = np.argmin(offset, axis=1)[:, None]
-        lo_hi = np.argmin(at_hi, axis=1)[:, None]
-        keep = (at_hi < at_hi[rows, lo_0]) & (offset < offset[rows, lo_hi])
-        keep[rows, lo_0] = True
-        keep[rows, lo_hi] = True
-        order = np.argsort(~keep, axis=1, kind="stable")
-        counts = keep.sum(axis=1).tolist()
-        slopes = np.take_along_axis(slope, order, axis=1).tolist()
-        offsets = np.take_along_axis(offset, order, axis=1).tolist()
+        slope, offset = self._slope[:, start:stop], self._offset[:, start:stop]
+        cols = np.arange(stop - start)
+        at_hi = offset + slope * self._hi[start:stop]
+        lo_0, lo_hi = offset.argmin(axis=0), at_hi.argmin(axis=0)
+        keep = (at_hi < at_hi[lo_0, cols]) & (offset < offset[lo_hi, cols])
+        keep[lo_0, cols] = True
+        keep[lo_hi, cols] = True
+        counts = keep.sum(axis=0)
+        order = np.argsort(~keep, axis=0, kind="stable")[: counts.max()]
+        slopes = np.take_along_axis(slope, order, axis=0).T.tolist()
+        offsets = np.take_along_axis(offset, order, axis=0).T.tolist()
         self._start, self._stop = start, stop
-        self._lines = [(m[:n], o[:n]) for n, m, o in zip(counts, slopes, offsets, strict=True)]
+        self._lines = [(m[:n], o[:n]) for n, m, o in zip(counts.tolist(), slopes, offsets, strict=True)]
 
 
 def _controllable_sets(cap: FloatArray, slope: FloatArray, offset: FloatArray) -> FloatArray:
@@ -343,8 +370,8 @@ def _controllable_sets(cap: FloatArray, slope: FloatArray, offset: FloatArray) -
     K_i = cap_i wherever K_{i+1} >= free_from_i; the loop walks only the chains of stages
     that K_{i+1} bounds, each starting where even cap_{i+1} is below free_from_i.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        free_from = np.max(np.where(offset < cap[:, None], (cap[:, None] - offset) / slope, -np.inf), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a slope-0 line at cap gives nan: it never binds
+        free_from = np.fmax.reduce((cap - offset) / slope, axis=0)
     k_up = np.append(cap, 0.0)
     starts = np.flatnonzero(k_up[1:] < free_from)
     if starts.size == 0:
@@ -377,7 +404,7 @@ def _forward_pass(
     two_delta = 2.0 * delta
     track = np.minimum(k_up, np.maximum(np.maximum(k_up - _X_MARGIN, 0.9999 * k_up), 0.0))
     u_track = (k_up[1:] - track[:-1]) / two_delta
-    follows = np.min(r_up - c_up * track[:-1, None], axis=1) >= u_track
+    follows = (r_up - c_up * track[:-1]).min(axis=0) >= u_track
     n = delta.size
     next_stop = np.minimum.accumulate(np.where(follows, n, np.arange(n))[::-1])[::-1].tolist()
     lines = _StageLines(-c_up, r_up, k_up[:-1], descending=False)
