@@ -151,6 +151,17 @@ def test_a_path_below_toppras_resolution_is_infeasible_with_both_solvers() -> No
             time_parameterize(s, q, V, np.full(7, 1e-10), path_speed=0.5, solver=solver)
 
 
+def test_a_path_at_rest_by_its_limits_gets_toppras_answer() -> None:
+    # a zero acceleration limit on the moving joint: no speed is feasible inside the path (x = 0, below
+    # toppra's resolution), the numpy solver hands it to toppra, which returns speed 0 and a huge duration
+    s, q = _straight(0.2)
+    a = A.copy()
+    a[1] = 0.0
+    ref, new = (time_parameterize(s, q, V, a, path_speed=0.5, solver=solver) for solver in ("toppra", "numpy"))
+    np.testing.assert_array_equal(new.sd, ref.sd)
+    assert new.duration == ref.duration > 1e10
+
+
 def test_an_unknown_solver_is_refused() -> None:
     s, q = _straight(0.1, n=5)
     with pytest.raises(ValueError, match="toppra"):

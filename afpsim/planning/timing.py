@@ -193,13 +193,13 @@ def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Flo
     alpha, beta, bound = _stage_rows(delta, dq_t, ddq_t, alim)
     cap, slope, offset = _stage_bounds(delta, alpha, beta, bound, _velocity_cap(dq_t[:, :-1], vlim))
     k_up = _controllable_sets(cap, slope, offset)
-    if k_up.size > 2 and k_up[1:-1].min() < _X_RESOLUTION:
+    if not np.isfinite(k_up).all() or (k_up.size > 2 and k_up[1:-1].min() < _X_RESOLUTION):
         return None
     r_up, c_up = _forward_rows(alpha, beta, bound)
     x, u = _forward_pass(delta, k_up, r_up, c_up)
     # toppra's forward step fails where the lowest feasible u (rows, x_{i+1} >= 0) exceeds the largest
     u_low = np.maximum((-r_up - c_up * x[:-1]).max(axis=0), -x[:-1] / (2.0 * delta))
-    if np.any(u_low > u):
+    if not (np.isfinite(x).all() and np.all(u_low <= u)):
         return None
     return np.sqrt(x)
 
@@ -276,13 +276,13 @@ def _pair_cap(alpha: FloatArray, beta: FloatArray, bound: FloatArray, cap: Float
     g <= 0 or x no longer falls. A crossing is at least the smaller of its rows' bound / |beta|
     (a mediant), so only stages where one of those is below cap take steps.
     """
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # 0 / 0: a row with no bound and no q'', no limit
         alone = bound / np.abs(beta)
     still = alpha <= _ALPHA_ZERO
     x = cap.copy()
     if still.any():
-        x = np.minimum(x, np.where(still, alone, np.inf).min(axis=0))
-    todo = np.flatnonzero(alone.min(axis=0) < x)
+        x = np.minimum(x, np.fmin.reduce(np.where(still, alone, np.inf), axis=0))
+    todo = np.flatnonzero(np.fmin.reduce(alone, axis=0) < x)
     if todo.size == 0:
         return x
     with np.errstate(divide="ignore", invalid="ignore"):
