@@ -276,7 +276,7 @@ def _pair_cap(alpha: FloatArray, beta: FloatArray, bound: FloatArray, cap: Float
     g <= 0 or x no longer falls. A crossing is at least the smaller of its rows' bound / |beta|
     (a mediant), so only stages where one of those is below cap take steps.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):  # 0 / 0: a row with no bound and no q'', no limit
+    with np.errstate(divide="ignore", invalid="ignore"):  # 0 / 0 (bound 0, beta 0) limits nothing: fmin skips it
         alone = bound / np.abs(beta)
     still = alpha <= _ALPHA_ZERO
     x = cap.copy()
