@@ -28,7 +28,7 @@ with ``(u, x_i)`` and at ``s_{i+1}`` with ``(u, x_i + 2 ds u)``), in
   greedy forward pass (largest feasible u, toppra's 1e-8 margin on every next
   x) only the stages where acceleration binds; elsewhere x follows the
   controllable sets. It gives toppra's speeds to rounding (<= 1e-14 relative on
-  the courses, tests/test_timing.py) with 6-9x less CPU time
+  the courses, tests/test_timing.py) with 6-10x less CPU time
   (benchmarks/bench_timing.py). Where speeds sink to toppra's absolute tolerances (x <
   1e-8 m^2/s^2 inside the path) or its forward step would find no feasible u,
   it hands the path to toppra, so such paths get toppra's answer or failure.
