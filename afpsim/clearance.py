@@ -36,27 +36,47 @@ FloatArray = NDArray[np.float64]
 FRAMES = ("tool", "ram")
 
 
-def _section_gap(duct: SDuct, x: FloatArray, y2: FloatArray, pz: FloatArray, s: FloatArray) -> FloatArray:
+def _section_gap(
+    duct: SDuct, x: FloatArray, y2: FloatArray, pz: FloatArray, s: FloatArray, signed: bool = True
+) -> FloatArray:
     """Signed distance of points from the section circles at stations ``s`` ``(..., n)``, squared, with its sign.
 
     The points are given by their axial station ``x`` (``p_x + L/2``), ``y2``
     (``p_y^2``) and ``pz`` ``(n,)``. The section at s is the circle of radius
     R(s) round c(s) in the plane normal to the centreline: a point at axial
     offset ``a`` and in-plane distance ``rho`` from c(s) is
-    ``sqrt(a^2 + (rho - R)^2)`` from it. Returns ``copysign(a^2 + gap^2, gap)``.
+    ``sqrt(a^2 + (rho - R)^2)`` from it. Returns ``copysign(a^2 + gap^2, gap)``
+    (``a^2 + gap^2`` without ``signed``: the same numbers' magnitudes).
     """
     L, h2 = duct.length_m, 0.5 * duct.offset_m
     w = math.pi / L
     ws = w * s
-    z1 = (-h2 * w) * np.sin(ws)
-    vx, vz = x - s, pz - h2 * np.cos(ws)
-    a2 = vx + vz * z1
+    z1 = np.sin(ws)
+    z1 *= -h2 * w
+    vz = np.cos(ws, out=ws)
+    vz *= h2
+    np.subtract(pz, vz, out=vz)
+    vx = x - s
+    a2 = vz * z1
+    a2 += vx
     a2 *= a2
-    a2 /= 1.0 + z1 * z1  # squared distance along the unit tangent (1, 0, z1) / |c'|
-    rho2 = vx * vx + y2 + vz * vz - a2
+    z1 *= z1
+    z1 += 1.0
+    a2 /= z1  # squared distance along the unit tangent (1, 0, z1) / |c'|
+    vx *= vx
+    vx += y2
+    vz *= vz
+    vx += vz
+    vx -= a2  # rho^2
     v = 1.0 - s / L
     radius = duct.throat_radius_m + (duct.face_radius_m - duct.throat_radius_m) * (1.0 + v * v * v * (3.0 * v - 4.0))
-    gap = np.sqrt(np.maximum(rho2, 0.0)) - radius
+    np.maximum(vx, 0.0, out=vx)
+    gap = np.sqrt(vx, out=vx)
+    gap -= radius
+    if not signed:
+        gap *= gap
+        gap += a2
+        return gap
     out: FloatArray = np.copysign(a2 + gap * gap, gap)
     return out
 
@@ -95,7 +115,7 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
         s = np.clip(s - g / dg, 0.0, L)
     offsets = np.array([-1.0, 0.0, 1.0])[:, None]
     for step in (1e-3, 2e-4, 2e-4):  # the section circle nearest the point: parabola through s - step, s, s + step
-        gm, g0, gp = np.abs(_section_gap(duct, x, y2, pz, np.clip(s + step * offsets, 0.0, L)))
+        gm, g0, gp = _section_gap(duct, x, y2, pz, np.clip(s + step * offsets, 0.0, L), signed=False)
         curv = gp - 2.0 * g0 + gm
         move = np.where(curv > 0.0, -0.5 * step * (gp - gm) / np.where(curv > 0.0, curv, 1.0), 0.0)
         s = np.clip(s + np.clip(move, -0.05, 0.05), 0.0, L)

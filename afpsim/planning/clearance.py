@@ -113,7 +113,8 @@ class ColumnGuard:
     def __init__(self, model: ClearanceModel, wc: FloatArray, up: FloatArray, weight: float, lazy: bool) -> None:
         self.model, self.wc, self.up, self.weight = model, wc, up, weight
         n, m = wc.shape[0], up.shape[0]
-        self.clear = np.full((len(model.column_bodies), n, m), np.inf)
+        # rows are written as they are evaluated (``done``); the rest is never read (no up-front fill)
+        self.clear = np.empty((len(model.column_bodies), n, m))
         self.done = np.zeros(n, dtype=bool)
         self.passes = 0
         if not lazy:
@@ -260,7 +261,7 @@ class ClearancePlan:
         blocked = np.zeros((n, m), dtype=bool)
         if g is not None:
             for b, body in enumerate(self.model.column_bodies):
-                blocked |= g.clear[b] < body.min_clearance
+                blocked[g.done] |= g.clear[b, g.done] < body.min_clearance
         return RouteClearance(
             bodies=self.model.tool_bodies + self.model.column_bodies,
             clear=np.concatenate([self.tool, column]),
