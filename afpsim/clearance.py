@@ -106,19 +106,37 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     x = p[:, 0] + 0.5 * L  # axial station of the point's plane
     y2, pz = p[:, 1] * p[:, 1], np.ascontiguousarray(p[:, 2])
     s = np.clip(x, 0.0, L)
+    k1, k2 = -h2 * w, h2 * w * w
     for _ in range(3):  # foot of the point on the centreline: (p - c(s)) . c'(s) = 0
-        c, sn = np.cos(w * s), np.sin(w * s)
-        dz = pz - h2 * c
-        z1 = (-h2 * w) * sn  # centreline slope; its height is h2 c, its curvature term -h2 w^2 c
-        g = (x - s) + dz * z1
-        dg = -1.0 - z1 * z1 - dz * (h2 * w * w) * c
-        s = np.clip(s - g / dg, 0.0, L)
+        ws = w * s
+        c = np.cos(ws)
+        z1 = np.sin(ws, out=ws)
+        z1 *= k1  # centreline slope; its height is h2 c, its curvature term -h2 w^2 c
+        dz = h2 * c
+        np.subtract(pz, dz, out=dz)
+        g = dz * z1
+        g += x - s
+        z1 *= z1
+        dg = -1.0 - z1
+        dz *= k2
+        dz *= c
+        dg -= dz
+        g /= dg
+        s -= g
+        np.clip(s, 0.0, L, out=s)
     offsets = np.array([-1.0, 0.0, 1.0])[:, None]
     for step in (1e-3, 2e-4, 2e-4):  # the section circle nearest the point: parabola through s - step, s, s + step
         gm, g0, gp = _section_gap(duct, x, y2, pz, np.clip(s + step * offsets, 0.0, L), signed=False)
-        curv = gp - 2.0 * g0 + gm
-        move = np.where(curv > 0.0, -0.5 * step * (gp - gm) / np.where(curv > 0.0, curv, 1.0), 0.0)
-        s = np.clip(s + np.clip(move, -0.05, 0.05), 0.0, L)
+        curv = gp - 2.0 * g0
+        curv += gm
+        up = curv > 0.0
+        gp -= gm
+        gp *= -0.5 * step
+        gp /= np.where(up, curv, 1.0)
+        move = np.where(up, gp, 0.0)
+        np.clip(move, -0.05, 0.05, out=move)
+        s += move
+        np.clip(s, 0.0, L, out=s)
     g2 = _section_gap(duct, x, y2, pz, s)
     d = np.copysign(np.sqrt(np.abs(g2)), g2)
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
