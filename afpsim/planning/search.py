@@ -196,16 +196,31 @@ def _edges(
     bw = L.bw[live]
     now = bw[:, :, 1:, :, None]  # (B, 3, n-1, C, 1)
     prev = bw.reshape(len(live), 3, -1).take(flat, axis=2)  # (B, 3, n-1, C, D)
-    d1 = np.abs(now[:, 0] - prev[:, 0])
-    d2 = np.abs(now[:, 1] - prev[:, 1])
-    raw3 = now[:, 2] - prev[:, 2]
+    d1 = np.subtract(now[:, 0], prev[:, 0])
+    np.abs(d1, out=d1)
+    d2 = np.subtract(now[:, 1], prev[:, 1])
+    np.abs(d2, out=d2)
+    raw3 = np.subtract(now[:, 2], prev[:, 2])
+    del prev
     # continuity: k_source = k_target + n_wrap (see selection.stage_edges)
     n_wrap = np.rint(raw3 / TWO_PI)
-    d3 = np.abs(raw3 - TWO_PI * n_wrap)
     shift3 = n_wrap.astype(np.int32)
-    edge_cost = cost[None] + w[4] * d1 + w[5] * d2 + w[6] * d3
-    wrist_slow = np.maximum(np.maximum(d1 * inv_v[4], d2 * inv_v[5]), d3 * inv_v[6])
+    n_wrap *= TWO_PI
+    raw3 -= n_wrap
+    d3 = np.abs(raw3, out=raw3)
+    del n_wrap
+    wrist_slow = d1 * inv_v[4]
+    np.maximum(wrist_slow, d2 * inv_v[5], out=wrist_slow)
+    np.maximum(wrist_slow, d3 * inv_v[6], out=wrist_slow)
     np.maximum(wrist_slow, slow[None], out=wrist_slow)
+    # the edge cost in place, summed in the order cost + w4 d1 + w5 d2 + w6 d3
+    d1 *= w[4]
+    edge_cost = np.add(cost[None], d1, out=d1)
+    d2 *= w[5]
+    edge_cost += d2
+    d3 *= w[6]
+    edge_cost += d3
+    del d2, d3
     if problem.time_weight > 0.0:
         edge_cost += problem.time_weight * wrist_slow
     np.copyto(edge_cost, np.inf, where=wrist_slow > dt[None, :, None, None])
