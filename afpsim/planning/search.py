@@ -158,10 +158,12 @@ def _edges(
 
     For step r (stage r to r + 1), target slot s, offset index di and target
     column c of window b the source column is ``c + lo[r + 1, b] - lo[r, b] - deltas[di]``
-    (in the same window); returns ``(cost, source, code)`` each ``(n - 1, N_SLOTS, C, D)``
-    with ``source = slot_s * C + col_s`` and ``code = slot_s * D + di`` (an edge of cost inf
-    has some valid ``source``). An edge is feasible where the slowest joint's time at its
-    velocity limit, ``max_j |dq_j| / v_j``, fits the step's ``dt``.
+    (in the same window); returns ``cost`` ``(2, n - 1, C, D)`` per wrist branch (the same for
+    its three wrap slots) and ``source``, ``code`` ``(n - 1, N_SLOTS, C, D)`` with
+    ``source = slot_s * C + col_s`` and ``code = slot_s * D + di``; a source wrap off the
+    slots has ``source = N_SLOTS * C``, the DP's sentinel node of cost inf. An edge is
+    feasible where the slowest joint's time at its velocity limit, ``max_j |dq_j| / v_j``,
+    fits the step's ``dt``.
     """
     n, C = L.psi.shape
     B = L.lo.shape[1]
@@ -224,13 +226,16 @@ def _edges(
     if problem.time_weight > 0.0:
         edge_cost += problem.time_weight * wrist_slow
     np.copyto(edge_cost, np.inf, where=wrist_slow > dt[None, :, None, None])
-    out_cost = np.empty((n - 1, N_SLOTS, C, D))
+    if len(live) == 2:
+        out_cost = edge_cost  # the wrist branch's edges, the same for its three wrap slots
+    else:
+        out_cost = np.full((2, n - 1, C, D), np.inf)
+        out_cost[live[0]] = edge_cost[0]
     out_src = np.empty((n - 1, N_SLOTS, C, D), dtype=np.intp)
     out_code = np.empty((n - 1, N_SLOTS, C, D), dtype=np.int16)
     di = np.arange(D, dtype=np.int32)[None, None, :]
     for b in range(2):
         if b not in live:
-            out_cost[:, b * _NW : (b + 1) * _NW] = np.inf
             out_src[:, b * _NW : (b + 1) * _NW] = b * _NW * C + cs[:, None]
             out_code[:, b * _NW : (b + 1) * _NW] = b * _NW * D + di[:, None]
             continue
@@ -241,7 +246,6 @@ def _edges(
         lowest, highest = int(sh.min()), int(sh.max())
         for kt in range(_NW):
             s = b * _NW + kt
-            out_cost[:, s] = edge_cost[i]
             out_src[:, s] = src0 + kt * C
             out_code[:, s] = code0 + kt * D
             outside = None  # the source wrap k_target + n_wrap off the slots
@@ -251,8 +255,7 @@ def _edges(
                 high = sh > _NW - 1 - kt
                 outside = high if outside is None else outside | high
             if outside is not None:
-                np.copyto(out_cost[:, s], np.inf, where=outside)
-                np.copyto(out_src[:, s], 0, where=outside)
+                np.copyto(out_src[:, s], N_SLOTS * C, where=outside)  # the sentinel node of cost inf
     return out_cost, out_src, out_code
 
 
@@ -294,19 +297,24 @@ def layer_table(
             lo_all = np.zeros((n_stages, L.lo.shape[1]), dtype=np.int64)
         lo_all[i0 : i1 + 1] = L.lo
         if cost is None:
-            cost = L.node[:, 0].reshape(-1).copy()
+            cost = np.empty(N_SLOTS * width + 1)  # every node's cost, then a sentinel of cost inf
+            cost[-1] = np.inf
+            cost[:-1] = L.node[:, 0].reshape(-1)
         if i1 == i0:
             break
         edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
         node = L.node[:, 1:].transpose(1, 0, 2).reshape(i1 - i0, -1)  # (steps, S * C)
         for r in range(i1 - i0):
-            cand = cost.take(source[r]) + edge_cost[r]  # (S, C, D)
+            cand = cost.take(source[r]).reshape(2, _NW, width, D)
+            cand += edge_cost[:, r, None]  # (S, C, D)
+            cand = cand.reshape(N_SLOTS, width, D)
             at = base + cand.argmin(axis=2).reshape(-1)
-            cost = cand.reshape(-1).take(at) + node[r]
+            np.add(cand.reshape(-1).take(at), node[r], out=cost[:-1])
             back[i0 + r + 1] = code[r].reshape(-1).take(at).reshape(N_SLOTS, width)
-        if not np.isfinite(cost).any():
+        if not np.isfinite(cost[:-1]).any():
             return None
     assert cost is not None and lo_all is not None
+    cost = cost[:-1].copy()
     return _Table(cost, back, lo_all, deltas, width // lo_all.shape[1], wrap)
 
 
