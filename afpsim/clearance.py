@@ -37,7 +37,13 @@ FRAMES = ("tool", "ram")
 
 
 def _section_gap(
-    duct: SDuct, x: FloatArray, y2: FloatArray, pz: FloatArray, s: FloatArray, signed: bool = True
+    duct: SDuct,
+    x: FloatArray,
+    y2: FloatArray,
+    pz: FloatArray,
+    s: FloatArray,
+    signed: bool = True,
+    cos_sin: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """Signed distance of points from the section circles at stations ``s`` ``(..., n)``, squared, with its sign.
 
@@ -47,13 +53,17 @@ def _section_gap(
     offset ``a`` and in-plane distance ``rho`` from c(s) is
     ``sqrt(a^2 + (rho - R)^2)`` from it. Returns ``copysign(a^2 + gap^2, gap)``
     (``a^2 + gap^2`` without ``signed``: the same numbers' magnitudes).
+    ``cos_sin``: ``cos(pi s / L)`` and ``sin(pi s / L)`` if known (they are overwritten).
     """
     L, h2 = duct.length_m, 0.5 * duct.offset_m
     w = math.pi / L
-    ws = w * s
-    z1 = np.sin(ws)
+    if cos_sin is None:
+        ws = w * s
+        z1 = np.sin(ws)
+        vz = np.cos(ws, out=ws)
+    else:
+        vz, z1 = cos_sin
     z1 *= -h2 * w
-    vz = np.cos(ws, out=ws)
     vz *= h2
     np.subtract(pz, vz, out=vz)
     vx = x - s
@@ -79,6 +89,32 @@ def _section_gap(
         return gap
     out: FloatArray = np.copysign(a2 + gap * gap, gap)
     return out
+
+
+def _stations(w: float, L: float, s: FloatArray, step: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Stations ``s - step, s, s + step`` clipped to ``[0, L]`` ``(3, n)``, and their ``cos(w t)``, ``sin(w t)``.
+
+    One cosine and sine per point: the outer stations' by the angle sum (within
+    a few 1e-16 of ``np.cos``, ``np.sin``), the clipped ones' at the ends exactly.
+    """
+    t = s + step * np.array([-1.0, 0.0, 1.0])[:, None]
+    c = np.empty_like(t)
+    sn = np.empty_like(t)
+    ws = w * s
+    np.cos(ws, out=c[1])
+    np.sin(ws, out=sn[1])
+    cd, sd = math.cos(w * step), math.sin(w * step)
+    c0d, s0d, c0s, s0s = c[1] * cd, sn[1] * cd, c[1] * sd, sn[1] * sd
+    np.add(c0d, s0s, out=c[0])
+    np.subtract(s0d, c0s, out=sn[0])
+    np.subtract(c0d, s0s, out=c[2])
+    np.add(s0d, c0s, out=sn[2])
+    low, high = t[0] < 0.0, t[2] > L
+    if low.any():
+        t[0, low], c[0, low], sn[0, low] = 0.0, 1.0, 0.0
+    if high.any():
+        t[2, high], c[2, high], sn[2, high] = L, math.cos(w * L), math.sin(w * L)
+    return t, c, sn
 
 
 def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
@@ -124,16 +160,18 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
         g /= dg
         s -= g
         np.clip(s, 0.0, L, out=s)
-    offsets = np.array([-1.0, 0.0, 1.0])[:, None]
     for step in (1e-3, 2e-4, 2e-4):  # the section circle nearest the point: parabola through s - step, s, s + step
-        gm, g0, gp = _section_gap(duct, x, y2, pz, np.clip(s + step * offsets, 0.0, L), signed=False)
+        t, c, sn = _stations(w, L, s, step)
+        gm, g0, gp = _section_gap(duct, x, y2, pz, t, signed=False, cos_sin=(c, sn))
         curv = gp - 2.0 * g0
         curv += gm
         up = curv > 0.0
         gp -= gm
         gp *= -0.5 * step
-        gp /= np.where(up, curv, 1.0)
-        move = np.where(up, gp, 0.0)
+        np.copyto(curv, 1.0, where=~up)
+        gp /= curv
+        move = gp
+        np.copyto(move, 0.0, where=~up)
         np.clip(move, -0.05, 0.05, out=move)
         s += move
         np.clip(s, 0.0, L, out=s)
