@@ -150,3 +150,18 @@ def test_clearance_blind_route_drives_the_ram_into_the_part_and_the_aware_one_do
     assert all("ram_housing" in pair and "mandrel_slab" in pair for pair in contacts["off"]["pairs"])
     assert clearance["lazy"]["below_minimum"] == []
     assert contacts["lazy"] == {"count": 0, "pairs": {}}
+
+
+def test_parabola_stations_cosines_match_numpy_and_clip_at_the_ends() -> None:
+    """The head check's stations s -+ step: their cosines and sines by the angle sum are np.cos/np.sin's."""
+    import math
+
+    from afpsim.clearance import _stations
+
+    L, step = 1.3, 1e-3
+    w = math.pi / L
+    s = np.concatenate([[0.0, 2e-4, L - 2e-4, L], np.random.default_rng(3).uniform(0.0, L, 200)])
+    t, c, sn = _stations(w, L, s, step)
+    assert np.array_equal(t, np.clip(s + step * np.array([-1.0, 0.0, 1.0])[:, None], 0.0, L))
+    assert np.abs(c - np.cos(w * t)).max() < 1e-15
+    assert np.abs(sn - np.sin(w * t)).max() < 1e-15
