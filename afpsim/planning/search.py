@@ -186,11 +186,15 @@ def _edges(
     adpsi = np.abs(dpsi)
     cost = w[0] * adpsi
     slow = adpsi * inv_v[0]  # the slowest joint's time for the move [s]
+    d = np.empty_like(cost)
     for k in range(3):
         g = L.gantry[k]
-        d = np.abs(g[1:, :, None] - g.reshape(-1).take(flat))
-        cost += w[1 + k] * d
+        g.reshape(-1).take(flat, out=d)
+        np.subtract(g[1:, :, None], d, out=d)
+        np.abs(d, out=d)
         np.maximum(slow, d * inv_v[1 + k], out=slow)
+        d *= w[1 + k]
+        cost += d
     if valid is not None:
         np.copyto(slow, np.inf, where=~valid.reshape(n - 1, C, D))
     # a wrist branch without a feasible node in the layer has no edge worth computing
@@ -304,13 +308,16 @@ def layer_table(
             break
         edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
         node = L.node[:, 1:].transpose(1, 0, 2).reshape(i1 - i0, -1)  # (steps, S * C)
+        nodes, codes, backs = cost[:-1], code.reshape(i1 - i0, -1), back.reshape(n_stages, -1)
+        cand = np.empty((2, _NW, width, D))
+        flat_cand, slot_cand = cand.reshape(-1), cand.reshape(N_SLOTS, width, D)
         for r in range(i1 - i0):
-            cand = cost.take(source[r]).reshape(2, _NW, width, D)
+            cost.take(source[r], out=slot_cand)
             cand += edge_cost[:, r, None]  # (S, C, D)
-            cand = cand.reshape(N_SLOTS, width, D)
-            at = base + cand.argmin(axis=2).reshape(-1)
-            np.add(cand.reshape(-1).take(at), node[r], out=cost[:-1])
-            back[i0 + r + 1] = code[r].reshape(-1).take(at).reshape(N_SLOTS, width)
+            at = slot_cand.argmin(axis=2).reshape(-1)
+            at += base
+            np.add(flat_cand.take(at), node[r], out=nodes)
+            codes[r].take(at, out=backs[i0 + r + 1])
         if not np.isfinite(cost[:-1]).any():
             return None
     assert cost is not None and lo_all is not None
