@@ -23,6 +23,7 @@ from afpsim.contracts import (
     NOSE_GEOM,
     ROLLER_CARRIER_BODY,
     ROLLER_GEOM,
+    ROLLER_VISUAL_GEOM,
     TCP_POS_SENSOR,
     TCP_QUAT_SENSOR,
     TCP_SITE,
@@ -87,17 +88,28 @@ def add_head(spec: mujoco.MjSpec, flange: mujoco.MjsBody, tool: Tool, envelope: 
     # the end stops are as stiff as the contact, so the extended slide holds the cylinder force
     slide.solref_limit = [sim.contact_timeconst_s, 1.0]
     slide.solimp_limit = [sim.contact_dmax, sim.contact_dmax, 0.001, 0.5, 2.0]
-    r = tool.roller_radius
+    r, half_width = tool.roller_radius, 0.5 * tool.roller_width
+    axle_y = [math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0]  # geom z along the roller axis y_T
+    # What the part feels is a crowned roller: an ellipsoid of the roller's radius and width
+    # (hidden, group 3, like the slabs). A real compaction roller is conformable, so its pressure
+    # centre stays at the nip across its width; a rigid flat cylinder instead bridges every stretch
+    # that is concave along y_T on its two rims (the S-bend, hoops near the engine face: 0.25 mm
+    # sag over the 51 mm roller) and its rims catch the slab edges with near-lateral normals, a
+    # moment and a side force that no feedforward can plan (0.10-0.13 mm in-plane on those hoops).
     roller = geom(
         carrier,
-        mujoco.mjtGeom.mjGEOM_CYLINDER,
-        [r, 0.5 * tool.roller_width],
+        mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+        [r, r, half_width],
         (0.15, 0.15, 0.15, 1.0),
         pos=[0.0, 0.0, -r],
-        quat=[math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],
+        quat=axle_y,
         name=ROLLER_GEOM,
         mass=m_c,
     )
+    roller.group = 3
+    # what is drawn: the flat roller, touching nothing
+    geom(carrier, mujoco.mjtGeom.mjGEOM_CYLINDER, [r, half_width], (0.15, 0.15, 0.15, 1.0), pos=[0.0, 0.0, -r],
+         quat=axle_y, name=ROLLER_VISUAL_GEOM)  # fmt: skip
     # the roller collides with the slabs (contype 1 meets their conaffinity 1), the slabs not with each other
     roller.contype = 1
     contact_params(roller, sim, 0.0)

@@ -284,7 +284,8 @@
                     <geom name="head_body" size="0.15 0.15 0.25" pos="0 0 -0.37" type="box" contype="2" conaffinity="0" rgba="0.95 0.55 0.1 1" mass="27.6" />
                     <body name="roller_carrier" pos="0.0 0.0 0.0" quat="1.0 0.0 0.0 0.0">
                       <joint name="compaction" type="slide" solreflimit="0.002" solimplimit="0.95" range="-0.01 0.01" damping="200" limited="true" />
-                      <geom name="roller" size="0.03 0.0254" pos="0 0 -0.03" quat="0.707107 0.707107 0 0" type="cylinder" conaffinity="0" condim="1" solref="0.002" solimp="0.95" rgba="0.15 0.15 0.15 1" mass="0.5" />
+                      <geom name="roller" size="0.03 0.03 0.0254" pos="0 0 -0.03" quat="0.707107 0.707107 0 0" type="ellipsoid" conaffinity="0" condim="1" group="3" solref="0.002" solimp="0.95" rgba="0.15 0.15 0.15 1" mass="0.5" />
+                      <geom name="roller_visual" size="0.03 0.0254" pos="0 0 -0.03" quat="0.707107 0.707107 0 0" type="cylinder" contype="0" conaffinity="0" rgba="0.15 0.15 0.15 1" density="0" />
                       <site name="tcp" size="0.01" rgba="1 0.1 0.1 1" pos="0.0 0.0 0.0" quat="1.0 0.0 0.0 0.0" />
                     </body>
                   </body>
@@ -302,8 +303,8 @@
     <general name="y" joint="y" ctrlrange="-1.1 1.1" ctrllimited="true" input="pos" biastype="affine" gainprm="400000" biasprm="0 -400000 -26377.1" />
     <general name="z" joint="z" ctrlrange="-1.0 1.0" ctrllimited="true" input="pos" biastype="affine" gainprm="300000" biasprm="0 -300000 -16482.9" />
     <general name="wrist1" joint="wrist1" ctrlrange="-1.5707963267948966 1.5707963267948966" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -350.648" />
-    <general name="wrist2" joint="wrist2" ctrlrange="-1.9198621771937625 1.9198621771937625" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -467.736" />
-    <general name="wrist3" joint="wrist3" ctrlrange="-4.537856055185257 4.537856055185257" ctrllimited="true" input="pos" biastype="affine" gainprm="10000" biasprm="0 -10000 -214.869" />
+    <general name="wrist2" joint="wrist2" ctrlrange="-1.9198621771937625 1.9198621771937625" ctrllimited="true" input="pos" biastype="affine" gainprm="20000" biasprm="0 -20000 -467.732" />
+    <general name="wrist3" joint="wrist3" ctrlrange="-4.537856055185257 4.537856055185257" ctrllimited="true" input="pos" biastype="affine" gainprm="10000" biasprm="0 -10000 -214.868" />
     <general name="compaction" joint="compaction" ctrlrange="0.0 600.0" ctrllimited="true" />
   </actuator>
   <sensor>

@@ -7,18 +7,32 @@ import dataclasses
 import json
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
 from afpsim.app.cli import main
+from afpsim.app.executors import executor
 from afpsim.app.part import EVENTS_HEADER, PROGRAM_HEADER, TOWS_HEADER, run_part
-from afpsim.app.part_plan import PartInfeasibleError, first_courses
+from afpsim.app.part_plan import (
+    PartInfeasibleError,
+    first_courses,
+    part_machine,
+    plan_part,
+    transit_limits,
+    with_part_machine,
+)
 from afpsim.config import Config, CourseConfig, PartConfig
+from afpsim.contracts import ROLLER_GEOM, TCP_SITE
 from afpsim.layup import PlyLayout, TowSegments, build_plies
 from afpsim.mandrel import SDuct
 from afpsim.paths import generate_course
+from afpsim.planning.part_program import LAYUP, PartProgram, build_part_program
+from afpsim.scene import build_model
+from afpsim.sim.part import PartSimResult, simulate_part, to_sim_program
+from afpsim.sim.program import feedforward
 
 CFG = Config(
     course=CourseConfig(s0_m=0.5, trim_start_m=0.5, trim_end_m=0.6),
@@ -109,3 +123,89 @@ def test_the_command_refuses_a_bad_executor(capsys: pytest.CaptureFixture[str]) 
         main(["part", "--executor", "spark", "--out", "never"])
     assert info.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+# The three hoops of the default 90 deg ply that reached 0.110-0.127 mm in the default part while
+# the roller collided as a flat rigid cylinder: near the ends of the duct the surface is concave
+# along the roller axis, the cylinder bridged on its rims and its rims caught the slab edges.
+WORST_HOOPS = (2, 13, 27)
+
+
+def only_courses(ply: PlyLayout, keep: tuple[int, ...]) -> PlyLayout:
+    """The ply cut down to the courses ``keep`` (ascending; renumbered 0..) and their tows."""
+    rows = np.isin(ply.tows.course, keep)
+    tows = dataclasses.replace(
+        ply.tows, **{f.name: getattr(ply.tows, f.name)[rows] for f in dataclasses.fields(ply.tows)}
+    )
+    renumber = np.searchsorted(np.asarray(keep), tows.course).astype(ply.tows.course.dtype)
+    tows = dataclasses.replace(tows, course=renumber)
+    return dataclasses.replace(ply, courses=tuple(ply.courses[i] for i in keep), tows=tows)
+
+
+@pytest.fixture(scope="module")
+def worst_hoops() -> tuple[Config, PlyLayout, PartProgram, PartSimResult]:
+    cfg = with_part_machine(Config(part=PartConfig(plies_deg=(90.0,), executor="serial")))
+    ply = only_courses(build_plies(cfg)[0], WORST_HOOPS)
+    with executor("serial") as run:
+        plan = plan_part(cfg, (ply,), run)
+    machine = part_machine(cfg)
+    duct = SDuct.from_config(cfg.mandrel)
+    program = build_part_program(machine, duct, plan.sequences, transit_limits(cfg, machine), cfg.scene.timestep_s)
+    model, assets = build_model(cfg, machine)
+    return cfg, ply, program, simulate_part(model, machine, program, (ply,), cfg, duct=assets.duct)
+
+
+@pytest.mark.slow
+def test_the_worst_hoops_of_the_default_part_meet_the_bounds(
+    worst_hoops: tuple[Config, PlyLayout, PartProgram, PartSimResult],
+) -> None:
+    """Issue 12's bounds on every segment of the three hoops (0.101-0.108 mm with the flat rigid roller)."""
+    _, _, _, sim = worst_hoops
+    assert len(sim.courses) >= 3
+    for c in sim.courses:
+        assert c["max_in_plane_err_mm"] <= 0.05, c  # the bound is 0.1 mm; the crowned roller leaves < 0.03 mm
+        assert c["max_tool_axis_err_deg"] <= 0.05, c
+        assert c["force_within_band_share"] >= 0.95, c
+        assert c["liftoffs"] == 0, c
+    assert sim.transit_contact_steps == 0 and sim.result.warnings == {}
+
+
+@pytest.mark.slow
+def test_the_roller_presses_at_the_nip_where_the_part_is_concave_across_it(
+    worst_hoops: tuple[Config, PlyLayout, PartProgram, PartSimResult],
+) -> None:
+    """Across the roller (y_T) the contact force's centre stays at the nip: no bridging on the rims.
+
+    The feedforward plans the compaction force at the nip along the surface normal; a flat rigid
+    roller on a stretch concave along its axis pushed on its two rims (y_T = +-25.4 mm), with a
+    moment and side forces the servos had to take up.
+    """
+    cfg, _, program, sim = worst_hoops
+    machine = part_machine(cfg)
+    model, _ = build_model(cfg, machine)
+    prog = to_sim_program(program)
+    stroke = float(model.jnt_range[7, 1] - model.jnt_range[7, 0])
+    qfrc, cylinder = feedforward(model, prog, cfg.process.compaction_force_n, stroke)
+    data = mujoco.MjData(model)
+    data.qpos[:7] = prog.q[0]
+    data.qpos[7] = min(prog.standoff[0], 0.5 * stroke)
+    mujoco.mj_forward(model, data)
+    roller, site = model.geom(ROLLER_GEOM).id, model.site(TCP_SITE).id
+    f6 = np.zeros(6)
+    lay = np.flatnonzero(program.phase == LAYUP)
+    worst, checked = 0.0, 0
+    for k in range(int(lay[-1]) + 1):
+        data.ctrl[:7], data.ctrl[7], data.qfrc_applied[:] = prog.q[k], cylinder[k], qfrc[k]
+        mujoco.mj_step(model, data)
+        if program.phase[k] != LAYUP or k % 10:
+            continue
+        R, p0 = data.site_xmat[site].reshape(3, 3), data.site_xpos[site]
+        moment = total = 0.0
+        for i in range(data.ncon):
+            if roller in (data.contact[i].geom1, data.contact[i].geom2):
+                mujoco.mj_contactForce(model, data, i, f6)
+                moment += f6[0] * float(R[:, 1] @ (data.contact[i].pos - p0))
+                total += f6[0]
+        assert total > 0.5 * cfg.process.compaction_force_n
+        worst, checked = max(worst, abs(moment / total)), checked + 1
+    assert checked > 500 and worst < 1e-3  # [m]; the flat roller's centre wandered to 10-20 mm

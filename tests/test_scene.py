@@ -237,14 +237,16 @@ def test_roller_width_follows_the_course_up_to_the_heads_widest(tmp_path: Path) 
     import sys
 
     from afpsim.config import ProcessConfig
-    from afpsim.contracts import ROLLER_GEOM
+    from afpsim.contracts import ROLLER_GEOM, ROLLER_VISUAL_GEOM
     from afpsim.errors import ConfigError
     from afpsim.machine import machine_for
 
     for tows in (8, 12, 16):
         cfg = Config(process=ProcessConfig(tow_count=tows))
         model, _ = build_model(cfg, machine_for(cfg))
-        assert model.geom_size[model.geom(ROLLER_GEOM).id][1] == pytest.approx(0.5 * tows * 0.00635, abs=1e-15)
+        # the colliding roller is crowned (an ellipsoid, half-width along its axis, geom z); the drawn one is flat
+        assert model.geom_size[model.geom(ROLLER_GEOM).id][2] == pytest.approx(0.5 * tows * 0.00635, abs=1e-15)
+        assert model.geom_size[model.geom(ROLLER_VISUAL_GEOM).id][1] == pytest.approx(0.5 * tows * 0.00635, abs=1e-15)
     with pytest.raises(ConfigError, match=r"tow_count x process.tow_width_m .*tool\.max_roller_width_m = 0\.1016"):
         machine_for(Config(process=ProcessConfig(tow_count=17)))
     conf = tmp_path / "c.toml"
