@@ -92,3 +92,23 @@ def test_errors_are_measured_against_the_course_not_the_plan(plan: Plan, offset_
     measured = measure_against_course(_result(plan, machine, offset_m), plan.course)
     assert np.max(measured.in_plane_error) == pytest.approx(offset_m, abs=1e-6)
     assert np.max(np.degrees(measured.tool_axis_error)) < (1e-4 if offset_m == 0.0 else 0.05)
+
+
+def test_a_course_that_ends_beside_its_start_is_measured_where_the_tool_is() -> None:
+    """A hoop of 1.035 turns ends 0.56 mm beside its own start: each point is matched along the course."""
+    from afpsim.paths import course_for
+    from afpsim.sim.course_errors import course_poses_at
+
+    cfg = Config(
+        course=CourseConfig(
+            kind="constant_angle", s0_m=1.2303426060296991, phi0_deg=-62.29037064897791, alpha_deg=90.0,
+            turns=1.0353898607190624,
+        )
+    )  # fmt: skip
+    course = course_for(cfg)
+    c = course.p_mandrel_tcp
+    ends = np.linalg.norm(c[-40:, None] - c[None, :40], axis=2).min()
+    assert ends < 1e-3  # the end really passes within a millimetre of the start
+    mid = 0.5 * (c[:-1] + c[1:])  # the tool's path, in time order: every segment's midpoint
+    found, _ = course_poses_at(course, mid)
+    assert np.max(np.linalg.norm(found - mid, axis=1)) < 1e-9

@@ -14,6 +14,14 @@ the nearer of its two segments), and the course position and tool frame are
 interpolated there (frames geodesically). Along-track lag of the simulated
 tool behind the reference is thus kept in the in-plane error, and any
 distance of the plan from the course is added to it.
+
+The nearest sample is looked for along the course, not over all of it: a
+course may pass close to itself (a hoop of more than one turn ends beside
+its own start, 0.5 mm away), and the nearest sample of a step near the end
+would then be one at the start. The steps are in time order, so a step's
+arc length along the course is estimated from the reference's own path
+length (scaled to the course's), and only samples within a quarter of the
+course (at least 20 samples) of that estimate are candidates.
 """
 
 from __future__ import annotations
@@ -45,8 +53,7 @@ def course_poses_at(course: Course, p_mandrel: FloatArray) -> tuple[FloatArray, 
     """
     c = course.p_mandrel_tcp
     n = c.shape[0]
-    _, i = cKDTree(c).query(p_mandrel)
-    i = np.asarray(i, dtype=int)
+    i = _nearest_along(course, np.asarray(p_mandrel, dtype=float))
     best_j = np.zeros(i.size, dtype=int)
     best_u = np.zeros(i.size)
     best_d = np.full(i.size, np.inf)
@@ -57,6 +64,35 @@ def course_poses_at(course: Course, p_mandrel: FloatArray) -> tuple[FloatArray, 
     a, b = c[best_j], c[best_j + 1]
     R = slerp_frames(course.R_mandrel_tcp[best_j], course.R_mandrel_tcp[best_j + 1], best_u)
     return a + best_u[:, None] * (b - a), R
+
+
+def _nearest_along(course: Course, p: FloatArray) -> NDArray[np.int64]:
+    """Index of the nearest course sample of each point ``(K, 3)``, among those near the point's place along the course.
+
+    The points are a path in time order; its path length, scaled to the
+    course's arc length, estimates each point's arc length, and only samples
+    within ``max(L / 4, 20 samples)`` of it count (DESIGN.md section 5: a
+    course that passes beside itself is measured where the tool is on it).
+    """
+    c, arc = course.p_mandrel_tcp, course.arc_length
+    n = c.shape[0]
+    if p.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    ell = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    span = float(arc[-1] - arc[0])
+    sigma = arc[0] + (ell / ell[-1] * span if ell[-1] > 0.0 else np.zeros_like(ell))
+    window = max(0.25 * span, 20.0 * span / max(n - 1, 1))
+    k = min(n, 32)
+    _, idx = cKDTree(c).query(p, k=k)
+    idx = np.asarray(idx, dtype=np.int64).reshape(p.shape[0], k)
+    ok = np.abs(arc[idx] - sigma[:, None]) <= window
+    first = np.argmax(ok, axis=1)
+    out: NDArray[np.int64] = idx[np.arange(idx.shape[0]), first]
+    for r in np.flatnonzero(~ok.any(axis=1)):  # none of the k nearest in the window: search the window itself
+        cand = np.flatnonzero(np.abs(arc - sigma[r]) <= window)
+        cand = cand if cand.size else np.arange(n)
+        out[r] = cand[np.argmin(np.linalg.norm(c[cand] - p[r], axis=1))]
+    return out
 
 
 def measure_against_course(result: SimResult, course: Course) -> SimResult:
