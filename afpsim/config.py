@@ -139,6 +139,12 @@ class PlanConfig:
     streamed by blocks of stages (with ``time_weight = 0`` that is the route of
     earlier versions). A plan whose estimated peak memory or DP time exceeds
     ``memory_budget_gb`` / ``time_budget_s`` is refused before it starts.
+
+    ``pace_iterations`` (0: off) caps the quasi-Newton iterations that reshape
+    the refined psi(s) for a shorter lay-up under the velocity and
+    acceleration limits (afpsim.planning.pace): psi changes by a cubic spline
+    with knots every ``pace_knot_m`` of arc length, the time estimate is
+    evaluated on every ``pace_stride``-th course sample.
     """
 
     psi_samples: int = field(default=720, metadata=_bounds(8, 100_000))
@@ -159,6 +165,9 @@ class PlanConfig:
     time_budget_s: float = field(default=120.0, metadata=_bounds(0.0, None, lo_open=True))
     clearance: str = field(default="lazy", metadata=_bounds(choices=("lazy", "full", "off")))
     clearance_weight: float = field(default=1.0, metadata=_bounds(0.0, None))
+    pace_iterations: int = field(default=20, metadata=_bounds(0, 1000))
+    pace_knot_m: float = field(default=0.08, metadata=_bounds(0.005, None))
+    pace_stride: int = field(default=8, metadata=_bounds(1, 1000))
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ batch of courses can run on a process pool:
    plus a time term);
 4. refinement: a smooth psi(s) inside the corridor the route found, joints
    recomputed exactly from the closed form (so the planned tool pose is exact
-   whatever psi(s) is);
+   whatever psi(s) is), then psi(s) reshaped for a shorter lay-up under the
+   acceleration limits too (:mod:`afpsim.planning.pace`);
 5. time parameterization under the joint limits with the lay-up speed as the
    cap on ds/dt (:mod:`afpsim.planning.timing`).
 """
@@ -63,7 +64,8 @@ from afpsim.planning.metrics import (
     path_metrics,
     per_joint,
 )
-from afpsim.planning.refine import dp_stages, refine, route_q, take_poses
+from afpsim.planning.pace import faster_route
+from afpsim.planning.refine import dp_stages, refine, route_q, sample_branch, take_poses
 from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, levels
 from afpsim.planning.selection import CostWeights, Route, band_width, node_costs
 from afpsim.planning.timing import Trajectory, time_parameterize
@@ -213,6 +215,12 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
             problem.ik, T, course, stages, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6
         )
         timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t0
+        if refined is not None and cfg.plan.pace_iterations > 0:
+            t0 = time.perf_counter()
+            refined = faster_route(
+                cfg, machine, course, T, problem.ik, sample_branch(route, stages, len(T)), refined, guard
+            )
+            timings["pace_s"] = timings.get("pace_s", 0.0) + time.perf_counter() - t0
         return route, stages, refined
 
     # Spaced stages keep the mandrel's speed quantum small; should the joints between

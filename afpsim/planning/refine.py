@@ -66,6 +66,14 @@ def take_poses(sol: IKSolutions, idx: NDArray[np.int64]) -> IKSolutions:
     return sol.take(idx)
 
 
+def sample_branch(route: Route, stages: NDArray[np.int64], n_samples: int) -> NDArray[np.int64]:
+    """The route's wrist branch at every course sample ``(n_samples,)``: that of the stage at or before it."""
+    out: NDArray[np.int64] = route.branch[
+        np.clip(np.searchsorted(stages, np.arange(n_samples), side="right") - 1, 0, None)
+    ]
+    return out
+
+
 def refine(
     ik: ClosedFormIK,
     T: FloatArray,
@@ -94,7 +102,7 @@ def refine(
     s = course.arc_length
     psi_route = np.interp(s, s[stages], q_route[:, 0])
     q7_near = np.interp(s, s[stages], q_route[:, 6])
-    branch = route.branch[np.clip(np.searchsorted(stages, np.arange(course.n_samples), side="right") - 1, 0, None)]
+    branch = sample_branch(route, stages, course.n_samples)
     spacing = float(np.mean(np.diff(s))) if course.n_samples > 1 else 1.0
     sigma = smoothing_m / spacing
     psi_smooth = gaussian_filter1d(psi_route, sigma, mode="nearest") if sigma > 0 else psi_route
