@@ -1,26 +1,29 @@
 """Acceleration-aware refinement of the route's psi(s): a shorter lay-up on the same exact poses.
 
 The DP's time term sees only the joints' velocity limits, per stage; the lay-up
-time (:mod:`afpsim.planning.timing`) is bound by the acceleration limits too,
-so a route whose joints bend sharply is slower than one that winds evenly.
-Here psi at a subsample of the course (every ``stride``-th sample) is the
-variable of a continuous optimisation (L-BFGS-B) of a time estimate, every
-other joint from the closed form on the route's wrist branch:
+time (:mod:`afpsim.planning.timing`, TOPP-RA) is bound by the acceleration
+limits too, so a route whose joints bend sharply is slower than one that winds
+evenly. Here the change of psi(s) is a cubic spline in arc length (knots every
+``plan.pace_knot_m``; the route's first and last node kept) whose knot values
+minimise a time estimate, every other joint from the closed form on the
+route's wrist branch. The estimate, on every ``plan.pace_stride``-th course
+sample, is the time lost against the lay-up speed v:
 
-    J(psi) = sum_i h_i * (v^-p + sum_j (|q_j'|/V_j)^p + sum_j (|q_j''|/A_j)^(p/2))^(1/p)
-             + the ramps from and to rest, v * max_j |q_j'| / A_j at both ends,
+    J = sum_i h_i * sum_j [ hinge(|q_j'| / V_j - 1/v) + hinge(sqrt(|q_j''| / A_j) - 1/v) ]
+        + v * max_j |q_j'| / A_j at both ends (the ramps from and to rest)
 
-the integral of ds / ds/dt with ds/dt the smooth minimum of the lay-up speed v,
-the velocity bounds V_j / |q_j'| and the TOPP curvature bounds
-sqrt(A_j / |q_j''|) (V, A the limits times ``plan.limit_fraction``). q(psi),
-dq/dpsi and the gradient are analytic in the closed form's coefficients (a
-few numpy operations on ~200 points per evaluation). Joint limits and the
-wrist singularity enter as quadratic penalties inside the optimisation and as
-hard checks after it: psi(s) is interpolated to every course sample, every
-joint recomputed from the closed form (exact poses), and wherever a joint
-limit, the singularity floor or the machine-part clearance fails, the change
-is pulled back towards the input route until none does. The result replaces
-the input only when its estimate J on every sample is lower.
+where V_j / |q_j'| is the velocity bound of ds/dt and sqrt(A_j / |q_j''|) the
+TOPP bound from the path's curvature (V, A the limits times
+``plan.limit_fraction``), hinge(x) = max(x, 0) with a rounded corner. q(psi),
+dq/dpsi and the gradient are analytic in the closed form's coefficients, so
+an evaluation is a few dozen numpy operations on ~100-150 points; a projected
+BFGS (``plan.pace_iterations``) minimises it. Joint limits and the wrist
+singularity enter as quadratic penalties inside the optimisation and as hard
+checks after it: every joint is recomputed from the closed form at every course
+sample (exact poses), and wherever a joint limit, the singularity floor or the
+column bodies' minimum clearance fails, the change is pulled back towards the
+input route until none does. The result replaces the input only when its
+estimate on every sample is lower.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from afpsim.config import Config
 from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.clearance import ClearancePlan
-from afpsim.planning.manifold import TWO_PI, ClosedFormIK, wrap_angle
+from afpsim.planning.refine import BranchPath
 from afpsim.proxies import column_clearance, column_up
 
 FloatArray = NDArray[np.float64]
@@ -111,58 +114,6 @@ def _hinge(x: FloatArray) -> tuple[FloatArray, FloatArray]:
     return y * y * (0.5 / SOFT) + np.maximum(x - SOFT, 0.0), y * (1.0 / SOFT)
 
 
-class BranchPath:
-    """Closed-form joints of fixed poses on fixed wrist branches as a function of psi, and dq/dpsi.
-
-    The closed form's eight coefficient rows per pose are linear in (1, cos psi, sin psi)
-    (:meth:`ClosedFormIK.coefficients`): x, y, z are rows 0-2 and the wrist angles are
-    atan2 of rows 3-7, so the derivative is analytic.
-
-    Args:
-        ik: The closed form.
-        machine: The cell (the wrist joints' D-H offsets).
-        T: Poses in M ``(n, 4, 4)``.
-        branch: Wrist branch per pose ``(n,)`` (0: b = +1, 1: b = -1).
-        q7_near: wrist3 to stay near per pose ``(n,)`` [rad].
-    """
-
-    def __init__(
-        self, ik: ClosedFormIK, machine: Machine, T: FloatArray, branch: NDArray[np.int64], q7_near: FloatArray
-    ) -> None:
-        C = ik.coefficients(T)  # (n, 8, 3)
-        self.C0, self.C1, self.C2 = (np.ascontiguousarray(C[..., k]) for k in range(3))
-        self.sign = np.where(np.asarray(branch) == 0, 1.0, -1.0)
-        self.flip = np.asarray(branch) != 0
-        self.offset = np.array([machine.joints[i].theta for i in (4, 5, 6)])
-        self.q7_near = q7_near
-
-    def joints(self, psi: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Joints ``(n, 7)`` at ``psi (n,)`` and their derivative dq/dpsi ``(n, 7)``."""
-        c, s = np.cos(psi)[:, None], np.sin(psi)[:, None]
-        C0, C1, C2 = self.C0, self.C1, self.C2
-        e = C0 + C1 * c + C2 * s  # (n, 8): every row at psi
-        d = C2 * c - C1 * s  # and its derivative
-        n = len(psi)
-        q, dq = np.empty((n, 7)), np.empty((n, 7))
-        q[:, 0], dq[:, 0] = psi, 1.0
-        q[:, 1:4], dq[:, 1:4] = e[:, :3], d[:, :3]
-        r2 = e[:, 3] ** 2 + e[:, 4] ** 2
-        s6 = np.sqrt(r2)
-        ds6 = (e[:, 3] * d[:, 3] + e[:, 4] * d[:, 4]) / s6
-        w = np.stack([np.arctan2(e[:, 4], e[:, 3]), np.arctan2(s6, e[:, 5]), np.arctan2(e[:, 7], e[:, 6])], -1)
-        dq[:, 4] = (e[:, 3] * d[:, 4] - e[:, 4] * d[:, 3]) / r2
-        dq[:, 5] = self.sign * (e[:, 5] * ds6 - s6 * d[:, 5]) / (r2 + e[:, 5] ** 2)
-        dq[:, 6] = (e[:, 6] * d[:, 7] - e[:, 7] * d[:, 6]) / (e[:, 6] ** 2 + e[:, 7] ** 2)
-        w = wrap_angle(w - self.offset)
-        # the b = -1 branch: wrist1 and wrist3 turned by pi, theta6 mirrored (as IKSolutions.branch_wrist)
-        w[:, 0] = np.where(self.flip, w[:, 0] - np.copysign(np.pi, w[:, 0]), w[:, 0])
-        w[:, 2] = np.where(self.flip, w[:, 2] - np.copysign(np.pi, w[:, 2]), w[:, 2])
-        w[:, 1] = np.where(self.flip, wrap_angle(-w[:, 1] - 2.0 * self.offset[1]), w[:, 1])
-        q[:, 4:7] = w
-        q[:, 6] += TWO_PI * np.round((self.q7_near - q[:, 6]) / TWO_PI)
-        return q, dq
-
-
 def _penalty(
     q: FloatArray, sin6: FloatArray, lo: FloatArray, hi: FloatArray, floor: float
 ) -> tuple[float, FloatArray, FloatArray]:
@@ -174,35 +125,35 @@ def _penalty(
 
 
 def pace_refine(
-    ik: ClosedFormIK,
-    T: FloatArray,
+    path: BranchPath,
     s: FloatArray,
     q: FloatArray,
-    branch: NDArray[np.int64],
     machine: Machine,
     pace: Pace,
     min_sin_theta6: float,
     ok: Callable[[FloatArray], BoolArray] | None = None,
     *,
-    stride: int = 4,
-    iterations: int = 60,
+    stride: int = 8,
+    iterations: int = 20,
     reach: float = 0.6,
     knot_m: float = 0.08,
-    pin_ends: bool = False,
+    pin_ends: bool = True,
 ) -> FloatArray | None:
     """A psi(s) with a lower time estimate than the path ``q (N, 7)``; None when none is found.
 
     Args:
-        ik, T, s: The closed form, every course pose ``(N, 4, 4)`` and arc length ``(N,)`` [m].
+        path: The closed form at every course sample on the route's wrist branches.
+        s: Arc length of every course sample ``(N,)`` [m].
         q: The refined route's joints ``(N, 7)`` (exact, inside every limit).
-        branch: Its wrist branch per sample ``(N,)``.
         machine: Limits and the wrist's offset.
         pace: The time estimate.
         min_sin_theta6: Singularity floor.
         ok: Extra check of a joint path ``(N, 7)``, True where a sample is acceptable (the clearance).
-        stride: Course samples per optimisation point.
-        iterations: L-BFGS-B iteration cap.
-        reach: Largest change of psi [rad].
+        stride: Course samples per point of the estimate during the optimisation.
+        iterations: Quasi-Newton iteration cap.
+        reach: Largest change of a knot of psi [rad].
+        knot_m: Knot spacing of the cubic spline that changes psi [m of arc length].
+        pin_ends: Keep the route's first and last node (the part sequencer's transits start and end there).
 
     Returns:
         The joints ``(N, 7)`` from the closed form on the new psi(s), inside every limit.
@@ -211,14 +162,15 @@ def pace_refine(
     if N < 8:
         return None
     sub = np.unique(np.append(np.arange(0, N, stride), N - 1))
-    path = BranchPath(ik, machine, T[sub], branch[sub], q[sub, 6])
+    full = path.near(q[:, 6])
+    part = full.take(sub)
     lo, hi = machine.lower.copy(), machine.upper.copy()
     theta = machine.joints[5].theta
     floor = min_sin_theta6 * 1.05
     ss, psi0 = s[sub], q[sub, 0]
 
     def fun(psi: FloatArray) -> tuple[float, FloatArray]:
-        qq, dq = path.joints(psi)
+        qq, dq = part.joints_and_slope(psi)
         J, gq = pace.estimate(ss, qq)
         sin6 = np.abs(np.sin(qq[:, 5] + theta))
         pen, gq_pen, g_sin = _penalty(qq, sin6, lo, hi, floor)
@@ -238,15 +190,13 @@ def pace_refine(
 
     x = _bfgs(fun_x, np.zeros(B.shape[1]), reach, iterations)
     delta = CubicSpline(knots, basis @ x)(s)
-    return _pull_back(ik, T, s, q, branch, delta, machine, min_sin_theta6, pace, ok)
+    return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
 
 
 def _pull_back(
-    ik: ClosedFormIK,
-    T: FloatArray,
+    full: BranchPath,
     s: FloatArray,
     q: FloatArray,
-    branch: NDArray[np.int64],
     delta: FloatArray,
     machine: Machine,
     min_sin_theta6: float,
@@ -258,7 +208,9 @@ def _pull_back(
     lam = np.ones_like(delta)
     before = pace.estimate(s, q)[0]
     for _ in range(12):
-        qq = ik.solve_slot(T, q[:, 0] + lam * delta, branch, q[:, 6])
+        psi = q[:, 0] + lam * delta
+        qq = full.joints(psi)
+        qq[psi == q[:, 0]] = q[psi == q[:, 0]]  # where psi is unchanged, exactly the input
         sin6 = np.abs(np.sin(machine.theta6(qq)))
         bad = np.any((qq < lo) | (qq > hi), axis=1) | (sin6 < min_sin_theta6)
         if ok is not None and not bad.any():
@@ -327,26 +279,19 @@ def faster_route(
     cfg: Config,
     machine: Machine,
     course: Course,
-    T: FloatArray,
-    ik: ClosedFormIK,
-    branch: NDArray[np.int64],
+    path: BranchPath,
     refined: tuple[FloatArray, FloatArray],
     guard: ClearancePlan,
 ) -> tuple[FloatArray, FloatArray]:
     """The refined path ``(q (N, 7), |sin theta6| (N,))`` reshaped by :func:`pace_refine` (``plan.pace_*``),
     or unchanged where that finds nothing faster."""
     p = cfg.plan
-    pace = Pace(
-        cfg.process.layup_speed_m_s,
-        p.limit_fraction * machine.velocity_limits,
-        p.limit_fraction * machine.acceleration_limits,
-    )
+    f = p.limit_fraction
+    pace = Pace(cfg.process.layup_speed_m_s, f * machine.velocity_limits, f * machine.acceleration_limits)
     q = pace_refine(
-        ik,
-        T,
+        path,
         course.arc_length,
         refined[0],
-        branch,
         machine,
         pace,
         p.min_sin_theta6,
@@ -354,6 +299,5 @@ def faster_route(
         stride=p.pace_stride,
         iterations=p.pace_iterations,
         knot_m=p.pace_knot_m,
-        pin_ends=True,
     )
     return refined if q is None else (q, np.abs(np.sin(machine.theta6(q))))

@@ -65,7 +65,7 @@ from afpsim.planning.metrics import (
     per_joint,
 )
 from afpsim.planning.pace import faster_route
-from afpsim.planning.refine import dp_stages, refine, route_q, sample_branch, take_poses
+from afpsim.planning.refine import BranchPath, dp_stages, refine, route_q, sample_branch, take_poses
 from afpsim.planning.search import Found, Grid, Problem, coarse_to_fine, estimate, full_search, levels
 from afpsim.planning.selection import CostWeights, Route, band_width, node_costs
 from afpsim.planning.timing import Trajectory, time_parameterize
@@ -211,15 +211,15 @@ def plan_course(cfg: Config, machine: Machine | None = None, course: Course | No
             return None, stages, None
         t0 = time.perf_counter()
         q_route = route_q(problem.ik, T[stages], route.psi(grid), route.slot)
+        path = BranchPath.of(problem.ik, machine, T, sample_branch(route, stages, len(T)), np.zeros(len(T)))
+        p = cfg.plan
         refined = refine(
-            problem.ik, T, course, stages, route, q_route, cfg.plan.smoothing_m, machine, cfg.plan.min_sin_theta6
+            problem.ik, T, course, stages, route, q_route, p.smoothing_m, machine, p.min_sin_theta6, path=path
         )
         timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t0
-        if refined is not None and cfg.plan.pace_iterations > 0:
+        if refined is not None and p.pace_iterations > 0 and p.time_weight > 0.0:
             t0 = time.perf_counter()
-            refined = faster_route(
-                cfg, machine, course, T, problem.ik, sample_branch(route, stages, len(T)), refined, guard
-            )
+            refined = faster_route(cfg, machine, course, path, refined, guard)
             timings["pace_s"] = timings.get("pace_s", 0.0) + time.perf_counter() - t0
         return route, stages, refined
 

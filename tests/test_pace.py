@@ -1,0 +1,122 @@
+"""The acceleration-aware refinement of psi(s) (afpsim.planning.pace): exact, inside the limits, faster."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from afpsim import kinematics as kin
+from afpsim.app.bench.suite import suite
+from afpsim.config import Config
+from afpsim.machine import Machine, machine_for
+from afpsim.planning.manifold import ClosedFormIK
+from afpsim.planning.pace import Pace, pace_refine
+from afpsim.planning.planner import Plan, course_poses, parameterize, plan_course
+from afpsim.planning.refine import BranchPath, sample_branch
+
+COURSE = "k2.5 -30 phi+0"
+"""A bench course whose DP route the acceleration limits slow most (+2.4 % over the ladder's before)."""
+
+
+def _off(cfg: Config) -> Config:
+    return dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, pace_iterations=0))
+
+
+@pytest.fixture(scope="module")
+def bench_cfg(cfg: Config) -> Config:
+    return next(c for c in suite(cfg) if c.name == COURSE).config(cfg)
+
+
+@pytest.fixture(scope="module")
+def bench_machine(bench_cfg: Config) -> Machine:
+    return machine_for(bench_cfg)
+
+
+@pytest.fixture(scope="module")
+def route_plan(bench_cfg: Config, bench_machine: Machine) -> Plan:
+    """The plan without the refinement: the smoothed DP route."""
+    return plan_course(_off(bench_cfg), bench_machine)
+
+
+def _pace(cfg: Config, machine: Machine) -> Pace:
+    f = cfg.plan.limit_fraction
+    return Pace(cfg.process.layup_speed_m_s, f * machine.velocity_limits, f * machine.acceleration_limits)
+
+
+@pytest.mark.parametrize("branch", [0, 1])
+def test_branch_path_is_the_closed_form_and_its_derivative(
+    route_plan: Plan, bench_machine: Machine, branch: int
+) -> None:
+    ik = ClosedFormIK(bench_machine)
+    T = course_poses(route_plan.course)
+    rng = np.random.default_rng(1)
+    psi = route_plan.q[:, 0] + rng.uniform(-0.3, 0.3, len(T))
+    br = np.full(len(T), branch)
+    path = BranchPath.of(ik, bench_machine, T, br, route_plan.q[:, 6])
+    q, dq = path.joints_and_slope(psi)
+    np.testing.assert_allclose(q, ik.solve_slot(T, psi, br, route_plan.q[:, 6]), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(path.joints(psi), q)
+    eps = 1e-7
+    fd = (path.joints(psi + eps) - path.joints(psi - eps)) / (2 * eps)
+    fd[:, 4:] = np.where(np.abs(fd[:, 4:]) > 1e5, dq[:, 4:], fd[:, 4:])  # a wrist angle crossing +-pi
+    np.testing.assert_allclose(dq, fd, rtol=0, atol=1e-5)
+
+
+def test_time_estimate_gradient_matches_finite_differences(
+    route_plan: Plan, bench_cfg: Config, bench_machine: Machine
+) -> None:
+    pace = _pace(bench_cfg, bench_machine)
+    s, q = route_plan.course.arc_length[::8], route_plan.q[::8].copy()
+    q[:, 0] += 0.05 * np.sin(np.arange(len(s)) / 3.0)  # wiggles bring curvature terms into play
+    J, g = pace.estimate(s, q)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        i, j = int(rng.integers(len(s))), int(rng.integers(7))
+        h = 1e-7
+        qp, qm = q.copy(), q.copy()
+        qp[i, j] += h
+        qm[i, j] -= h
+        fd = (pace.estimate(s, qp)[0] - pace.estimate(s, qm)[0]) / (2 * h)
+        assert fd == pytest.approx(g[i, j], rel=1e-4, abs=1e-6)
+    assert J > 0.0
+
+
+def test_refined_path_is_exact_inside_the_limits_and_faster(
+    route_plan: Plan, bench_cfg: Config, bench_machine: Machine
+) -> None:
+    ik = ClosedFormIK(bench_machine)
+    T = course_poses(route_plan.course)
+    s = route_plan.course.arc_length
+    branch = sample_branch(route_plan.route, route_plan.route_index, len(T))
+    pace = _pace(bench_cfg, bench_machine)
+    path = BranchPath.of(ik, bench_machine, T, branch, route_plan.q[:, 6])
+    q = pace_refine(path, s, route_plan.q, bench_machine, pace, bench_cfg.plan.min_sin_theta6)
+    assert q is not None
+    dp, da = kin.pose_error(kin.T_mandrel_tcp(bench_machine, q), T)
+    assert dp.max() <= 1e-9 and da.max() <= 1e-9
+    assert np.all(q >= bench_machine.lower) and np.all(q <= bench_machine.upper)
+    assert np.abs(np.sin(bench_machine.theta6(q))).min() >= bench_cfg.plan.min_sin_theta6
+    np.testing.assert_array_equal(q[[0, -1]], route_plan.q[[0, -1]])  # the route's end nodes are kept
+    assert np.abs(q[:, 0] - route_plan.q[:, 0]).max() > 0.01  # it does move the mandrel
+    assert pace.estimate(s, q)[0] < pace.estimate(s, route_plan.q)[0]
+    # the exact, shared time parameterization agrees: at least 2 % shorter on this course
+    before = route_plan.trajectory.duration
+    after = parameterize(bench_cfg, bench_machine, route_plan.course, q).duration
+    assert after <= 0.98 * before
+
+
+def test_planner_lays_the_course_faster_with_the_refinement(
+    route_plan: Plan, bench_cfg: Config, bench_machine: Machine
+) -> None:
+    paced = plan_course(bench_cfg, bench_machine)
+    assert paced.metrics.timings["pace_s"] > 0.0
+    assert paced.trajectory.duration <= 0.98 * route_plan.trajectory.duration
+    assert paced.clearance is not None and not paced.clearance.report()["below_minimum"]
+    dp, da = kin.pose_error(kin.T_mandrel_tcp(bench_machine, paced.q), course_poses(paced.course))
+    assert dp.max() <= 1e-9 and da.max() <= 1e-9
+
+
+def test_refinement_off_leaves_the_smoothed_route(route_plan: Plan) -> None:
+    assert "pace_s" not in route_plan.metrics.timings
