@@ -143,8 +143,10 @@ class PlanConfig:
     ``pace_iterations`` (0: off) caps the quasi-Newton iterations that reshape
     the refined psi(s) for a shorter lay-up under the velocity and
     acceleration limits (afpsim.planning.pace): psi changes by a cubic spline
-    with knots every ``pace_knot_m`` of arc length, the time estimate is
-    evaluated on every ``pace_stride``-th course sample.
+    with knots every ``pace_knot_m`` of arc length (the route's end nodes
+    kept), the time estimate is evaluated on every ``pace_stride``-th course
+    sample. ``time_weight = 0`` turns it off too (no time objective at all:
+    the plan of earlier versions).
     """
 
     psi_samples: int = field(default=720, metadata=_bounds(8, 100_000))
