@@ -182,14 +182,17 @@ def pace_refine(
     knots = np.linspace(s[0], s[-1], K)
     free = slice(1, K - 1) if pin_ends else slice(0, K)
     basis = np.eye(K)[:, free]
-    B = CubicSpline(knots, basis)(ss)  # (n, k): psi = psi0 + B x
+    B_all = CubicSpline(knots, basis)(s)  # (N, k): the change of psi is B_all x
+    B = B_all[sub]
 
     def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
         J, g = fun(psi0 + B @ x)
         return J, B.T @ g
 
     x = _bfgs(fun_x, np.zeros(B.shape[1]), reach, iterations)
-    delta = CubicSpline(knots, basis @ x)(s)
+    delta = B_all @ x
+    if pin_ends:
+        delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
 
 
