@@ -153,7 +153,8 @@ def pace_refine(
         iterations: Quasi-Newton iteration cap.
         reach: Largest change of a knot of psi [rad].
         knot_m: Knot spacing of the cubic spline that changes psi [m of arc length].
-        pin_ends: Keep the route's first and last node (the part sequencer's transits start and end there).
+        pin_ends: Keep the route's first and last node and its direction there (the change of psi is a
+            clamped spline: zero and level at both ends), where the part sequencer's transits start and end.
 
     Returns:
         The joints ``(N, 7)`` from the closed form on the new psi(s), inside every limit.
@@ -182,7 +183,7 @@ def pace_refine(
     knots = np.linspace(s[0], s[-1], K)
     free = slice(1, K - 1) if pin_ends else slice(0, K)
     basis = np.eye(K)[:, free]
-    B_all = CubicSpline(knots, basis)(s)  # (N, k): the change of psi is B_all x
+    B_all = CubicSpline(knots, basis, bc_type="clamped" if pin_ends else "not-a-knot")(s)  # (N, k): the change of psi
     B = B_all[sub]
 
     def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
