@@ -1,0 +1,307 @@
+"""Acceleration-aware refinement of the route's psi(s): a shorter lay-up on the same exact poses.
+
+The DP's time term sees only the joints' velocity limits, per stage; the lay-up
+time (:mod:`afpsim.planning.timing`, TOPP-RA) is bound by the acceleration
+limits too, so a route whose joints bend sharply is slower than one that winds
+evenly. Here the change of psi(s) is a cubic spline in arc length (knots every
+``plan.pace_knot_m``; the route's first and last node kept) whose knot values
+minimise a time estimate, every other joint from the closed form on the
+route's wrist branch. The estimate, on every ``plan.pace_stride``-th course
+sample, is the time lost against the lay-up speed v:
+
+    J = sum_i h_i * sum_j [ hinge(|q_j'| / V_j - 1/v) + hinge(sqrt(|q_j''| / A_j) - 1/v) ]
+        + v * max_j |q_j'| / A_j at both ends (the ramps from and to rest)
+
+where V_j / |q_j'| is the velocity bound of ds/dt and sqrt(A_j / |q_j''|) the
+TOPP bound from the path's curvature (V, A the limits times
+``plan.limit_fraction``), hinge(x) = max(x, 0) with a rounded corner. q(psi),
+dq/dpsi and the gradient are analytic in the closed form's coefficients, so
+an evaluation is a few dozen numpy operations on ~100-150 points; a projected
+BFGS (``plan.pace_iterations``) minimises it. Joint limits and the wrist
+singularity enter as quadratic penalties inside the optimisation and as hard
+checks after it: every joint is recomputed from the closed form at every course
+sample (exact poses), and wherever a joint limit, the singularity floor or the
+column bodies' minimum clearance fails, the change is pulled back towards the
+input route until none does. The result replaces the input only when its
+estimate on every sample is lower.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter1d
+
+from afpsim.config import Config
+from afpsim.machine import Machine
+from afpsim.paths import Course
+from afpsim.planning.clearance import ClearancePlan
+from afpsim.planning.refine import BranchPath
+from afpsim.proxies import column_clearance, column_up
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+SOFT = 0.02
+"""Width of the rounded corner of the time excess [s/m]."""
+TINY = 1.0e-12
+"""Smooths |x| at 0."""
+PENALTY = 1.0e3
+"""Weight of the quadratic limit and singularity penalties [s per unit^2]."""
+FIRST_STEP = 0.05
+"""Largest change of a knot in the first step [rad]."""
+TOLERANCE = 1.0e-4
+"""Relative decrease of the estimate below which the optimisation stops."""
+
+
+@dataclass(frozen=True)
+class Pace:
+    """The time estimate of a path and what it needs.
+
+    Attributes:
+        v_cap: Lay-up speed [m/s].
+        v: Joint velocity limits times the limit fraction ``(7,)``.
+        a: Joint acceleration limits times the limit fraction ``(7,)``.
+    """
+
+    v_cap: float
+    v: FloatArray
+    a: FloatArray
+
+    def estimate(self, s: FloatArray, q: FloatArray) -> tuple[float, FloatArray]:
+        """Time estimate [s] of joints ``q (n, 7)`` at arc lengths ``s (n,)`` and its gradient ``(n, 7)``."""
+        h = np.diff(s)
+        d1 = np.diff(q, axis=0) / h[:, None]  # (n-1, 7) at the midpoints
+        hm = 0.5 * (h[1:] + h[:-1])
+        d2 = np.diff(d1, axis=0) / hm[:, None]  # (n-2, 7) at the interior samples
+        inv = 1.0 / self.v_cap
+        # 1/bound of every term: |q'|/V (velocity) and sqrt(|q''|/A) (curvature), smooth at 0
+        a1 = np.sqrt(d1 * d1 + TINY)
+        r1 = a1 / self.v
+        a2 = np.sqrt(d2 * d2 + TINY)
+        r2 = np.sqrt(a2 / self.a)
+        e1, ge1 = _hinge(r1 - inv)
+        e2, ge2 = _hinge(r2 - inv)
+        J = float(h @ e1.sum(axis=1) + hm @ e2.sum(axis=1))
+        g1 = h[:, None] * ge1 * d1 / (a1 * self.v)
+        g2 = hm[:, None] * ge2 * 0.5 / r2 * d2 / (a2 * self.a)
+        # ramps from and to rest: v_cap / (min_j A_j / |q_j'|), a smooth max over the joints
+        for i in (0, -1):
+            w = (d1[i] / self.a) ** 2
+            m = float(np.sum(w**4)) ** 0.125
+            J += self.v_cap * m
+            if m > 0.0:
+                g1[i] += self.v_cap * m ** (-7) * w**3 * d1[i] / self.a**2
+        # back through d2 = diff(d1) / hm and d1 = diff(q) / h
+        gd1 = g1.copy()
+        t = g2 / hm[:, None]
+        gd1[1:] += t
+        gd1[:-1] -= t
+        t = gd1 / h[:, None]
+        gq = np.zeros_like(q)
+        gq[1:] += t
+        gq[:-1] -= t
+        return J, gq
+
+
+def _hinge(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """max(x, 0) with its corner rounded over a width of SOFT [s/m] (quadratic there), and its derivative."""
+    y = np.clip(x, 0.0, SOFT)
+    return y * y * (0.5 / SOFT) + np.maximum(x - SOFT, 0.0), y * (1.0 / SOFT)
+
+
+def _penalty(
+    q: FloatArray, sin6: FloatArray, lo: FloatArray, hi: FloatArray, floor: float
+) -> tuple[float, FloatArray, FloatArray]:
+    """Quadratic penalty of limit and singularity violations, and its gradients in q and |sin theta6|."""
+    over = np.clip(q - hi, 0.0, None) - np.clip(lo - q, 0.0, None)
+    under = np.clip(floor - sin6, 0.0, None)
+    value = PENALTY * float(np.sum(over**2) + np.sum(under**2))
+    return value, 2.0 * PENALTY * over, -2.0 * PENALTY * under
+
+
+def pace_refine(
+    path: BranchPath,
+    s: FloatArray,
+    q: FloatArray,
+    machine: Machine,
+    pace: Pace,
+    min_sin_theta6: float,
+    ok: Callable[[FloatArray], BoolArray] | None = None,
+    *,
+    stride: int = 8,
+    iterations: int = 20,
+    reach: float = 0.6,
+    knot_m: float = 0.08,
+    pin_ends: bool = True,
+) -> FloatArray | None:
+    """A psi(s) with a lower time estimate than the path ``q (N, 7)``; None when none is found.
+
+    Args:
+        path: The closed form at every course sample on the route's wrist branches.
+        s: Arc length of every course sample ``(N,)`` [m].
+        q: The refined route's joints ``(N, 7)`` (exact, inside every limit).
+        machine: Limits and the wrist's offset.
+        pace: The time estimate.
+        min_sin_theta6: Singularity floor.
+        ok: Extra check of a joint path ``(N, 7)``, True where a sample is acceptable (the clearance).
+        stride: Course samples per point of the estimate during the optimisation.
+        iterations: Quasi-Newton iteration cap.
+        reach: Largest change of a knot of psi [rad].
+        knot_m: Knot spacing of the cubic spline that changes psi [m of arc length].
+        pin_ends: Keep the route's first and last node and its direction there (the change of psi is a
+            clamped spline: zero and level at both ends), where the part sequencer's transits start and end.
+
+    Returns:
+        The joints ``(N, 7)`` from the closed form on the new psi(s), inside every limit.
+    """
+    N = len(s)
+    if N < 8:
+        return None
+    sub = np.unique(np.append(np.arange(0, N, stride), N - 1))
+    full = path.near(q[:, 6])
+    part = full.take(sub)
+    lo, hi = machine.lower.copy(), machine.upper.copy()
+    theta = machine.joints[5].theta
+    floor = min_sin_theta6 * 1.05
+    ss, psi0 = s[sub], q[sub, 0]
+
+    def fun(psi: FloatArray) -> tuple[float, FloatArray]:
+        qq, dq = part.joints_and_slope(psi)
+        J, gq = pace.estimate(ss, qq)
+        sin6 = np.abs(np.sin(qq[:, 5] + theta))
+        pen, gq_pen, g_sin = _penalty(qq, sin6, lo, hi, floor)
+        gq = gq + gq_pen
+        gq[:, 5] += g_sin * np.sign(np.sin(qq[:, 5] + theta)) * np.cos(qq[:, 5] + theta)
+        return J + pen, np.einsum("ij,ij->i", gq, dq)
+
+    K = max(4, int(round((s[-1] - s[0]) / knot_m)) + 1)
+    knots = np.linspace(s[0], s[-1], K)
+    free = slice(1, K - 1) if pin_ends else slice(0, K)
+    basis = np.eye(K)[:, free]
+    B_all = CubicSpline(knots, basis, bc_type="clamped" if pin_ends else "not-a-knot")(s)  # (N, k): the change of psi
+    B = B_all[sub]
+
+    def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
+        J, g = fun(psi0 + B @ x)
+        return J, B.T @ g
+
+    x = _bfgs(fun_x, np.zeros(B.shape[1]), reach, iterations)
+    delta = B_all @ x
+    if pin_ends:
+        delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
+    return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
+
+
+def _pull_back(
+    full: BranchPath,
+    s: FloatArray,
+    q: FloatArray,
+    delta: FloatArray,
+    machine: Machine,
+    min_sin_theta6: float,
+    pace: Pace,
+    ok: Callable[[FloatArray], BoolArray] | None,
+) -> FloatArray | None:
+    """The input psi plus ``lam * delta``, lam shrunk where a sample fails; None when it is no faster."""
+    lo, hi = machine.lower, machine.upper
+    lam = np.ones_like(delta)
+    before = pace.estimate(s, q)[0]
+    for _ in range(12):
+        psi = q[:, 0] + lam * delta
+        qq = full.joints(psi)
+        qq[psi == q[:, 0]] = q[psi == q[:, 0]]  # where psi is unchanged, exactly the input
+        sin6 = np.abs(np.sin(machine.theta6(qq)))
+        bad = np.any((qq < lo) | (qq > hi), axis=1) | (sin6 < min_sin_theta6)
+        if ok is not None and not bad.any():
+            bad = ~ok(qq)
+        if not bad.any():
+            return qq if pace.estimate(s, qq)[0] < before else None
+        grow = np.convolve(bad.astype(float), np.ones(41), mode="same") > 0
+        lam = np.where(grow, 0.5 * lam, lam)
+        lam[bad & (lam < 1e-2)] = 0.0
+        lam = np.minimum(lam, gaussian_filter1d(lam, 10.0, mode="nearest"))
+    return None
+
+
+def _bfgs(
+    fun: Callable[[FloatArray], tuple[float, FloatArray]], x: FloatArray, reach: float, iterations: int
+) -> FloatArray:
+    """Projected BFGS with backtracking on the box ``|x| <= reach``: a few dozen variables, so a dense inverse
+    Hessian (scipy's L-BFGS-B calls threaded BLAS that a busy machine makes 10x slower)."""
+    f, g = fun(x)
+    H = np.eye(x.size) * (FIRST_STEP / max(float(np.max(np.abs(g))), 1e-12))
+    for _ in range(iterations):
+        d = -H @ g
+        stuck = ((x <= -reach) & (d < 0.0)) | ((x >= reach) & (d > 0.0))
+        d[stuck] = 0.0
+        if g @ d >= 0.0:
+            d = np.where(stuck, 0.0, -g) * (FIRST_STEP / max(float(np.max(np.abs(g))), 1e-12))
+        step, improved = 1.0, False
+        while step > 1e-4:
+            xn = np.clip(x + step * d, -reach, reach)
+            fn, gn = fun(xn)
+            if fn <= f + 1e-4 * float(g @ (xn - x)):
+                improved = True
+                break
+            step *= 0.5
+        if not improved:
+            break
+        sk, yk = xn - x, gn - g
+        sy = float(sk @ yk)
+        if sy > 1e-12:
+            Hy = H @ yk
+            H = H + ((sy + yk @ Hy) / sy**2) * np.outer(sk, sk) - (np.outer(Hy, sk) + np.outer(sk, Hy)) / sy
+        done = f - fn <= TOLERANCE * max(abs(f), 1e-9)
+        x, f, g = xn, fn, gn
+        if done:
+            break
+    return x
+
+
+def column_check(guard: ClearancePlan, machine: Machine) -> Callable[[FloatArray], BoolArray] | None:
+    """The column bodies' hard clearance minimum at every sample of a joint path (None when the guard is off)."""
+    if guard.mode == "off":
+        return None
+    bodies = guard.model.column_bodies
+
+    def ok(q: FloatArray) -> BoolArray:
+        c = column_clearance(guard.model, guard.wc, column_up(machine, q[:, 0]))
+        good = np.ones(q.shape[0], dtype=bool)
+        for b, body in enumerate(bodies):
+            good &= c[b] >= body.min_clearance
+        return good
+
+    return ok
+
+
+def faster_route(
+    cfg: Config,
+    machine: Machine,
+    course: Course,
+    path: BranchPath,
+    refined: tuple[FloatArray, FloatArray],
+    guard: ClearancePlan,
+) -> tuple[FloatArray, FloatArray]:
+    """The refined path ``(q (N, 7), |sin theta6| (N,))`` reshaped by :func:`pace_refine` (``plan.pace_*``),
+    or unchanged where that finds nothing faster."""
+    p = cfg.plan
+    f = p.limit_fraction
+    pace = Pace(cfg.process.layup_speed_m_s, f * machine.velocity_limits, f * machine.acceleration_limits)
+    q = pace_refine(
+        path,
+        course.arc_length,
+        refined[0],
+        machine,
+        pace,
+        p.min_sin_theta6,
+        column_check(guard, machine),
+        stride=p.pace_stride,
+        iterations=p.pace_iterations,
+        knot_m=p.pace_knot_m,
+    )
+    return refined if q is None else (q, np.abs(np.sin(machine.theta6(q))))
