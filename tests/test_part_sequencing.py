@@ -7,11 +7,24 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 
+from afpsim.app.executors import executor
+from afpsim.app.part_plan import CourseJob, first_courses, part_machine, plan_jobs, transit_limits
+from afpsim.config import Config, CourseConfig, PartConfig
+from afpsim.layup import build_plies
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
-from afpsim.planning.sequencing import _chain_dp, _Pricer, chains, sequence_ply
-from afpsim.planning.transit import PartEnvelope, TransitLimits, move_time, plan_transit, sample_move
+from afpsim.planning.sequencing import _best_chain, _chain_dp, _Pricer, chains, sequence_ply
+from afpsim.planning.transit import (
+    MoveClearance,
+    PartEnvelope,
+    TransitLimits,
+    move_clearance,
+    move_time,
+    plan_transit,
+    sample_move,
+)
 from afpsim.sim.simulate import SurfaceLocator
 
 
@@ -111,3 +124,61 @@ def test_the_sequencer_is_never_slower_than_the_naive_order(machine: Machine, du
     # boustrophedon: laying every other course backwards removes the long return moves
     assert seq.transit_time_s < 0.9 * naive.transit_time_s
     assert len({p.reverse for p in seq.picks}) == 2
+
+
+def test_all_starts_at_once_give_the_best_chain_dp(machine: Machine, duct: SDuct) -> None:
+    rng = np.random.default_rng(5)
+    lim = _limits(machine)
+    # unequal option lists (a course some offsets cannot lay), an entry from a previous ply
+    opts = [
+        [_FakeOption(rng.uniform(-0.4, 0.4, 7), rng.uniform(-0.4, 0.4, 7), float(rng.uniform(2, 4))) for _ in range(k)]
+        for k in (3, 1, 4, 2, 3)
+    ]
+    before = _FakeOption(np.zeros(7), rng.uniform(-0.4, 0.4, 7), 3.0)
+    for entry in (None, before):
+        pricer = _Pricer(machine, PartEnvelope.of(duct), lim)
+        want = min((_chain_dp(pricer, order, opts, entry) for order in chains(5)), key=lambda r: r[0])  # type: ignore[arg-type]
+        got = _best_chain(pricer, opts, entry)  # type: ignore[arg-type]
+        assert got[0] == want[0]
+        assert all(p is q for p, q in zip(got[1], want[1], strict=True))
+
+
+SMALL = Config(
+    course=CourseConfig(s0_m=0.5, trim_start_m=0.5, trim_end_m=0.6),
+    part=PartConfig(plies_deg=(0.0,), self_motion_offsets_deg=(0.0,)),
+)
+
+
+@pytest.mark.slow
+def test_every_transit_the_sequencer_chooses_is_checked_with_every_body() -> None:
+    """The roller screen and the lazy grades only rank candidates: what is chosen is the all-body optimum."""
+    plies = [first_courses(p, 4) for p in build_plies(SMALL)]
+    with executor("serial") as run:
+        results = run(CourseJob(SMALL), plan_jobs(SMALL, plies), None)
+    options = [[o for r in results if r.course == c for o in r.options] for c in range(4)]
+    machine = part_machine(SMALL)
+    env, lim = PartEnvelope.of(SDuct.from_config(SMALL.mandrel), machine=machine), transit_limits(SMALL, machine)
+    seq = sequence_ply(machine, env, lim, 0, options)
+    bodies = {"roller", "nose", "head_body", "wrist3_housing", "wrist2_housing", "wrist1_housing", "ram_housing"}
+    for tr in seq.transits_all:
+        assert set(tr.body_clearances_m) == bodies and tr.margin_m >= 0.0
+        legs = [
+            move_clearance(machine, env, p, n, lim.v_max, lim.a_max, lim.clearance_m)
+            for p, n in zip(tr.waypoints[:-1], tr.waypoints[1:], strict=True)
+        ]
+        again = MoveClearance.worst(legs)
+        assert again.clear and again.margin_m == tr.margin_m
+        assert [tr.body_clearances_m[b] for b in again.bodies] == list(again.clearance_m)
+        assert tr.duration == plan_transit(machine, env, tr.q_from, tr.q_to, lim).duration
+    # against every candidate transit planned with the all-body check: the same optimum
+    exact = _Pricer(machine, env, lim)
+    for c in range(4):
+        for d in (1, -1):
+            for a in options[c]:
+                exact.seams(a)
+                for b in options[(c + d) % 4]:
+                    exact.transit(a, b)
+    total, picks = _best_chain(exact, options, None)
+    assert math.isclose(seq.total_time_s, total, rel_tol=1e-12)
+    assert all(p is q for p, q in zip(seq.picks, picks, strict=True))
+    assert any(t.safe for t in exact.checked.values())  # the screen had safe retracts to rank

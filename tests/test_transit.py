@@ -8,16 +8,21 @@ from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
 from afpsim.planning.transit import (
     CHECK_SAMPLES,
+    MoveClearance,
     PartEnvelope,
     TransitLimits,
+    _ends,
+    _heights,
     move_clearance,
     move_time,
     plan_transit,
     pose_clearance,
+    roller_blocked,
     roller_centres,
     roller_reach,
     sample_move,
     standoff_pose,
+    transit_bound,
 )
 
 Q_ON = np.array([-1.902, 0.602, -0.698, 0.361, -0.197, 0.99, 1.115])
@@ -84,3 +89,36 @@ def test_a_nose_swing_the_roller_check_passes_goes_by_the_safe_retract(machine: 
     assert tr.margin_m >= 0.0  # every body above its own minimum on every leg of the detour
     assert tr.body_clearances_m["nose"] >= m.head.nose_min_clearance
     assert tr.body_clearances_m["roller"] >= 0.01
+
+
+def test_the_roller_screen_keeps_the_all_body_choice_and_bounds_the_transit(machine: Machine, duct: SDuct) -> None:
+    """Screened by the roller first, the safe retract takes the height the all-body check alone would take."""
+    m = machine.with_continuous_mandrel()
+    env = PartEnvelope.of(duct, machine=m)
+    lim = TransitLimits(m.velocity_limits, m.acceleration_limits, 0.03, 0.5, 0.3, 0.01, True)
+    v, a = lim.v_max, lim.a_max
+    q_opposite = np.array([-3.581, 0.602, 0.459, 0.109, 0.857, -0.469, -2.729])  # the part between it and Q_ON
+    q_a = np.array([-1.902, 0.537, -0.731, 0.377, -0.096, 1.423, 0.417])
+    q_b = np.array([-1.902, 0.511, -0.627, 0.366, 0.448, 1.577, 1.585])
+    pairs = [(Q_ON, q_opposite), (q_opposite, Q_ON), (q_a, q_b)]
+    safe = 0
+    for q_from, q_to in pairs:
+        tr = plan_transit(m, env, q_from, q_to, lim)
+        assert transit_bound(m, env, q_from, q_to, lim) <= tr.duration
+        e = _ends(m, q_from, q_to, lim)
+        direct = move_clearance(m, env, e.q_ret, e.q_app, v, a, 0.01)
+        assert tr.safe == (not direct.clear)
+        if roller_blocked(m, env, e.q_ret, e.q_app, v, a, 0.01):
+            assert not direct.clear  # the screen refuses only what the all-body check refuses
+        if not tr.safe:
+            continue
+        safe += 1
+        # brute force: every height, every body, the first one clear on all legs
+        for corners in _heights(m, env, e, 0.01):
+            legs = zip(corners[:-1], corners[1:], strict=True)
+            if MoveClearance.worst([move_clearance(m, env, p, n, v, a, 0.01) for p, n in legs]).clear:
+                break
+        else:
+            raise AssertionError("no clear height")
+        assert np.array_equal(np.array(corners), tr.waypoints)
+    assert safe >= 2

@@ -30,8 +30,10 @@ from afpsim.config import Config
 from afpsim.errors import InfeasiblePathError
 from afpsim.machine import Machine
 from afpsim.paths import Course
+from afpsim.planning.diagnose import feasible_nodes
 from afpsim.planning.manifold import ClosedFormIK
-from afpsim.planning.planner import Plan, course_poses, parameterize, plan_course, pose_manifold
+from afpsim.planning.planner import Plan, course_poses, parameterize, plan_course, psi_grid
+from afpsim.planning.selection import NW
 
 FloatArray = NDArray[np.float64]
 
@@ -173,10 +175,19 @@ def branch_runs(cfg: Config, machine: Machine, course: Course) -> list[tuple[int
     One range when a single branch covers the whole course. Raises
     :class:`InfeasiblePathError` (through the planner's diagnosis) when a
     pose has no solution on either branch.
+
+    Every ``psi_samples // coarse_psi_samples``-th angle of the grid is tried
+    first: a branch feasible somewhere on that subset at every sample is so on
+    the whole grid, which gives the one-range answer at an eighth of the cost;
+    only a course that subset does not cover gets the whole grid.
     """
-    _, feasible = pose_manifold(cfg, machine, course_poses(course))
-    cover = np.stack([feasible[0:3].any(axis=(0, 2)), feasible[3:6].any(axis=(0, 2))])  # (2, N)
+    T = course_poses(course)
+    grid = psi_grid(cfg.plan.psi_samples)
+    coarse = branch_cover(cfg, machine, T, grid[:: max(1, cfg.plan.psi_samples // cfg.plan.coarse_psi_samples)])
     n = course.n_samples
+    if coarse.all(axis=1).any():
+        return [(0, n - 1)]
+    cover = branch_cover(cfg, machine, T, grid)
     runs: list[tuple[int, int]] = []
     i = 0
     while i < n:
@@ -194,18 +205,33 @@ def branch_runs(cfg: Config, machine: Machine, course: Course) -> list[tuple[int
     return runs
 
 
+def branch_cover(cfg: Config, machine: Machine, T: FloatArray, psi: FloatArray) -> NDArray[np.bool_]:
+    """Whether each wrist branch is feasible at some angle of ``psi`` [rad], ``(2, N)`` for poses ``(N, 4, 4)``."""
+    sol, feasible = ClosedFormIK(machine).manifold(T, psi)
+    feasible = feasible_nodes(sol, feasible, cfg.plan.min_sin_theta6)
+    return np.stack([feasible[:NW].any(axis=(0, 2)), feasible[NW:].any(axis=(0, 2))])
+
+
+def route_branch(plan: Plan) -> NDArray[np.int64]:
+    """The wrist branch of every course sample of a DP plan, ``(N,)``: its stage's, as the refinement solved it."""
+    if plan.route is None or plan.route_index is None:
+        raise ValueError("a plan without a DP route has no branch per stage")
+    stage = np.searchsorted(plan.route_index, np.arange(plan.course.n_samples), side="right") - 1
+    out: NDArray[np.int64] = plan.route.branch[np.clip(stage, 0, None)]
+    return out
+
+
 def shifted(cfg: Config, machine: Machine, plan: Plan, offset: float) -> Plan | None:
-    """The plan moved along the self-motion by a constant mandrel offset [rad], re-timed; None if infeasible."""
+    """The plan moved along the self-motion by a constant mandrel offset [rad], re-timed; None if infeasible.
+
+    Every sample stays on the branch the plan's route gives it; one closed-form
+    solve at the moved angles gives the other joints.
+    """
     if offset == 0.0:
         return plan
-    ik = ClosedFormIK(machine)
-    T = course_poses(plan.course)
-    psi = plan.q[:, 0] + offset
-    q_b = [ik.solve_slot(T, psi, np.full(len(psi), b), plan.q[:, 6]) for b in range(2)]
-    # the branch of every sample: the one whose wrist reproduces the plan's at the plan's own psi
-    same = [ik.solve_slot(T, plan.q[:, 0], np.full(len(psi), b), plan.q[:, 6]) for b in range(2)]
-    err = np.stack([np.abs(s[:, 4:7] - plan.q[:, 4:7]).max(axis=1) for s in same])
-    q = np.where((np.argmin(err, axis=0) == 0)[:, None], q_b[0], q_b[1])
+    q = ClosedFormIK(machine).solve_slot(
+        course_poses(plan.course), plan.q[:, 0] + offset, route_branch(plan), plan.q[:, 6]
+    )
     sin6 = np.abs(np.sin(q[:, 5]))
     if np.any((q < machine.lower) | (q > machine.upper)) or np.any(sin6 < cfg.plan.min_sin_theta6):
         return None

@@ -12,11 +12,15 @@ order, so the sequencer is free to choose:
 
 For every chain a DP over the courses, with the option (so the end node) as
 the state, gives the cheapest options; the best chain wins. The DP prices a
-transit by its direct move; the transits it picks are then planned with the
-clearance check, and where one must go by the safe retract its true time
-replaces the direct one and the DP runs again, until every transit it picks
-is a checked one (lazy evaluation: exact while a checked transit is never
-faster than the direct move, which holds because it adds legs).
+transit by its direct move; the transits it picks are then priced again, in
+two grades (lazy evaluation): first by the roller screen alone
+(:func:`~afpsim.planning.transit.transit_bound`: where the roller blocks the
+direct move, the fastest safe retract), then, once picked at that price,
+planned with every body checked; each time a price rises the DP runs again,
+until every transit (and seam) it picks is a checked one. Exact while each
+grade is a lower bound of the next: the screen refuses only moves the
+all-body check refuses too, and a safe retract is never faster than the
+direct move (it adds legs) nor than the fastest of its heights.
 
 The naive order for comparison: course index order, every course laid
 forwards on the DP route chosen for it alone (offset 0).
@@ -31,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim.machine import Machine
-from afpsim.planning.segments import Option
+from afpsim.planning.segments import Option, Segment
 from afpsim.planning.transit import (
     PartEnvelope,
     Transit,
@@ -39,10 +43,11 @@ from afpsim.planning.transit import (
     direct_transit_time,
     plan_transit,
     standoff_pose,
+    transit_bound,
 )
 
 FloatArray = NDArray[np.float64]
-_MAX_ROUNDS = 50
+_MAX_ROUNDS = 400
 
 
 @dataclass(frozen=True)
@@ -99,16 +104,28 @@ def chains(n: int) -> list[list[int]]:
 
 
 class _Pricer:
-    """Transit times between options: direct moves, replaced by checked transits once planned."""
+    """Transit times between options, in three grades, each a lower bound of the next.
+
+    1. the direct move (:func:`~afpsim.planning.transit.direct_transit_time`), for every
+       pair at once: the matrices;
+    2. screened (:meth:`screen`): :func:`~afpsim.planning.transit.transit_bound`, the
+       roller's verdict on the direct move and, where it blocks it, the fastest safe
+       retract; a roller check, no all-body one;
+    3. checked (:meth:`transit`): the transit planned with every body checked.
+
+    The seams of an option (its own transits) start screened and are checked once picked.
+    """
 
     def __init__(self, machine: Machine, envelope: PartEnvelope, limits: TransitLimits) -> None:
         self.machine, self.envelope, self.limits = machine, envelope, limits
         self._ret: dict[int, FloatArray] = {}
         self._app: dict[int, FloatArray] = {}
         self.checked: dict[tuple[int, int], Transit] = {}
+        self.bounds: dict[tuple[int, int], float] = {}
         self._seams: dict[int, tuple[Transit, ...]] = {}
+        self._seam_bounds: dict[int, float] = {}
         self._mats: dict[tuple[int, int], tuple[FloatArray, dict[int, int], dict[int, int], object]] = {}
-        self._own: dict[int, FloatArray] = {}
+        self._own: dict[int, tuple[FloatArray, list[Option]]] = {}
         self._alone: dict[int, list[Option]] = {}
 
     def _pose(self, cache: dict[int, FloatArray], q: FloatArray, key: int) -> FloatArray:
@@ -123,9 +140,9 @@ class _Pricer:
         return ret, app
 
     def matrix(self, a: Sequence[Option], b: Sequence[Option]) -> FloatArray:
-        """Transit times ``(len(a), len(b))`` [s]: checked where planned, direct otherwise.
+        """Transit times ``(len(a), len(b))`` [s]: checked, else screened, else direct.
 
-        Kept per pair of option lists and updated in place as transits are checked.
+        Kept per pair of option lists and updated in place as transits are screened and checked.
         """
         key = (id(a), id(b))
         if key in self._mats:
@@ -135,43 +152,77 @@ class _Pricer:
         out = direct_transit_time(ret[:, None, :], app[None, :, :], self.limits)
         pos_a = {id(o): i for i, o in enumerate(a)}
         pos_b = {id(o): j for j, o in enumerate(b)}
-        for (ka, kb), tr in self.checked.items():
+        known = {**self.bounds, **{k: tr.duration for k, tr in self.checked.items()}}
+        for (ka, kb), value in known.items():
             if ka in pos_a and kb in pos_b:
-                out[pos_a[ka], pos_b[kb]] = tr.duration
+                out[pos_a[ka], pos_b[kb]] = value
         self._mats[key] = (out, pos_a, pos_b, (a, b))
         return out
 
+    def _set(self, key: tuple[int, int], value: float) -> None:
+        for out, pos_a, pos_b, _ in self._mats.values():
+            if key[0] in pos_a and key[1] in pos_b:
+                out[pos_a[key[0]], pos_b[key[1]]] = value
+
+    def screened(self, a: Option, b: Option) -> bool:
+        return (id(a), id(b)) in self.bounds or (id(a), id(b)) in self.checked
+
+    def screen(self, a: Option, b: Option) -> None:
+        """Raise the pair's price from the direct move to the roller-screen bound."""
+        if not self.screened(a, b):
+            self.bounds[(id(a), id(b))] = value = transit_bound(
+                self.machine, self.envelope, a.q_end, b.q_start, self.limits
+            )
+            self._set((id(a), id(b)), value)
+
     def transit(self, a: Option, b: Option) -> Transit:
+        """The pair's transit, every body checked (planned once)."""
         key = (id(a), id(b))
         if key not in self.checked:
-            tr = plan_transit(self.machine, self.envelope, a.q_end, b.q_start, self.limits)
-            self.checked[key] = tr
-            for out, pos_a, pos_b, _ in self._mats.values():
-                if key[0] in pos_a and key[1] in pos_b:
-                    out[pos_a[key[0]], pos_b[key[1]]] = tr.duration
+            self.checked[key] = tr = plan_transit(self.machine, self.envelope, a.q_end, b.q_start, self.limits)
+            self._set(key, tr.duration)
         return self.checked[key]
 
+    def seams_checked(self, o: Option) -> bool:
+        return id(o) in self._seams or len(o.segments) < 2
+
     def seams(self, o: Option) -> tuple[Transit, ...]:
+        """The transits between an option's segments, every body checked (its own cost updated)."""
         if id(o) not in self._seams:
-            segs = o.segments
             self._seams[id(o)] = tuple(
                 plan_transit(self.machine, self.envelope, s.plan.trajectory.q[-1], n.plan.trajectory.q[0], self.limits)
-                for s, n in zip(segs[:-1], segs[1:], strict=True)
+                for s, n in self._seam_pairs(o)
             )
+            for costs, options in self._own.values():
+                for i, other in enumerate(options):
+                    if other is o:
+                        costs[i] = self.own_cost(o)
         return self._seams[id(o)]
 
+    @staticmethod
+    def _seam_pairs(o: Option) -> list[tuple[Segment, Segment]]:
+        return list(zip(o.segments[:-1], o.segments[1:], strict=True))
+
     def own_cost(self, o: Option) -> float:
-        return o.layup_time_s + sum(t.duration for t in self.seams(o))
+        """Lay-up plus the seams [s]: checked ones once planned, else their screened bounds."""
+        if id(o) in self._seams:
+            return o.layup_time_s + sum(t.duration for t in self._seams[id(o)])
+        if id(o) not in self._seam_bounds:
+            self._seam_bounds[id(o)] = sum(
+                transit_bound(self.machine, self.envelope, s.plan.trajectory.q[-1], n.plan.trajectory.q[0], self.limits)
+                for s, n in self._seam_pairs(o)
+            )
+        return o.layup_time_s + self._seam_bounds[id(o)]
 
     def alone(self, o: Option) -> list[Option]:
         """A one-option list that stays the same object (the matrix cache is keyed by list)."""
         return self._alone.setdefault(id(o), [o])
 
     def own_costs(self, options: Sequence[Option]) -> FloatArray:
-        """Lay-up plus seam transits of every option of a list [s] (kept per list)."""
+        """Lay-up plus seam transits of every option of a list [s] (kept per list, updated as seams are checked)."""
         if id(options) not in self._own:
-            self._own[id(options)] = np.array([self.own_cost(o) for o in options])
-        return self._own[id(options)]
+            self._own[id(options)] = (np.array([self.own_cost(o) for o in options]), list(options))
+        return self._own[id(options)][0]
 
 
 def _chain_dp(
@@ -195,6 +246,55 @@ def _chain_dp(
         picks_idx.append(int(arg[picks_idx[-1]]))
     picks_idx.reverse()
     return total, [options[c][i] for c, i in zip(order, picks_idx, strict=True)]
+
+
+def _best_chain(
+    pricer: _Pricer, options: Sequence[Sequence[Option]], before: Option | None
+) -> tuple[float, list[Option]]:
+    """The cheapest of :func:`_chain_dp` over every order of :func:`chains` (the first of equals).
+
+    The same DP, run for every start of one direction at once: the options
+    padded to the longest list with infinite costs, the transit matrices
+    stacked ``(n, K, K)``; the sums are :func:`_chain_dp`'s, so are the result and its ties.
+    """
+    n = len(options)
+    if n == 1:
+        return _chain_dp(pricer, [0], options, before)
+    sizes = [len(o) for o in options]
+    K = max(sizes)
+    own = np.full((n, K), np.inf)
+    start = np.full((n, K), np.inf)
+    for c, opts in enumerate(options):
+        own[c, : sizes[c]] = pricer.own_costs(opts)
+        first = pricer.own_costs(opts).copy()
+        start[c, : sizes[c]] = first if before is None else first + pricer.matrix(pricer.alone(before), opts)[0]
+    r = np.arange(n)
+    found: dict[tuple[int, int], float] = {}
+    backs: dict[int, list[NDArray[np.int64]]] = {}
+    ends: dict[int, NDArray[np.int64]] = {}
+    for step in (1, -1):
+        M = np.full((n, K, K), np.inf)  # M[c]: from course c to the next one along this direction
+        for c in range(n):
+            nxt = (c + step) % n
+            M[c, : sizes[c], : sizes[nxt]] = pricer.matrix(options[c], options[nxt])
+        cost = start.copy()
+        backs[step] = []
+        for k in range(1, n):
+            trial = cost[:, :, None] + M[(r + step * (k - 1)) % n]  # (start, from, to)
+            arg = np.argmin(trial, axis=1)
+            backs[step].append(arg)
+            cost = np.take_along_axis(trial, arg[:, None, :], axis=1)[:, 0, :] + own[(r + step * k) % n]
+        ends[step] = np.argmin(cost, axis=1)
+        for s0 in range(n):
+            found[(s0, step)] = float(cost[s0, ends[step][s0]])
+    # the first of equals in the order of chains(): every start, forwards then backwards
+    s0, step = min(((s, d) for s in range(n) for d in (1, -1)), key=lambda sd: found[sd])
+    idx = [int(ends[step][s0])]
+    for arg in reversed(backs[step]):
+        idx.append(int(arg[s0, idx[-1]]))
+    idx.reverse()
+    order = [(s0 + step * k) % n for k in range(n)]
+    return found[(s0, step)], [options[c][i] for c, i in zip(order, idx, strict=True)]
 
 
 def _assemble(pricer: _Pricer, ply: int, picks: list[Option], before: Option | None, method: str) -> PlySequence:
@@ -228,14 +328,21 @@ def sequence_ply(
     if method == "naive":
         plain = [[o for o in opts if not o.reverse and o.offset_rad == 0.0] or list(opts) for opts in options]
         return _assemble(pricer, ply, [p[0] for p in plain], before, "naive")
-    orders = chains(len(options))
     for _ in range(_MAX_ROUNDS):
-        best = min((_chain_dp(pricer, order, options, before) for order in orders), key=lambda r: r[0])
-        picks = best[1]
+        picks = _best_chain(pricer, options, before)[1]
         pairs = ([(before, picks[0])] if before is not None else []) + list(zip(picks[:-1], picks[1:], strict=True))
+        # the cheap grade first: a pick the roller screen prices up may drop out before any all-body check
+        unscreened = [(a, b) for a, b in pairs if not pricer.screened(a, b)]
+        for a, b in unscreened:
+            pricer.screen(a, b)
+        if unscreened:
+            continue
         fresh = [(a, b) for a, b in pairs if (id(a), id(b)) not in pricer.checked]
+        seams = [o for o in picks if not pricer.seams_checked(o)]
         for a, b in fresh:
             pricer.transit(a, b)
-        if not fresh:
+        for o in seams:
+            pricer.seams(o)
+        if not fresh and not seams:
             break
     return _assemble(pricer, ply, picks, before, "dp")

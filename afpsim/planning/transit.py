@@ -29,7 +29,16 @@ A sample is clear when every body is at or above its own minimum. A move with
 a sample that is not goes by a safe retract instead: up along the tool axis
 until the roller is outside the part's swept radius about the mandrel axis
 plus the clearance, the ram raised until every leg is clear, across, and
-down. The check is pure and vectorised over the samples of a move.
+down. The check is pure and vectorised over the samples of a move
+(:mod:`afpsim.planning.transit_clearance`).
+
+The roller's gap is one of the all-body figures, so a move the roller alone
+blocks is refused without the rest (:func:`roller_blocked`, a fraction of
+the cost): the direct move and every ram height of the safe retract are
+screened by it, and only what it passes gets the all-body check; the transit
+chosen is the one the all-body check alone would choose.
+:func:`transit_bound` prices a transit from the screen alone, a lower bound
+of its checked duration, for the sequencer to rank candidates by.
 """
 
 from __future__ import annotations
@@ -43,17 +52,44 @@ from numpy.typing import NDArray
 from afpsim.contracts import PART_PHASES
 from afpsim.kinematics import T_mandrel_tcp
 from afpsim.machine import Machine
-from afpsim.mandrel import SDuct
-from afpsim.proxies import ClearanceModel, clearance_model, column_clearance, column_up, tool_clearance, wrist_centres
+from afpsim.planning.transit_clearance import (
+    ROLLER,
+    MoveClearance,
+    PartEnvelope,
+    pose_clearance,
+    roller_centres,
+    roller_reach,
+)
 
 FloatArray = NDArray[np.float64]
+
+__all__ = [
+    "CHECK_SAMPLES",
+    "PHASES",
+    "ROLLER",
+    "MoveClearance",
+    "PartEnvelope",
+    "Transit",
+    "TransitLimits",
+    "direct_transit_time",
+    "move_clearance",
+    "move_time",
+    "plan_transit",
+    "pose_clearance",
+    "reachable_standoff",
+    "roller_blocked",
+    "roller_centres",
+    "roller_reach",
+    "sample_move",
+    "standoff_direction",
+    "standoff_pose",
+    "transit_bound",
+]
 
 PHASES = PART_PHASES
 """Phase names of the part program (DESIGN.md section 7)."""
 CHECK_SAMPLES = 48
 """Samples of a joint move checked for clearance."""
-ROLLER = "roller"
-"""Name of the roller in the transit clearance (the other bodies are named as in the MJCF)."""
 
 
 def standoff_direction(machine: Machine, q: FloatArray) -> FloatArray:
@@ -71,7 +107,11 @@ def standoff_direction(machine: Machine, q: FloatArray) -> FloatArray:
 
 def reachable_standoff(machine: Machine, q: FloatArray, wanted: float) -> float:
     """The largest stand-off up to ``wanted`` [m] that backs off from joint vector q inside every range."""
-    u = standoff_direction(machine, q)
+    return _reach(machine, q, standoff_direction(machine, q), wanted)
+
+
+def _reach(machine: Machine, q: FloatArray, u: FloatArray, wanted: float) -> float:
+    """:func:`reachable_standoff` along a known stand-off direction u ``(7,)``."""
     with np.errstate(divide="ignore", invalid="ignore"):
         room = np.where(u > 0.0, (machine.upper - q) / u, np.where(u < 0.0, (machine.lower - q) / u, np.inf))
     return float(min(wanted, np.min(room)))
@@ -123,129 +163,6 @@ def sample_move(
     return out
 
 
-# ---------------------------------------------------------------- clearance
-@dataclass(frozen=True)
-class PartEnvelope:
-    """The analytic part for clearance checks: circles of the sections, the swept radius, the body proxies.
-
-    Attributes:
-        centre: Section centres in M [m], ``(K, 3)``.
-        tangent: Unit centreline tangents (section normals), ``(K, 3)``.
-        radius: Section radii [m], ``(K,)``.
-        swept_radius: Largest distance of the surface from the rotation axis (x of M) [m].
-        duct: The part.
-        model: The head and arm proxies of the machine against it (built from
-            the machine on each check when None: pass ``machine`` to :meth:`of`).
-    """
-
-    centre: FloatArray
-    tangent: FloatArray
-    radius: FloatArray
-    swept_radius: float
-    duct: SDuct
-    model: ClearanceModel | None = None
-
-    @classmethod
-    def of(cls, duct: SDuct, sections: int = 400, machine: Machine | None = None) -> PartEnvelope:
-        s = np.linspace(0.0, duct.length_m, sections)
-        c = duct.centreline(s)
-        dz = np.gradient(c[:, 2], s)
-        t = np.stack([np.ones_like(s), np.zeros_like(s), dz], axis=1)
-        t /= np.linalg.norm(t, axis=1, keepdims=True)
-        r = duct.radius(s)
-        model = clearance_model(machine, duct) if machine is not None else None
-        return cls(c, t, r, float(np.max(np.hypot(c[:, 1], c[:, 2]) + r)), duct, model)
-
-    def proxies(self, machine: Machine) -> ClearanceModel:
-        """The head and arm proxies (:func:`afpsim.proxies.clearance_model`)."""
-        return self.model if self.model is not None else clearance_model(machine, self.duct)
-
-    def distance(self, p_mandrel: FloatArray) -> FloatArray:
-        """Distance of points ``(n, 3)`` in M from the part's surface [m], negative inside, ``(n,)``.
-
-        The nearest section circle; beyond the ends, the distance to the end rim.
-        """
-        rel = p_mandrel[:, None, :] - self.centre[None]  # (n, K, 3)
-        a = np.einsum("nki,ki->nk", rel, self.tangent)
-        rho = np.linalg.norm(rel - a[..., None] * self.tangent[None], axis=-1)
-        d = np.hypot(a, rho - self.radius[None])
-        k = np.argmin(d, axis=1)
-        n = np.arange(len(k))
-        inside = (rho[n, k] < self.radius[k]) & (np.abs(a[n, k]) < 1e-2)
-        out: FloatArray = np.where(inside, -d[n, k], d[n, k])
-        return out
-
-
-def roller_centres(machine: Machine, q: FloatArray) -> FloatArray:
-    """Roller centres in M [m], ``(n, 3)``: the roller radius out from the nip along -z_T."""
-    T = T_mandrel_tcp(machine, q)
-    out: FloatArray = T[:, :3, 3] - machine.tool.roller_radius * T[:, :3, 2]
-    return out
-
-
-def roller_reach(machine: Machine) -> float:
-    """Radius of the sphere round the roller centre that holds the roller [m]."""
-    return math.hypot(machine.tool.roller_radius, 0.5 * machine.tool.roller_width)
-
-
-@dataclass(frozen=True)
-class MoveClearance:
-    """Least clearance of every body over a joint move, and each body's minimum.
-
-    Attributes:
-        bodies: Body names: the roller, the tool-rigid bodies, the column.
-        clearance_m: Least clearance of each body over the move's samples [m], ``(B,)``.
-        minimum_m: Each body's minimum [m], ``(B,)``: ``part.clearance_m`` for
-            the roller, ``head.*_min_clearance_m`` for the others.
-    """
-
-    bodies: tuple[str, ...]
-    clearance_m: FloatArray
-    minimum_m: FloatArray
-
-    @property
-    def margin_m(self) -> float:
-        """Least excess of a body's clearance over its minimum [m]: clear when >= 0."""
-        return float(np.min(self.clearance_m - self.minimum_m))
-
-    @property
-    def clear(self) -> bool:
-        return self.margin_m >= 0.0
-
-    @property
-    def least(self) -> tuple[str, float]:
-        """The body nearest the part and its clearance [m]."""
-        b = int(np.argmin(self.clearance_m))
-        return self.bodies[b], float(self.clearance_m[b])
-
-    @property
-    def critical(self) -> str:
-        """The body with the least margin over its own minimum."""
-        return self.bodies[int(np.argmin(self.clearance_m - self.minimum_m))]
-
-    @staticmethod
-    def worst(moves: list[MoveClearance]) -> MoveClearance:
-        """Body by body, the least clearance over several legs."""
-        return MoveClearance(moves[0].bodies, np.min([m.clearance_m for m in moves], axis=0), moves[0].minimum_m)
-
-
-def pose_clearance(machine: Machine, envelope: PartEnvelope, q: FloatArray, roller_min: float) -> MoveClearance:
-    """Clearance of every body at joint vectors ``(K, 7)``: ``clearance_m`` is ``(B, K)`` here [m].
-
-    The roller sphere against the section circles; the tool-rigid bodies and
-    the column (at each sample's mandrel angle) against the part and its axle
-    stubs (:mod:`afpsim.proxies`). Vectorised over the samples.
-    """
-    model = envelope.proxies(machine)
-    T = T_mandrel_tcp(machine, q)
-    roller = envelope.distance(roller_centres(machine, q)) - roller_reach(machine)
-    tool = tool_clearance(model, T, stride=1)
-    column = column_clearance(model, wrist_centres(machine, T), column_up(machine, q[:, 0]))
-    bodies = (ROLLER, *(b.name for b in model.tool_bodies), *(b.name for b in model.column_bodies))
-    minimum = np.array([roller_min, *(b.min_clearance for b in model.tool_bodies + model.column_bodies)])
-    return MoveClearance(bodies, np.vstack([roller[None], tool, column]), minimum)
-
-
 def move_clearance(
     machine: Machine,
     envelope: PartEnvelope,
@@ -260,10 +177,35 @@ def move_clearance(
     ``roller_min``: the roller's minimum (``part.clearance_m``); the other
     bodies' are the machine file's ``[head]`` minima.
     """
-    T = float(move_time(q_from, q_to, v_max, a_max))
-    q = sample_move(q_from, q_to, v_max, a_max, np.linspace(0.0, T, CHECK_SAMPLES))
-    c = pose_clearance(machine, envelope, q, roller_min)
+    c = pose_clearance(machine, envelope, _move_samples(q_from, q_to, v_max, a_max), roller_min)
     return MoveClearance(c.bodies, np.min(c.clearance_m, axis=1), c.minimum_m)
+
+
+def roller_blocked(
+    machine: Machine,
+    envelope: PartEnvelope,
+    q_from: FloatArray,
+    q_to: FloatArray,
+    v_max: FloatArray,
+    a_max: FloatArray,
+    roller_min: float,
+) -> bool:
+    """Whether the roller alone comes below ``roller_min`` [m] on the move's ``CHECK_SAMPLES`` samples.
+
+    The cheap screen before :func:`move_clearance`: the roller's gap is one
+    of the bodies' figures there, computed the same way, so a move it blocks
+    is one the all-body check refuses too (it is never taken on this alone
+    being clear).
+    """
+    q = _move_samples(q_from, q_to, v_max, a_max)
+    gap = envelope.distance(roller_centres(machine, q)) - roller_reach(machine)
+    return bool(np.min(gap) < roller_min)
+
+
+def _move_samples(q_from: FloatArray, q_to: FloatArray, v_max: FloatArray, a_max: FloatArray) -> FloatArray:
+    """The ``CHECK_SAMPLES`` joint vectors ``(K, 7)`` of a synchronised move, evenly in time."""
+    T = float(move_time(q_from, q_to, v_max, a_max))
+    return sample_move(q_from, q_to, v_max, a_max, np.linspace(0.0, T, CHECK_SAMPLES))
 
 
 # ------------------------------------------------------------------ transits
@@ -340,82 +282,165 @@ def mandrel_turns(q_from: FloatArray, q_to: FloatArray, continuous: bool) -> int
 
 def _safe_standoff(machine: Machine, q: FloatArray, envelope: PartEnvelope, clearance: float) -> float:
     """Stand-off along -z_T [m] that puts the roller outside the part's swept radius plus the clearance."""
-    room = reachable_standoff(machine, q, 2.0)
-    d = np.linspace(0.0, room, 101)
     u = standoff_direction(machine, q)
+    room = _reach(machine, q, u, 2.0)
+    d = np.linspace(0.0, room, 101)
     c = roller_centres(machine, q[None] + d[:, None] * u[None])
     need = envelope.swept_radius + clearance + roller_reach(machine)
     ok = np.flatnonzero(np.hypot(c[:, 1], c[:, 2]) >= need)
     return float(d[ok[0]]) if ok.size else float(room)
 
 
-def _raised(
-    machine: Machine, envelope: PartEnvelope, corners: list[FloatArray], v: FloatArray, a: FloatArray, clearance: float
-) -> tuple[MoveClearance, list[FloatArray]]:
-    """Raise the ram at the two middle corners (world up) until every leg keeps every body clear, or the range ends.
+@dataclass(frozen=True)
+class _Ends:
+    """Where a transit's joint move starts and ends: the mandrel's short way, the stand-offs and their poses."""
 
-    A straight joint move between two poses outside the swept radius is a
-    chord and may dip inside it; going over the top clears it. The best try
-    (largest margin) when none is clear.
+    q_from: FloatArray
+    q_to: FloatArray
+    turns: int
+    d_from: float
+    d_to: float
+    u_from: FloatArray
+    u_to: FloatArray
+
+    @property
+    def q_ret(self) -> FloatArray:
+        out: FloatArray = self.q_from + self.d_from * self.u_from  # as standoff_pose
+        return out
+
+    @property
+    def q_app(self) -> FloatArray:
+        out: FloatArray = self.q_to + self.d_to * self.u_to
+        return out
+
+
+def _ends(machine: Machine, q_from: FloatArray, q_to: FloatArray, limits: TransitLimits) -> _Ends:
+    turns = mandrel_turns(q_from, q_to, limits.continuous)
+    q_to = q_to.copy()
+    q_to[0] += 2.0 * math.pi * turns
+    u_from, u_to = standoff_direction(machine, q_from), standoff_direction(machine, q_to)
+    d_from, d_to = _reach(machine, q_from, u_from, limits.standoff_m), _reach(machine, q_to, u_to, limits.standoff_m)
+    return _Ends(q_from, q_to, turns, d_from, d_to, u_from, u_to)
+
+
+def _heights(machine: Machine, envelope: PartEnvelope, e: _Ends, clearance: float) -> list[list[FloatArray]]:
+    """The safe retract's corners at every ram height tried, lowest first: retract, up, across, down.
+
+    Up along the tool axis until the roller is outside the swept radius, then
+    the ram raised (world up) by 0.05 m a step at the two middle corners, up
+    to 40 steps or until both reach the ram's range.
     """
-    best: tuple[MoveClearance, list[FloatArray]] | None = None
+    lift_from = _safe_standoff(machine, e.q_from, envelope, clearance)
+    lift_to = _safe_standoff(machine, e.q_to, envelope, clearance)
+    up = [e.q_from + max(lift_from, e.d_from) * e.u_from, e.q_to + max(lift_to, e.d_to) * e.u_to]
     lo = machine.lower[3]
+    trials: list[list[FloatArray]] = []
     for k in range(41):
-        mid = [c.copy() for c in corners[1:3]]
+        mid = [c.copy() for c in up]
         for c in mid:
             c[3] = max(c[3] - 0.05 * k, lo)
-        trial = [corners[0], *mid, corners[3]]
-        gap = MoveClearance.worst(
-            [
-                move_clearance(machine, envelope, p, n, v, a, clearance)
-                for p, n in zip(trial[:-1], trial[1:], strict=True)
-            ]
-        )
-        if best is None or gap.margin_m > best[0].margin_m:
-            best = (gap, trial)
-        if gap.clear or all(c[3] <= lo for c in mid):
+        trials.append([e.q_ret, *mid, e.q_app])
+        if all(c[3] <= lo for c in mid):
             break
-    assert best is not None
-    return best
+    return trials
+
+
+def _legs(corners: list[FloatArray]) -> list[tuple[FloatArray, FloatArray]]:
+    return list(zip(corners[:-1], corners[1:], strict=True))
+
+
+def _raised(
+    machine: Machine,
+    envelope: PartEnvelope,
+    trials: list[list[FloatArray]],
+    v: FloatArray,
+    a: FloatArray,
+    clearance: float,
+) -> tuple[MoveClearance, list[FloatArray]]:
+    """The lowest ram height (:func:`_heights`) whose every leg keeps every body clear; the best margin when none is.
+
+    A straight joint move between two poses outside the swept radius is a
+    chord and may dip inside it; going over the top clears it. Each height is
+    screened by the roller alone first; only one the roller clears on every
+    leg gets the all-body check, so the height taken is the first the
+    all-body check clears. When none is clear, every height gets the all-body
+    check and the best margin (the lowest of equals) wins.
+    """
+    checked: dict[int, MoveClearance] = {}
+
+    def check(k: int) -> MoveClearance:
+        if k not in checked:
+            legs = _legs(trials[k])
+            checked[k] = MoveClearance.worst(
+                [move_clearance(machine, envelope, p, n, v, a, clearance) for p, n in legs]
+            )
+        return checked[k]
+
+    for k, trial in enumerate(trials):
+        if any(roller_blocked(machine, envelope, p, n, v, a, clearance) for p, n in _legs(trial)):
+            continue
+        if check(k).clear:
+            return checked[k], trial
+    best = max(range(len(trials)), key=lambda k: (check(k).margin_m, -k))
+    return checked[best], trials[best]
+
+
+def _duration(limits: TransitLimits, times: tuple[float, ...]) -> float:
+    """Retract + joint move legs + approach + settle [s], as :attr:`Transit.duration` sums them."""
+    return 2.0 * limits.approach_time_s + float(sum(times)) + limits.settle_time_s
+
+
+def _leg_times(corners: list[FloatArray], limits: TransitLimits) -> tuple[float, ...]:
+    return tuple(float(move_time(p, n, limits.v_max, limits.a_max)) for p, n in _legs(corners))
 
 
 def plan_transit(
     machine: Machine, envelope: PartEnvelope, q_from: FloatArray, q_to: FloatArray, limits: TransitLimits
 ) -> Transit:
-    """Retract from ``q_from``, move, approach and settle onto ``q_to`` (both lay-up poses ``(7,)``)."""
-    turns = mandrel_turns(q_from, q_to, limits.continuous)
-    q_to = q_to.copy()
-    q_to[0] += 2.0 * math.pi * turns
-    d_from = reachable_standoff(machine, q_from, limits.standoff_m)
-    d_to = reachable_standoff(machine, q_to, limits.standoff_m)
-    u_from, u_to = standoff_direction(machine, q_from), standoff_direction(machine, q_to)
-    q_ret, q_app = q_from + d_from * u_from, q_to + d_to * u_to  # as standoff_pose
-    v, a = limits.v_max, limits.a_max
-    gap = move_clearance(machine, envelope, q_ret, q_app, v, a, limits.clearance_m)
-    corners = [q_ret, q_app]
-    safe = not gap.clear
-    if safe:
-        lift_from = _safe_standoff(machine, q_from, envelope, limits.clearance_m)
-        lift_to = _safe_standoff(machine, q_to, envelope, limits.clearance_m)
-        up_from, up_to = q_from + max(lift_from, d_from) * u_from, q_to + max(lift_to, d_to) * u_to
-        gap, corners = _raised(machine, envelope, [q_ret, up_from, up_to, q_app], v, a, limits.clearance_m)
-    times = tuple(float(move_time(p, n, v, a)) for p, n in zip(corners[:-1], corners[1:], strict=True))
+    """Retract from ``q_from``, move, approach and settle onto ``q_to`` (both lay-up poses ``(7,)``).
+
+    Every body is checked on the joint move taken (the roller screen only
+    refuses moves early); its figures are in the transit.
+    """
+    e = _ends(machine, q_from, q_to, limits)
+    v, a, c_min = limits.v_max, limits.a_max, limits.clearance_m
+    blocked = roller_blocked(machine, envelope, e.q_ret, e.q_app, v, a, c_min)
+    gap = None if blocked else move_clearance(machine, envelope, e.q_ret, e.q_app, v, a, c_min)
+    corners = [e.q_ret, e.q_app]
+    if gap is None or not gap.clear:
+        gap, corners = _raised(machine, envelope, _heights(machine, envelope, e, c_min), v, a, c_min)
     body, least = gap.least
     return Transit(
         q_from,
-        q_to,
-        turns,
-        (d_from, d_to),
+        e.q_to,
+        e.turns,
+        (e.d_from, e.d_to),
         np.array(corners),
-        safe,
+        len(corners) > 2,
         least,
         body,
         gap.margin_m,
         {n: float(c) for n, c in zip(gap.bodies, gap.clearance_m, strict=True)},
-        times,
+        _leg_times(corners, limits),
         limits.approach_time_s,
         limits.settle_time_s,
     )
+
+
+def transit_bound(
+    machine: Machine, envelope: PartEnvelope, q_from: FloatArray, q_to: FloatArray, limits: TransitLimits
+) -> float:
+    """A lower bound [s] of ``plan_transit(...).duration`` from the roller screen alone (no all-body check).
+
+    The direct move's time where the roller clears it (the all-body check may
+    still refuse it, and a detour is never faster); where the roller blocks
+    it, the transit goes by the safe retract at one of the heights of
+    :func:`_heights`, so the fastest of them bounds it.
+    """
+    e = _ends(machine, q_from, q_to, limits)
+    if not roller_blocked(machine, envelope, e.q_ret, e.q_app, limits.v_max, limits.a_max, limits.clearance_m):
+        return _duration(limits, _leg_times([e.q_ret, e.q_app], limits))
+    return min(_duration(limits, _leg_times(t, limits)) for t in _heights(machine, envelope, e, limits.clearance_m))
 
 
 def standoff_pose(machine: Machine, q: FloatArray, standoff_m: float) -> FloatArray:
