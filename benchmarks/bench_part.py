@@ -1,21 +1,28 @@
 """Planning the default part: serially, on a 2-worker process pool and on a local Ray, side by side.
 
-    python benchmarks/bench_part.py [--out DIR] [--max-courses N] [--workers 2]
+    python benchmarks/bench_part.py [--out DIR] [--max-courses N] [--workers 2] [--split-jobs 24]
 
 Every (ply, course, direction) job of ``afpsim part`` (the seam split, the
 DP, the self-motion offsets and their re-timing) is run three times in one
-process, then the sequencer once. Prints wall times, the time per job, the
-speed-ups over serial, and whether the three give the same plans (1e-12);
-writes ``bench_part.json`` with the same figures. The planner's numpy
-kernels already use both cores of a 2-core machine, so the pool's gain there
-is bounded; the machine's load at the time is printed beside the figures.
+process, then the sequencer once (with the naive order beside it). Prints
+wall times, the time per job, the speed-ups over serial, and whether the
+three give the same plans (1e-12); the split of one job's time (profiled on
+the first ``--split-jobs`` jobs: the course DP ``plan_course``, the
+self-motion offsets ``shifted``, the branch cover ``branch_runs``, and the
+TOPP-RA re-timing inside them); the sequencing time and the sequencer's
+transit time against the naive order's. Writes ``bench_part.json`` with the
+same figures. The planner's numpy kernels already use both cores of a
+2-core machine, so the pool's gain there is bounded; the machine's load at
+the time is printed beside the figures.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
 import os
+import pstats
 import time
 from pathlib import Path
 
@@ -41,11 +48,38 @@ def _same(a: list, b: list) -> bool:
     return True
 
 
+SPLIT = {
+    "plan_course": ("planner.py", "plan_course"),
+    "shifted": ("segments.py", "shifted"),
+    "branch_runs": ("segments.py", "branch_runs"),
+    "topp": ("timing.py", "time_parameterize"),
+}
+"""The parts of a job's time reported, as (file, function) of the profile."""
+
+
+def job_split(job: CourseJob, jobs: list) -> dict[str, float]:
+    """Seconds per job in each of :data:`SPLIT` (cumulative; TOPP-RA is inside plan_course and shifted)."""
+    job(jobs[0])  # warm: imports and caches outside the figures
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    for item in jobs:
+        job(item)
+    prof.disable()
+    out = {"job_s": (time.perf_counter() - t0) / len(jobs)}
+    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    for name, (file, fn) in SPLIT.items():
+        cum = sum(v[3] for (f, _, n), v in stats.items() if f.endswith(file) and n == fn)
+        out[f"{name}_s"] = cum / len(jobs)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bench_part_out")
     ap.add_argument("--max-courses", type=int, default=10_000, help="courses per ply (default: all)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--split-jobs", type=int, default=24, help="jobs profiled for the per-job split (0: none)")
     args = ap.parse_args()
     cfg = Config()
     plies = [first_courses(p, args.max_courses) for p in build_plies(cfg)]
@@ -53,6 +87,13 @@ def main() -> None:
     job = CourseJob(cfg)
     runs: dict[str, dict] = {}
     results = {}
+    split = job_split(job, jobs[: args.split_jobs]) if args.split_jobs else {}
+    if split:
+        print(
+            f" split: {split['job_s']:.3f} s/job: plan_course {split['plan_course_s']:.3f}, shifted "
+            f"{split['shifted_s']:.3f}, branch_runs {split['branch_runs_s']:.3f}; TOPP-RA inside them "
+            f"{split['topp_s']:.3f} ({split['topp_s'] / split['job_s']:.0%})"
+        )
     for kind in ("serial", "pool", "ray"):
         load = os.getloadavg()[0]
         t0 = time.perf_counter()
@@ -71,18 +112,28 @@ def main() -> None:
         print(f"{kind:>6}: speed-up {runs[kind]['speedup']:.2f}x, same plans: {runs[kind]['same_plans_as_serial']}")
     machine = part_machine(cfg)
     env, lim = PartEnvelope.of(SDuct.from_config(cfg.mandrel), machine=machine), transit_limits(cfg, machine)
-    t0 = time.perf_counter()
-    by = {}
+    by: dict = {}
     for r in results["serial"]:
         by.setdefault((r.ply, r.course), []).extend(r.options)
-    before = None
+    seq_s = 0.0
+    totals = {"dp": [0.0, 0.0, 0], "naive": [0.0, 0.0, 0]}  # transit time, joint moves, transits
+    before: dict = {"dp": None, "naive": None}
     for ply in plies:
-        seq = sequence_ply(machine, env, lim, ply.index, [by[(ply.index, i)] for i in range(len(ply.courses))], before)
-        before = seq.picks[-1]
-    t_seq = time.perf_counter() - t0
+        options = [by[(ply.index, i)] for i in range(len(ply.courses))]
+        for method in ("dp", "naive"):
+            t0 = time.perf_counter()
+            seq = sequence_ply(machine, env, lim, ply.index, options, before[method], method=method)
+            seq_s += time.perf_counter() - t0 if method == "dp" else 0.0
+            before[method] = seq.picks[-1]
+            totals[method][0] += seq.transit_time_s
+            totals[method][1] += seq.move_time_s
+            totals[method][2] += len(seq.transits_all)
+    ratio = totals["dp"][0] / totals["naive"][0]
+    moves = totals["dp"][1] / totals["naive"][1]
     print(
-        f"sequencing: {t_seq:.1f} s; courses {sum(len(p.courses) for p in plies)}, jobs {len(jobs)}, "
-        f"cpus {os.cpu_count()}"
+        f"sequencing: {seq_s:.1f} s; transits {totals['dp'][0]:.1f} s ({totals['dp'][2]}) vs naive "
+        f"{totals['naive'][0]:.1f} s ({totals['naive'][2]}): {ratio:.3f}x, joint moves alone {moves:.3f}x; "
+        f"courses {sum(len(p.courses) for p in plies)}, jobs {len(jobs)}, cpus {os.cpu_count()}"
     )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -90,7 +141,10 @@ def main() -> None:
         "jobs": len(jobs),
         "courses": sum(len(p.courses) for p in plies),
         "runs": runs,
-        "sequence_s": t_seq,
+        "job_split_s": split,
+        "sequence_s": seq_s,
+        "transit_s": {"dp": totals["dp"][0], "naive": totals["naive"][0], "ratio": ratio},
+        "transit_move_s": {"dp": totals["dp"][1], "naive": totals["naive"][1], "ratio": moves},
         "cpus": os.cpu_count(),
         "workers": args.workers,
     }

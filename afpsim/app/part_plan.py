@@ -46,6 +46,17 @@ def part_machine(cfg: Config) -> Machine:
     return machine_for(with_part_machine(cfg))
 
 
+_MACHINES: dict[Config, Machine] = {}
+
+
+def _job_machine(cfg: Config) -> Machine:
+    """:func:`part_machine`, built once per process (a pool or Ray worker runs many jobs on one configuration)."""
+    if cfg not in _MACHINES:
+        _MACHINES.clear()
+        _MACHINES[cfg] = part_machine(cfg)
+    return _MACHINES[cfg]
+
+
 def transit_limits(cfg: Config, machine: Machine) -> TransitLimits:
     """Transit limits of a configuration: the plan's share of the joint limits, the sim's approach."""
     f = cfg.plan.limit_fraction
@@ -70,7 +81,7 @@ class CourseJob:
         ply, index, course, reverse = item
         offsets = tuple(math.radians(d) for d in self.cfg.part.self_motion_offsets_deg)
         return plan_options(
-            self.cfg, part_machine(self.cfg), course, ply=ply, index=index, reverse=reverse, offsets_rad=offsets
+            self.cfg, _job_machine(self.cfg), course, ply=ply, index=index, reverse=reverse, offsets_rad=offsets
         )
 
 

@@ -11,16 +11,18 @@ order, so the sequencer is free to choose:
   which sets the joint vector (the manifold node) where it starts and ends.
 
 For every chain a DP over the courses, with the option (so the end node) as
-the state, gives the cheapest options; the best chain wins. The DP prices a
-transit by its direct move; the transits it picks are then priced again, in
-two grades (lazy evaluation): first by the roller screen alone
-(:func:`~afpsim.planning.transit.transit_bound`: where the roller blocks the
-direct move, the fastest safe retract), then, once picked at that price,
-planned with every body checked; each time a price rises the DP runs again,
-until every transit (and seam) it picks is a checked one. Exact while each
-grade is a lower bound of the next: the screen refuses only moves the
-all-body check refuses too, and a safe retract is never faster than the
-direct move (it adds legs) nor than the fastest of its heights.
+the state, gives the cheapest options; the best chain wins. The DP prices
+every candidate transit by the roller screen alone
+(:func:`~afpsim.planning.transit.transit_bounds`: the direct move where the
+roller clears it, else the fastest height of the safe retract), vectorised
+over the pairs; the transits (and seams) it picks are then planned with every
+body checked, their true times replace the bounds, and the DP runs again
+until every transit it picks is a checked one (lazy evaluation). Exact while
+the screen is a lower bound of the checked transit: it refuses only moves
+the all-body check refuses too, and a safe retract is never faster than the
+direct move (it adds legs) nor than the fastest of its heights. Only the
+picks get the all-body check (tests/test_part_sequencing.py compares with
+every candidate checked).
 
 The naive order for comparison: course index order, every course laid
 forwards on the DP route chosen for it alone (offset 0).
@@ -38,12 +40,12 @@ from afpsim.machine import Machine
 from afpsim.planning.segments import Option, Segment
 from afpsim.planning.transit import (
     PartEnvelope,
+    Standoff,
     Transit,
     TransitLimits,
-    direct_transit_time,
     plan_transit,
-    standoff_pose,
     transit_bound,
+    transit_bounds,
 )
 
 FloatArray = NDArray[np.float64]
@@ -104,83 +106,59 @@ def chains(n: int) -> list[list[int]]:
 
 
 class _Pricer:
-    """Transit times between options, in three grades, each a lower bound of the next.
+    """Transit times between options: screened bounds, replaced by checked transits once planned.
 
-    1. the direct move (:func:`~afpsim.planning.transit.direct_transit_time`), for every
-       pair at once: the matrices;
-    2. screened (:meth:`screen`): :func:`~afpsim.planning.transit.transit_bound`, the
-       roller's verdict on the direct move and, where it blocks it, the fastest safe
-       retract; a roller check, no all-body one;
-    3. checked (:meth:`transit`): the transit planned with every body checked.
-
-    The seams of an option (its own transits) start screened and are checked once picked.
+    Every pair the DP looks at is priced at once by
+    :func:`~afpsim.planning.transit.transit_bounds` (the roller's verdict on the
+    direct move and, where it blocks it, the fastest safe retract: a lower
+    bound of the checked transit, no all-body check); :meth:`transit` plans a
+    pair with every body checked and puts its true time in place. The seams of
+    an option (its own transits) are priced the same way and checked once picked.
     """
 
     def __init__(self, machine: Machine, envelope: PartEnvelope, limits: TransitLimits) -> None:
         self.machine, self.envelope, self.limits = machine, envelope, limits
-        self._ret: dict[int, FloatArray] = {}
-        self._app: dict[int, FloatArray] = {}
         self.checked: dict[tuple[int, int], Transit] = {}
-        self.bounds: dict[tuple[int, int], float] = {}
+        self._end: dict[int, Standoff] = {}
+        self._start: dict[int, Standoff] = {}
         self._seams: dict[int, tuple[Transit, ...]] = {}
         self._seam_bounds: dict[int, float] = {}
         self._mats: dict[tuple[int, int], tuple[FloatArray, dict[int, int], dict[int, int], object]] = {}
         self._own: dict[int, tuple[FloatArray, list[Option]]] = {}
         self._alone: dict[int, list[Option]] = {}
 
-    def _pose(self, cache: dict[int, FloatArray], q: FloatArray, key: int) -> FloatArray:
-        if key not in cache:
-            cache[key] = standoff_pose(self.machine, q, self.limits.standoff_m)
-        return cache[key]
-
-    def ends(self, options: Sequence[Option]) -> tuple[FloatArray, FloatArray]:
-        """Retract poses at the ends and approach poses at the starts, ``(n, 7)`` each."""
-        ret = np.array([self._pose(self._ret, o.q_end, id(o)) for o in options])
-        app = np.array([self._pose(self._app, o.q_start, id(o)) for o in options])
-        return ret, app
+    def _standoff(self, cache: dict[int, Standoff], o: Option, q: FloatArray) -> Standoff:
+        if id(o) not in cache:
+            cache[id(o)] = Standoff.of(self.machine, self.envelope, q, self.limits)
+        return cache[id(o)]
 
     def matrix(self, a: Sequence[Option], b: Sequence[Option]) -> FloatArray:
-        """Transit times ``(len(a), len(b))`` [s]: checked, else screened, else direct.
+        """Transit times ``(len(a), len(b))`` [s]: checked where planned, the screened bound otherwise.
 
-        Kept per pair of option lists and updated in place as transits are screened and checked.
+        Kept per pair of option lists and updated in place as transits are checked.
         """
         key = (id(a), id(b))
         if key in self._mats:
             return self._mats[key][0]
-        ret, _ = self.ends(a)
-        _, app = self.ends(b)
-        out = direct_transit_time(ret[:, None, :], app[None, :, :], self.limits)
+        ends = [self._standoff(self._end, o, o.q_end) for o in a]
+        starts = [self._standoff(self._start, o, o.q_start) for o in b]
+        out = transit_bounds(self.machine, self.envelope, ends, starts, self.limits)
         pos_a = {id(o): i for i, o in enumerate(a)}
         pos_b = {id(o): j for j, o in enumerate(b)}
-        known = {**self.bounds, **{k: tr.duration for k, tr in self.checked.items()}}
-        for (ka, kb), value in known.items():
+        for (ka, kb), tr in self.checked.items():
             if ka in pos_a and kb in pos_b:
-                out[pos_a[ka], pos_b[kb]] = value
+                out[pos_a[ka], pos_b[kb]] = tr.duration
         self._mats[key] = (out, pos_a, pos_b, (a, b))
         return out
-
-    def _set(self, key: tuple[int, int], value: float) -> None:
-        for out, pos_a, pos_b, _ in self._mats.values():
-            if key[0] in pos_a and key[1] in pos_b:
-                out[pos_a[key[0]], pos_b[key[1]]] = value
-
-    def screened(self, a: Option, b: Option) -> bool:
-        return (id(a), id(b)) in self.bounds or (id(a), id(b)) in self.checked
-
-    def screen(self, a: Option, b: Option) -> None:
-        """Raise the pair's price from the direct move to the roller-screen bound."""
-        if not self.screened(a, b):
-            self.bounds[(id(a), id(b))] = value = transit_bound(
-                self.machine, self.envelope, a.q_end, b.q_start, self.limits
-            )
-            self._set((id(a), id(b)), value)
 
     def transit(self, a: Option, b: Option) -> Transit:
         """The pair's transit, every body checked (planned once)."""
         key = (id(a), id(b))
         if key not in self.checked:
             self.checked[key] = tr = plan_transit(self.machine, self.envelope, a.q_end, b.q_start, self.limits)
-            self._set(key, tr.duration)
+            for out, pos_a, pos_b, _ in self._mats.values():
+                if key[0] in pos_a and key[1] in pos_b:
+                    out[pos_a[key[0]], pos_b[key[1]]] = tr.duration
         return self.checked[key]
 
     def seams_checked(self, o: Option) -> bool:
@@ -331,12 +309,6 @@ def sequence_ply(
     for _ in range(_MAX_ROUNDS):
         picks = _best_chain(pricer, options, before)[1]
         pairs = ([(before, picks[0])] if before is not None else []) + list(zip(picks[:-1], picks[1:], strict=True))
-        # the cheap grade first: a pick the roller screen prices up may drop out before any all-body check
-        unscreened = [(a, b) for a, b in pairs if not pricer.screened(a, b)]
-        for a, b in unscreened:
-            pricer.screen(a, b)
-        if unscreened:
-            continue
         fresh = [(a, b) for a, b in pairs if (id(a), id(b)) not in pricer.checked]
         seams = [o for o in picks if not pricer.seams_checked(o)]
         for a, b in fresh:

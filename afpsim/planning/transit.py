@@ -44,6 +44,7 @@ of its checked duration, for the sequencer to rank candidates by.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,6 +68,8 @@ __all__ = [
     "CHECK_SAMPLES",
     "PHASES",
     "ROLLER",
+    "SCREEN_SAMPLES",
+    "Standoff",
     "MoveClearance",
     "PartEnvelope",
     "Transit",
@@ -90,6 +93,9 @@ PHASES = PART_PHASES
 """Phase names of the part program (DESIGN.md section 7)."""
 CHECK_SAMPLES = 48
 """Samples of a joint move checked for clearance."""
+SCREEN_SAMPLES = np.unique(np.r_[np.arange(0, CHECK_SAMPLES, 4), CHECK_SAMPLES - 1])
+"""The samples of a move (of the ``CHECK_SAMPLES``) the sequencer's screen looks at: a move the roller
+blocks at one of them is one the check refuses, and one it clears there is priced as if clear."""
 
 
 def standoff_direction(machine: Machine, q: FloatArray) -> FloatArray:
@@ -427,20 +433,96 @@ def plan_transit(
     )
 
 
+@dataclass(frozen=True)
+class Standoff:
+    """A lay-up pose seen from a transit: its stand-off direction and poses (what a transit needs of either end).
+
+    Attributes:
+        q: The lay-up pose ``(7,)``.
+        u: Change of the joints per metre of stand-off along -z_T, ``(7,)``.
+        d: The stand-off the ranges allow, up to ``sim.approach_m`` [m].
+        lift: The safe retract's stand-off [m] (outside the swept radius, at least ``d``).
+    """
+
+    q: FloatArray
+    u: FloatArray
+    d: float
+    lift: float
+
+    @classmethod
+    def of(cls, machine: Machine, envelope: PartEnvelope, q: FloatArray, limits: TransitLimits) -> Standoff:
+        u = standoff_direction(machine, q)
+        d = _reach(machine, q, u, limits.standoff_m)
+        return cls(q, u, d, max(_safe_standoff(machine, q, envelope, limits.clearance_m), d))
+
+
 def transit_bound(
     machine: Machine, envelope: PartEnvelope, q_from: FloatArray, q_to: FloatArray, limits: TransitLimits
 ) -> float:
-    """A lower bound [s] of ``plan_transit(...).duration`` from the roller screen alone (no all-body check).
+    """A lower bound [s] of ``plan_transit(...).duration`` from the roller screen alone: :func:`transit_bounds`."""
+    ends = [Standoff.of(machine, envelope, q, limits) for q in (q_from, q_to)]
+    return float(transit_bounds(machine, envelope, ends[:1], ends[1:], limits)[0, 0])
 
-    The direct move's time where the roller clears it (the all-body check may
-    still refuse it, and a detour is never faster); where the roller blocks
-    it, the transit goes by the safe retract at one of the heights of
-    :func:`_heights`, so the fastest of them bounds it.
+
+def transit_bounds(
+    machine: Machine,
+    envelope: PartEnvelope,
+    ends: Sequence[Standoff],
+    starts: Sequence[Standoff],
+    limits: TransitLimits,
+) -> FloatArray:
+    """Lower bounds [s] of the checked transits from every lay-up end (A) to every start (B), ``(A, B)``.
+    The roller alone screens each direct move (no all-body check). Where it
+    clears it, the direct move's time (the all-body check may still refuse
+    it, and a detour is never faster: it adds legs); where it blocks it, the
+    transit goes by the safe retract at one of the heights of :func:`_heights`,
+    so the fastest of them bounds it. The roller is looked at on
+    :data:`SCREEN_SAMPLES` of the check's samples only (blocked there is
+    blocked; clear there is priced as the direct move, still a lower bound).
+    Vectorised over the pairs; the figures are :func:`plan_transit`'s up to
+    rounding (its stand-offs are taken at the mandrel angle moved by whole turns).
     """
-    e = _ends(machine, q_from, q_to, limits)
-    if not roller_blocked(machine, envelope, e.q_ret, e.q_app, limits.v_max, limits.a_max, limits.clearance_m):
-        return _duration(limits, _leg_times([e.q_ret, e.q_app], limits))
-    return min(_duration(limits, _leg_times(t, limits)) for t in _heights(machine, envelope, e, limits.clearance_m))
+    v, a = limits.v_max, limits.a_max
+    q_ret = np.array([e.q + e.d * e.u for e in ends])  # (A, 7), as standoff_pose
+    turns = np.zeros((len(ends), len(starts)))
+    if limits.continuous:
+        turns = np.rint(
+            (np.array([e.q[0] for e in ends])[:, None] - np.array([e.q[0] for e in starts])) / (2.0 * math.pi)
+        )
+    shift = 2.0 * math.pi * turns[..., None] * np.eye(7)[0]  # (A, B, 7)
+    q_app = np.array([e.q + e.d * e.u for e in starts])[None] + shift
+    dq = q_app - q_ret[:, None]
+    V, acc, T = _profile(dq, v, a)
+    fixed = 2.0 * limits.approach_time_s
+    out: FloatArray = fixed + T + limits.settle_time_s
+    # the direct moves' samples as sample_move takes them, the roller's gap on each
+    tt = np.linspace(0.0, 1.0, CHECK_SAMPLES)[SCREEN_SAMPLES] * T[..., None]  # (A, B, K)
+    ta = (V / acc)[..., None]
+    Vk, Ak, Tk = V[..., None], acc[..., None], T[..., None]
+    u = np.where(
+        tt < ta,
+        0.5 * Ak * tt**2,
+        np.where(tt > Tk - ta, 1.0 - 0.5 * Ak * (Tk - tt) ** 2, 0.5 * Ak * ta**2 + Vk * (tt - ta)),
+    )
+    u = np.where(Tk == 0.0, 0.0, u)
+    q = q_ret[:, None, None, :] + u[..., None] * dq[:, :, None, :]  # (A, B, K, 7)
+    centres = roller_centres(machine, q.reshape(-1, 7))
+    gap = np.concatenate([envelope.distance_screen(c) for c in np.array_split(centres, max(1, len(centres) // 4096))])
+    gap = gap.reshape(T.shape + (len(SCREEN_SAMPLES),))
+    blocked = np.argwhere(gap.min(axis=-1) - roller_reach(machine) < limits.clearance_m)
+    if not len(blocked):
+        return out
+    i, j = blocked[:, 0], blocked[:, 1]
+    up_from = np.array([ends[k].q + ends[k].lift * ends[k].u for k in i])  # (P, 7)
+    up_to = np.array([starts[k].q + starts[k].lift * starts[k].u for k in j]) + shift[i, j]
+    raise_by = 0.05 * np.arange(41)[:, None]  # (H, 1): every height, the ones past the range repeat the last
+    mids = [np.broadcast_to(c, (41,) + c.shape).copy() for c in (up_from, up_to)]
+    for c in mids:
+        c[..., 3] = np.maximum(c[..., 3] - raise_by, machine.lower[3])
+    legs = [mids[0] - q_ret[i], mids[1] - mids[0], q_app[i, j] - mids[1]]
+    t1, t2, t3 = (_profile(d, v, a)[2] for d in legs)
+    out[i, j] = np.min(fixed + (t1 + t2 + t3) + limits.settle_time_s, axis=0)
+    return out
 
 
 def standoff_pose(machine: Machine, q: FloatArray, standoff_m: float) -> FloatArray:

@@ -85,6 +85,26 @@ class PartEnvelope:
         out: FloatArray = np.where(inside, -d[n, k], d[n, k])
         return out
 
+    def distance_screen(self, p_mandrel: FloatArray) -> FloatArray:
+        """:meth:`distance` from matrix products, for screening many points ``(n, 3)`` [m], ``(n,)``.
+
+        The same figure up to rounding (the squared distance from the section
+        centre is expanded, about 1e-15 m^2 off); a few times faster on large
+        batches. For ranking candidates only: a decision is :meth:`distance`'s.
+        """
+        c, t, r = self.centre, self.tangent, self.radius
+        a = p_mandrel @ t.T - np.einsum("ki,ki->k", c, t)[None]  # (n, K)
+        rel2 = (
+            np.einsum("ni,ni->n", p_mandrel, p_mandrel)[:, None] - 2.0 * (p_mandrel @ c.T) + np.einsum("ki,ki->k", c, c)
+        )
+        rho = np.sqrt(np.maximum(rel2 - a * a, 0.0))
+        d = np.hypot(a, rho - r[None])
+        k = np.argmin(d, axis=1)
+        n = np.arange(len(k))
+        inside = (rho[n, k] < r[k]) & (np.abs(a[n, k]) < 1e-2)
+        out: FloatArray = np.where(inside, -d[n, k], d[n, k])
+        return out
+
 
 def roller_centres(machine: Machine, q: FloatArray) -> FloatArray:
     """Roller centres in M [m], ``(n, 3)``: the roller radius out from the nip along -z_T."""
