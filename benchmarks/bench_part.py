@@ -19,12 +19,12 @@ the time is printed beside the figures.
 from __future__ import annotations
 
 import argparse
-import cProfile
 import json
 import os
-import pstats
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +33,7 @@ from afpsim.app.part_plan import CourseJob, first_courses, part_machine, plan_jo
 from afpsim.config import Config
 from afpsim.layup import build_plies
 from afpsim.mandrel import SDuct
+from afpsim.planning import planner, segments
 from afpsim.planning.sequencing import sequence_ply
 from afpsim.planning.transit import PartEnvelope
 
@@ -49,29 +50,45 @@ def _same(a: list, b: list) -> bool:
 
 
 SPLIT = {
-    "plan_course": ("planner.py", "plan_course"),
-    "shifted": ("segments.py", "shifted"),
-    "branch_runs": ("segments.py", "branch_runs"),
-    "topp": ("timing.py", "time_parameterize"),
+    "plan_course": (segments, "plan_course"),
+    "shifted": (segments, "shifted"),
+    "branch_runs": (segments, "branch_runs"),
+    "topp": (planner, "time_parameterize"),
 }
-"""The parts of a job's time reported, as (file, function) of the profile."""
+"""The parts of a job's time reported: (module, function) whose calls are timed."""
 
 
 def job_split(job: CourseJob, jobs: list) -> dict[str, float]:
-    """Seconds per job in each of :data:`SPLIT` (cumulative; TOPP-RA is inside plan_course and shifted)."""
+    """Seconds per job in each of :data:`SPLIT` (TOPP-RA runs inside plan_course and shifted).
+
+    Each function is wrapped in a wall-clock timer for the run (no profiler:
+    its overhead would inflate the Python-heavy TOPP-RA).
+    """
     job(jobs[0])  # warm: imports and caches outside the figures
-    prof = cProfile.Profile()
-    t0 = time.perf_counter()
-    prof.enable()
-    for item in jobs:
-        job(item)
-    prof.disable()
-    out = {"job_s": (time.perf_counter() - t0) / len(jobs)}
-    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
-    for name, (file, fn) in SPLIT.items():
-        cum = sum(v[3] for (f, _, n), v in stats.items() if f.endswith(file) and n == fn)
-        out[f"{name}_s"] = cum / len(jobs)
-    return out
+    spent = dict.fromkeys(SPLIT, 0.0)
+    saved = {name: getattr(mod, fn) for name, (mod, fn) in SPLIT.items()}
+
+    def timed(name: str, f: Callable[..., Any]) -> Callable[..., Any]:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - t0
+
+        return run
+
+    for name, (mod, fn) in SPLIT.items():
+        setattr(mod, fn, timed(name, saved[name]))
+    try:
+        t0 = time.perf_counter()
+        for item in jobs:
+            job(item)
+        total = time.perf_counter() - t0
+    finally:
+        for name, (mod, fn) in SPLIT.items():
+            setattr(mod, fn, saved[name])
+    return {"job_s": total / len(jobs), **{f"{k}_s": v / len(jobs) for k, v in spent.items()}}
 
 
 def main() -> None:
