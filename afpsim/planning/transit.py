@@ -13,17 +13,10 @@ begins (DESIGN.md section 7):
 4. settle: hold in contact for ``sim.settle_time_s``.
 
 Clearance (the collision issue's head-and-arm model, :mod:`afpsim.proxies`):
-every sample of the joint move is checked for every body against what turns
-with the mandrel (the analytic S-duct and its axle stubs):
-
-- the roller, a sphere round its centre (radius ``hypot(r, w/2)``), against
-  ``part.clearance_m``;
-- the tool-rigid bodies (nose, head body, wrist3 housing, the wrist2
-  housing's sphere), :func:`afpsim.proxies.tool_clearance`, each against its
-  own ``head.*_min_clearance_m``;
-- the column (wrist1 housing, ram) up world z from the wrist centre at the
-  sample's mandrel angle, :func:`afpsim.proxies.column_clearance`, against
-  ``head.wrist_min_clearance_m`` / ``head.ram_min_clearance_m``.
+every sample of the joint move is checked for every body (the roller, the
+tool-rigid bodies, the column) against what turns with the mandrel (the
+analytic S-duct and its axle stubs), each against its own minimum
+(:mod:`afpsim.planning.transit_clearance`).
 
 A sample is clear when every body is at or above its own minimum. A move with
 a sample that is not goes by a safe retract instead: up along the tool axis
@@ -158,14 +151,19 @@ def sample_move(
     V, A, T = (float(x) for x in _profile(dq, v_max, a_max))
     if T == 0.0:
         return np.tile(q_from, (len(t), 1))
+    u = _progress(np.clip(t, 0.0, T), V, A, T)
+    out: FloatArray = q_from + u[:, None] * dq
+    return out
+
+
+def _progress(tt: FloatArray, V: FloatArray | float, A: FloatArray | float, T: FloatArray | float) -> FloatArray:
+    """Share of the way [0, 1] at times tt in [0, T] of the trapezoid with peak V and acceleration A (broadcast)."""
     ta = V / A
-    tt = np.clip(t, 0.0, T)
-    u = np.where(
+    out: FloatArray = np.where(
         tt < ta,
         0.5 * A * tt**2,
         np.where(tt > T - ta, 1.0 - 0.5 * A * (T - tt) ** 2, 0.5 * A * ta**2 + V * (tt - ta)),
     )
-    out: FloatArray = q_from + u[:, None] * dq
     return out
 
 
@@ -497,13 +495,8 @@ def transit_bounds(
     out: FloatArray = fixed + T + limits.settle_time_s
     # the direct moves' samples as sample_move takes them, the roller's gap on each
     tt = np.linspace(0.0, 1.0, CHECK_SAMPLES)[SCREEN_SAMPLES] * T[..., None]  # (A, B, K)
-    ta = (V / acc)[..., None]
-    Vk, Ak, Tk = V[..., None], acc[..., None], T[..., None]
-    u = np.where(
-        tt < ta,
-        0.5 * Ak * tt**2,
-        np.where(tt > Tk - ta, 1.0 - 0.5 * Ak * (Tk - tt) ** 2, 0.5 * Ak * ta**2 + Vk * (tt - ta)),
-    )
+    Tk = T[..., None]
+    u = _progress(tt, V[..., None], acc[..., None], Tk)
     u = np.where(Tk == 0.0, 0.0, u)
     q = q_ret[:, None, None, :] + u[..., None] * dq[:, :, None, :]  # (A, B, K, 7)
     centres = roller_centres(machine, q.reshape(-1, 7))
