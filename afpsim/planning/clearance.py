@@ -233,6 +233,7 @@ class ClearancePlan:
         self.stages = np.zeros(0, dtype=np.int64)
         self.guard: ColumnGuard | None = None
         self.n_psi = grid.size
+        self._last: tuple[FloatArray, FloatArray] | None = None  # (mandrel angles, column clearance) last measured
         if self.mode == "off":
             return
         self.model = clearance_model(machine, SDuct.from_config(cfg.mandrel))
@@ -251,11 +252,23 @@ class ClearancePlan:
         self.guard = ColumnGuard(self.model, self.wc[stages], self.up, self.weight, lazy=self.mode == "lazy")
         return self.guard.route(lambda extra: dp(extra[None]), lambda r: np.asarray(r.j))  # type: ignore[attr-defined]
 
+    def column_along(self, psi: FloatArray) -> FloatArray:
+        """Clearance of the column bodies at mandrel angles ``psi (N,)`` of the course samples [m], ``(B, N)``.
+
+        The last answer is kept: the pace refinement's check of its final path
+        and :meth:`along` on the same path measure it once.
+        """
+        if self._last is not None and np.array_equal(self._last[0], psi):
+            return self._last[1]
+        column = column_clearance(self.model, self.wc, column_up(self.machine, psi))
+        self._last = (np.array(psi, dtype=float), column)
+        return column
+
     def along(self, q: FloatArray) -> RouteClearance | None:
         """Clearance of every body along a joint path ``(N, 7)`` on the course samples (None when off)."""
         if self.mode == "off":
             return None
-        column = column_clearance(self.model, self.wc, column_up(self.machine, q[:, 0]))
+        column = self.column_along(q[:, 0])
         g = self.guard
         n, m = self.stages.size, self.up.shape[0]
         blocked = np.zeros((n, m), dtype=bool)

@@ -41,7 +41,6 @@ from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.clearance import ClearancePlan
 from afpsim.planning.refine import BranchPath
-from afpsim.proxies import column_clearance, column_up
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -270,7 +269,7 @@ def column_check(guard: ClearancePlan, machine: Machine) -> Callable[[FloatArray
     bodies = guard.model.column_bodies
 
     def ok(q: FloatArray) -> BoolArray:
-        c = column_clearance(guard.model, guard.wc, column_up(machine, q[:, 0]))
+        c = guard.column_along(q[:, 0])
         good = np.ones(q.shape[0], dtype=bool)
         for b, body in enumerate(bodies):
             good &= c[b] >= body.min_clearance
