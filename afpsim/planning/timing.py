@@ -223,7 +223,7 @@ def _velocity_cap(dq_t: FloatArray, vlim: FloatArray) -> FloatArray:
 
     toppra holds the largest speed and its square in float32.
     """
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):  # q' ~ 0 (a joint at rest): no cap, inf then _MAX_SD
         sd_max = np.minimum((vlim[:, None] / np.abs(dq_t)).min(axis=0), _MAX_SD).astype(np.float32)
     return np.minimum((sd_max * sd_max).astype(np.float64), _VAR_BOX)
 
@@ -276,7 +276,9 @@ def _pair_cap(alpha: FloatArray, beta: FloatArray, bound: FloatArray, cap: Float
     g <= 0 or x no longer falls. A crossing is at least the smaller of its rows' bound / |beta|
     (a mediant), so only stages where one of those is below cap take steps.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):  # 0 / 0 (bound 0, beta 0) limits nothing: fmin skips it
+    with np.errstate(
+        divide="ignore", invalid="ignore", over="ignore"
+    ):  # 0 / 0 (bound 0, beta 0) limits nothing: fmin skips it
         alone = bound / np.abs(beta)
     still = alpha <= _ALPHA_ZERO
     x = cap.copy()
@@ -285,7 +287,7 @@ def _pair_cap(alpha: FloatArray, beta: FloatArray, bound: FloatArray, cap: Float
     todo = np.flatnonzero(np.fmin.reduce(alone, axis=0) < x)
     if todo.size == 0:
         return x
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r, c = bound / alpha[:, todo], beta[:, todo] / alpha[:, todo]
     if still.any():
         r[still[:, todo]], c[still[:, todo]] = np.inf, 0.0
@@ -309,7 +311,7 @@ def _forward_rows(alpha: FloatArray, beta: FloatArray, bound: FloatArray) -> tup
 
     The rows toppra's 1-D LP ignores (alpha <= 1e-10) get r = inf, c = 0.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         r, c = bound / alpha, beta / alpha
     ignored = alpha <= _A_TINY
     if ignored.any():
@@ -370,7 +372,9 @@ def _controllable_sets(cap: FloatArray, slope: FloatArray, offset: FloatArray) -
     K_i = cap_i wherever K_{i+1} >= free_from_i; the loop walks only the chains of stages
     that K_{i+1} bounds, each starting where even cap_{i+1} is below free_from_i.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):  # a slope-0 line at cap gives nan: it never binds
+    with np.errstate(
+        divide="ignore", invalid="ignore", over="ignore"
+    ):  # a slope-0 line at cap gives nan: it never binds
         free_from = np.fmax.reduce((cap - offset) / slope, axis=0)
     k_up = np.append(cap, 0.0)
     starts = np.flatnonzero(k_up[1:] < free_from)
