@@ -136,7 +136,6 @@ def pace_refine(
     iterations: int = 20,
     reach: float = 0.6,
     knot_m: float = 0.08,
-    pin_ends: bool = True,
 ) -> FloatArray | None:
     """A psi(s) with a lower time estimate than the path ``q (N, 7)``; None when none is found.
 
@@ -152,8 +151,6 @@ def pace_refine(
         iterations: Quasi-Newton iteration cap.
         reach: Largest change of a knot of psi [rad].
         knot_m: Knot spacing of the cubic spline that changes psi [m of arc length].
-        pin_ends: Keep the route's first and last node and its direction there (the change of psi is a
-            clamped spline: zero and level at both ends), where the part sequencer's transits start and end.
 
     Returns:
         The joints ``(N, 7)`` from the closed form on the new psi(s), inside every limit.
@@ -180,9 +177,10 @@ def pace_refine(
 
     K = max(4, int(round((s[-1] - s[0]) / knot_m)) + 1)
     knots = np.linspace(s[0], s[-1], K)
-    free = slice(1, K - 1) if pin_ends else slice(0, K)
-    basis = np.eye(K)[:, free]
-    B_all = CubicSpline(knots, basis, bc_type="clamped" if pin_ends else "not-a-knot")(s)  # (N, k): the change of psi
+    # the change of psi is a clamped spline, zero and level at both ends: the route's first and last
+    # nodes and its direction there stay (the part sequencer's transits start and end there)
+    basis = np.eye(K)[:, 1 : K - 1]
+    B_all = CubicSpline(knots, basis, bc_type="clamped")(s)  # (N, k): the change of psi
     B = B_all[sub]
 
     def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
@@ -191,8 +189,7 @@ def pace_refine(
 
     x = _bfgs(fun_x, np.zeros(B.shape[1]), reach, iterations)
     delta = B_all @ x
-    if pin_ends:
-        delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
+    delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
 
 
