@@ -63,6 +63,48 @@ def test_streamed_full_search_returns_the_banded_dp_route_node_for_node(
     assert found.cost == ref.cost
 
 
+@pytest.mark.parametrize("wrap", [False, True])
+@pytest.mark.parametrize("dies", [0, 1])
+def test_a_wrist_branch_that_dies_and_revives_between_blocks_keeps_the_banded_dp_route(
+    cfg: Config, machine: Machine, course, monkeypatch: pytest.MonkeyPatch, wrap: bool, dies: int
+) -> None:
+    """Both wrist branches feasible (the joint limits ignored), then one dead over whole blocks and
+    feasible again (a wrist flip is no step, so the route takes the other): the kernel skips a dead
+    branch's edges and recursion, and still returns banded_dp's route and cost."""
+    M, n = 48, 40
+    stages = _stages(course, cfg, 180)[:n]
+    T = course_poses(course)[stages]
+    dt = np.full(n - 1, 0.4)
+    sol, _ = ClosedFormIK(machine).manifold(T, psi_grid(M))
+    feasible = np.ones((sel.N_SLOTS, n, M), dtype=bool)
+    feasible[3 * dies : 3 * dies + 3, 12:23] = False  # dead over two whole blocks of 5 stages and more
+    feasible[3 * (1 - dies) : 3 * (2 - dies), 30:33, ::2] = False  # the other with holes
+    node = sel.node_costs(sol, feasible, cost_weights(cfg, machine))
+    ref = sel.banded_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights, continuous=wrap)
+    assert ref is not None and np.all(ref.slot // 3 == 1 - dies)
+    problem = dataclasses.replace(_problem(cfg, machine, 0.0), continuous=wrap)
+    monkeypatch.setattr(search, "BLOCK_EDGES", 6 * 9 * M * 5)  # 5 stages per block
+    lo = np.zeros((n, 1), dtype=np.int64)
+
+    def layers(i0: int, i1: int) -> search.Layer:
+        part = sol.take(slice(i0, i1 + 1))
+        return search.Layer(
+            np.broadcast_to(part.psi_grid, (i1 + 1 - i0, M)).copy(),
+            part.gantry,
+            part.branch_wrist(),
+            node[:, i0 : i1 + 1],
+            lo[i0 : i1 + 1],
+        )
+
+    k = search._band(search.Grid(M), dt, float(machine.velocity_limits[0]))
+    table = search.layer_table(layers, n, M, dt, problem, k, wrap)
+    assert table is not None
+    found = table.best()
+    assert found is not None
+    assert np.array_equal(found.j % M, ref.j % M) and np.array_equal(found.slot, ref.slot)
+    assert found.cost == pytest.approx(ref.cost, rel=1e-12)
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_time_term_matches_the_dense_ladder_with_the_same_cost(
     cfg: Config, machine: Machine, course, seed: int

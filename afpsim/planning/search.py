@@ -153,14 +153,17 @@ def layer(
 
 def _edges(
     L: Layer, dt: FloatArray, problem: Problem, deltas: IntArray, wrap: bool
-) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.int16]]:
-    """Banded edges of a layer's steps: cost, flat source node and back-pointer code.
+) -> tuple[list[int], FloatArray, NDArray[np.intp], NDArray[np.int16]]:
+    """Banded edges of a layer's steps: live wrist branches, cost, flat source node and back-pointer code.
 
-    For step r (stage r to r + 1), target slot s, offset index di and target
-    column c of window b the source column is ``c + lo[r + 1, b] - lo[r, b] - deltas[di]``
-    (in the same window); returns ``cost`` ``(2, n - 1, C, D)`` per wrist branch (the same for
-    its three wrap slots) and ``source``, ``code`` ``(n - 1, N_SLOTS, C, D)`` with
-    ``source = slot_s * C + col_s`` and ``code = slot_s * D + di``; a source wrap off the
+    A wrist branch without a feasible node in the layer is dead: its nodes stay at cost inf
+    and no edge into it is made. For step r (stage r to r + 1), target slot s of the live
+    branches, offset index di and target column c of window b the source column is
+    ``c + lo[r + 1, b] - lo[r, b] - deltas[di]`` (in the same window); returns the live
+    branches (ascending), ``cost`` ``(n_live, n - 1, C, D)`` per live branch (the same for its
+    three wrap slots) and ``source``, ``code`` ``(n - 1, 3 n_live, C, D)`` over the live
+    branches' slots with ``source = slot_s * C + col_s`` and ``code = slot_s * D + di``
+    (``slot_s`` of all N_SLOTS: a source is on its target's branch); a source wrap off the
     slots has ``source = N_SLOTS * C``, the DP's sentinel node of cost inf. An edge is
     feasible where the slowest joint's time at its velocity limit, ``max_j |dq_j| / v_j``,
     fits the step's ``dt``.
@@ -230,26 +233,16 @@ def _edges(
     if problem.time_weight > 0.0:
         edge_cost += problem.time_weight * wrist_slow
     np.copyto(edge_cost, np.inf, where=wrist_slow > dt[None, :, None, None])
-    if len(live) == 2:
-        out_cost = edge_cost  # the wrist branch's edges, the same for its three wrap slots
-    else:
-        out_cost = np.full((2, n - 1, C, D), np.inf)
-        out_cost[live[0]] = edge_cost[0]
-    out_src = np.empty((n - 1, N_SLOTS, C, D), dtype=np.intp)
-    out_code = np.empty((n - 1, N_SLOTS, C, D), dtype=np.int16)
+    out_src = np.empty((n - 1, _NW * len(live), C, D), dtype=np.intp)
+    out_code = np.empty((n - 1, _NW * len(live), C, D), dtype=np.int16)
     di = np.arange(D, dtype=np.int32)[None, None, :]
-    for b in range(2):
-        if b not in live:
-            out_src[:, b * _NW : (b + 1) * _NW] = b * _NW * C + cs[:, None]
-            out_code[:, b * _NW : (b + 1) * _NW] = b * _NW * D + di[:, None]
-            continue
-        i = live.index(b)
+    for i, b in enumerate(live):
         sh = shift3[i]
         src0 = sh * C + cs + b * _NW * C  # source node of wrap kt = 0; kt adds kt * C
         code0 = sh * D + di + b * _NW * D
         lowest, highest = int(sh.min()), int(sh.max())
         for kt in range(_NW):
-            s = b * _NW + kt
+            s = i * _NW + kt
             out_src[:, s] = src0 + kt * C
             out_code[:, s] = code0 + kt * D
             outside = None  # the source wrap k_target + n_wrap off the slots
@@ -260,7 +253,7 @@ def _edges(
                 outside = high if outside is None else outside | high
             if outside is not None:
                 np.copyto(out_src[:, s], N_SLOTS * C, where=outside)  # the sentinel node of cost inf
-    return out_cost, out_src, out_code
+    return live, edge_cost, out_src, out_code
 
 
 def layer_table(
@@ -292,8 +285,6 @@ def layer_table(
     back = np.zeros((n_stages, N_SLOTS, width), dtype=np.int16)
     lo_all: IntArray | None = None
     cost: FloatArray | None = None
-    # flat index of (slot, column, offset 0) in a step's (N_SLOTS, C, D) edges; + pick picks the offset
-    base = np.arange(N_SLOTS * width) * D
     for i0 in range(0, max(n_stages - 1, 1), block):
         i1 = min(i0 + block, n_stages - 1)
         L = layers(i0, i1)
@@ -306,11 +297,15 @@ def layer_table(
             cost[:-1] = L.node[:, 0].reshape(-1)
         if i1 == i0:
             break
-        edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
-        node = L.node[:, 1:].transpose(1, 0, 2).reshape(i1 - i0, -1)  # (steps, S * C)
-        nodes, codes, backs = cost[:-1], code.reshape(i1 - i0, -1), back.reshape(n_stages, -1)
-        cand = np.empty((2, _NW, width, D))
-        flat_cand, slot_cand = cand.reshape(-1), cand.reshape(N_SLOTS, width, D)
+        live, edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
+        # the live branches' slots: both, or one branch's three (a dead branch's nodes stay inf)
+        s0, s1 = live[0] * _NW, (live[-1] + 1) * _NW
+        node = L.node[s0:s1, 1:].transpose(1, 0, 2).reshape(i1 - i0, -1)  # (steps, S * C)
+        nodes, codes = cost[s0 * width : s1 * width], code.reshape(i1 - i0, -1)
+        backs = back.reshape(n_stages, -1)[:, s0 * width : s1 * width]  # rows stay contiguous views
+        cand = np.empty((len(live), _NW, width, D))
+        flat_cand, slot_cand = cand.reshape(-1), cand.reshape(s1 - s0, width, D)
+        base = np.arange((s1 - s0) * width) * D
         for r in range(i1 - i0):
             cost.take(source[r], out=slot_cand)
             cand += edge_cost[:, r, None]  # (S, C, D)
