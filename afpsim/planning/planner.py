@@ -205,16 +205,17 @@ def plan_course(
     t0 = time.perf_counter()
     guard = ClearancePlan(cfg, machine, course, T, grid)  # refuses a pose where the head hits the part
     timings["clearance_s"] = time.perf_counter() - t0
+    C = problem.ik.coefficients(T)  # the closed form's per-pose coefficients: the search's and the refinement's
 
     def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], tuple[FloatArray, FloatArray] | None]:
         t0 = time.perf_counter()
-        route, stages = search_route(cfg, machine, course, problem, T, every_sample, guard)
+        route, stages = search_route(cfg, machine, course, problem, T, every_sample, guard, C)
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
             return None, stages, None
         t0 = time.perf_counter()
         q_route = route_q(problem.ik, T[stages], route.psi(grid), route.slot)
-        path = BranchPath.of(problem.ik, machine, T, sample_branch(route, stages, len(T)), np.zeros(len(T)))
+        path = BranchPath.of(problem.ik, machine, T, sample_branch(route, stages, len(T)), np.zeros(len(T)), C)
         p = cfg.plan
         refined = refine(
             problem.ik, T, course, stages, route, q_route, p.smoothing_m, machine, p.min_sin_theta6, path=path
@@ -309,12 +310,13 @@ def search_route(
     T: FloatArray,
     every_sample: bool,
     guard: ClearancePlan,
+    C: FloatArray | None = None,
 ) -> tuple[Route | None, NDArray[np.int64]]:
     """The DP route (``plan.search``) with the clearance ``guard``'s penalty, and its stages' course samples.
 
     ``every_sample`` puts a stage on every sample of the finest level. The
     guard's penalty lives on the finest stages and grid; a coarser level reads
-    it at the nearest finest stage and angle.
+    it at the nearest finest stage and angle. ``C``: ``problem.ik.coefficients(T)`` if known.
     """
     M = cfg.plan.psi_samples
     final = _stages_of(cfg, machine, course, every_sample)(Grid(M))
@@ -331,7 +333,7 @@ def search_route(
                 out: FloatArray = table[rows[:, None], cols]
                 return out
 
-        return _search(cfg, machine, course, dataclasses.replace(problem, penalty=penalty), T, every_sample)
+        return _search(cfg, machine, course, dataclasses.replace(problem, penalty=penalty), T, every_sample, C)
 
     return guard.route(final, dp), final
 
@@ -350,7 +352,13 @@ def _stages_of(
 
 
 def _search(
-    cfg: Config, machine: Machine, course: Course, problem: Problem, T: FloatArray, every_sample: bool
+    cfg: Config,
+    machine: Machine,
+    course: Course,
+    problem: Problem,
+    T: FloatArray,
+    every_sample: bool,
+    C: FloatArray | None = None,
 ) -> Route | None:
     """The DP route of ``plan.search``; a coarse-to-fine search that loses the route falls back to the full grid."""
     speed, M = cfg.process.layup_speed_m_s, cfg.plan.psi_samples
@@ -359,7 +367,7 @@ def _search(
     found: Found | None = None
     if cfg.plan.search == "coarse_to_fine":
         sizes = levels(M, cfg.plan.coarse_psi_samples)
-        grid, stages, found = coarse_to_fine(problem, T, s, speed, sizes, stages_of, cfg.plan.search_window)
+        grid, stages, found = coarse_to_fine(problem, T, s, speed, sizes, stages_of, cfg.plan.search_window, C)
     if found is None:
         grid = Grid(M)
         stages = stages_of(grid)

@@ -51,10 +51,19 @@ class BranchPath:
 
     @classmethod
     def of(
-        cls, ik: ClosedFormIK, machine: Machine, T: FloatArray, branch: NDArray[np.int64], q7_near: FloatArray
+        cls,
+        ik: ClosedFormIK,
+        machine: Machine,
+        T: FloatArray,
+        branch: NDArray[np.int64],
+        q7_near: FloatArray,
+        C: FloatArray | None = None,
     ) -> BranchPath:
-        """Poses ``T (n, 4, 4)`` in M on branch indices ``branch (n,)`` (0: b = +1, 1: b = -1)."""
-        C = ik.coefficients(T)  # (n, 8, 3)
+        """Poses ``T (n, 4, 4)`` in M on branch indices ``branch (n,)`` (0: b = +1, 1: b = -1).
+
+        ``C``: the poses' ``ik.coefficients(T)`` ``(n, 8, 3)`` if known.
+        """
+        C = ik.coefficients(T) if C is None else C  # (n, 8, 3)
         C0, C1, C2 = (np.ascontiguousarray(C[..., k]) for k in range(3))
         offset = np.array([machine.joints[i].theta for i in (4, 5, 6)])
         return cls(C0, C1, C2, np.asarray(branch) != 0, offset, np.asarray(q7_near, dtype=float))

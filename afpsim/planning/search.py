@@ -504,6 +504,7 @@ def coarse_to_fine(
     sizes: list[int],
     stages_of: Stages,
     window: int,
+    C_all: FloatArray | None = None,
 ) -> tuple[Grid, IntArray, Found | None]:
     """The coarse-to-fine search: ``(finest grid, its stages, route or None)``.
 
@@ -520,6 +521,7 @@ def coarse_to_fine(
         sizes: Grid sizes, coarsest first (:func:`levels`).
         stages_of: Stage samples of a level's grid.
         window: Half-width of a level's window, in samples of the coarser level.
+        C_all: ``problem.ik.coefficients(T_all)`` ``(N, 8, 3)`` if known.
     """
     prev_grid = Grid(sizes[0])
     stages = stages_of(prev_grid)
@@ -534,7 +536,8 @@ def coarse_to_fine(
         stages,
     )
     within = CANDIDATE_WITHIN
-    C_all = problem.ik.coefficients(T_all) if len(sizes) > 1 else None
+    if C_all is None and len(sizes) > 1:
+        C_all = problem.ik.coefficients(T_all)
     for M in sizes[1:]:
         grid = Grid(M)
         prev_s, stages = s[stages], stages_of(grid)
