@@ -305,14 +305,19 @@ def layer_table(
         backs = back.reshape(n_stages, -1)[:, s0 * width : s1 * width]  # rows stay contiguous views
         cand = np.empty((len(live), _NW, width, D))
         flat_cand, slot_cand = cand.reshape(-1), cand.reshape(s1 - s0, width, D)
-        base = np.arange((s1 - s0) * width) * D
+        # flat index of (slot, column, offset 0) in a step's (S, C, D) candidates; + argmin picks the offset
+        base = (np.arange((s1 - s0) * width) * D).reshape(s1 - s0, width)
+        at = np.empty((s1 - s0, width), dtype=np.intp)
+        flat_at, picked = at.reshape(-1), np.empty(nodes.size)
+        steps = edge_cost.transpose(1, 0, 2, 3)[:, :, None]  # (steps, live branches, 1, C, D)
         for r in range(i1 - i0):
             cost.take(source[r], out=slot_cand)
-            cand += edge_cost[:, r, None]  # (S, C, D)
-            at = slot_cand.argmin(axis=2).reshape(-1)
+            cand += steps[r]  # (S, C, D)
+            slot_cand.argmin(axis=2, out=at)
             at += base
-            np.add(flat_cand.take(at), node[r], out=nodes)
-            codes[r].take(at, out=backs[i0 + r + 1])
+            flat_cand.take(flat_at, out=picked)
+            np.add(picked, node[r], out=nodes)
+            codes[r].take(flat_at, out=backs[i0 + r + 1])
         if not np.isfinite(cost[:-1]).any():
             return None
     assert cost is not None and lo_all is not None
