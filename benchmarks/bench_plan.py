@@ -7,7 +7,10 @@
    and fill, as the manifold's own outputs are); target: within 3x.
 2. The banded DP against the dense ladder-graph DP (every sample to every
    sample, every slot to every slot) on the same instance; target: >= 20x
-   faster with the same optimum.
+   faster with the same optimum. Both banded kernels: ``banded_dp`` (the whole
+   manifold in memory) and the planner's own ``search.full_search`` (streamed
+   by blocks, its node costs inside the timed call; a wrist branch with no
+   feasible node gets no edges).
 3. The whole plan (course + manifold + DP + refinement + time
    parameterization) of the default course; target: under 1 s on 2 cores.
 4. Scaling with the grid (issue 14): DP time, peak traced memory, route cost
@@ -42,7 +45,9 @@ from afpsim.planning.planner import (
     dp_stages,
     plan_course,
     psi_grid,
+    search_problem,
 )
+from afpsim.planning.search import Grid, full_search
 from afpsim.planning.selection import banded_dp, node_costs
 
 
@@ -114,6 +119,16 @@ def main() -> None:
     print(f"   dense ladder  {t_dense * 1e3:9.1f} ms   cost {dense.cost:.12g}")
     same = abs(banded.cost - dense.cost) <= 1e-9 * abs(dense.cost)
     print(f"   speed-up {t_dense / t_band:.0f}x   same optimum: {same}   target >= 20x")
+    # the planner's own banded kernel (streamed by blocks, its node costs computed inside the timed call)
+    problem = search_problem(dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, time_weight=0.0)), machine)
+    t_stream, _, streamed = best_of(lambda: full_search(problem, T[stages], Grid(small_grid.size), dt), args.repeat)
+    assert streamed is not None
+    same_route = bool(np.array_equal(streamed.j, banded.j) and np.array_equal(streamed.slot, banded.slot))
+    print(
+        f"   streamed DP   {t_stream * 1e3:9.1f} ms   cost {streamed.cost:.12g}   (the planner's kernel, "
+        f"search.full_search, node costs included; same route as banded: {same_route})"
+    )
+    print(f"   speed-up {t_dense / t_stream:.0f}x   target >= 20x")
 
     # 3. whole plan
     t0 = time.perf_counter()
