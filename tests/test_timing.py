@@ -55,6 +55,20 @@ def test_sampled_rates_stay_inside_the_used_share_of_the_limits() -> None:
     assert np.allclose(s_at, s, atol=1e-12)
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_the_trajectory_samples_the_spline_a_fresh_one_builds(solver: str) -> None:
+    """The numpy solver hands its path spline's joint columns to the trajectory: every sample is the
+    one a trajectory of the same waypoints and speeds gives with its own spline, bit for bit."""
+    rng = np.random.default_rng(3)
+    s = np.cumsum(rng.uniform(0.001, 0.003, 300))
+    q = np.cumsum(rng.normal(scale=2e-3, size=(300, 7)), axis=0)
+    traj = time_parameterize(s, q, V, A, path_speed=0.3, solver=solver)  # type: ignore[arg-type]
+    fresh = Trajectory(traj.s, traj.q, traj.t_waypoints, traj.sd, traj.duration)
+    t = np.linspace(-0.1, traj.duration + 0.1, 4001)
+    for a, b in zip(traj.sample(t), fresh.sample(t), strict=True):
+        assert np.array_equal(a, b)
+
+
 def test_arc_lengths_must_increase() -> None:
     s, q = _straight(0.1, n=5)
     with pytest.raises(ValueError, match="increase"):

@@ -143,7 +143,10 @@ def time_parameterize(
     path_q = np.column_stack([q, s])
     vlim = np.append(limit_fraction * np.asarray(v_max, dtype=float), path_speed)
     alim = np.append(limit_fraction * np.asarray(a_max, dtype=float), S_ACCELERATION_LIMIT)
-    sd = _speeds_numpy(s, path_q, vlim, alim) if solver == "numpy" else None
+    # the path's spline (toppra's interpolator): the numpy solver reads its derivatives, the trajectory its
+    # joint columns (a cubic spline solves every column on its own: the same numbers as one of q alone)
+    spline = CubicSpline(s, path_q, bc_type="not-a-knot") if solver == "numpy" else None
+    sd = _speeds_numpy(s, path_q, vlim, alim, spline) if spline is not None else None
     if sd is None:
         sd = _speeds_toppra(s, path_q, vlim, alim)
     if sd is None or not np.all(np.isfinite(sd)):
@@ -151,7 +154,11 @@ def time_parameterize(
     sd = np.maximum(sd, 0.0)
     dt = 2.0 * np.diff(s) / np.maximum(sd[:-1] + sd[1:], 1e-12)
     t = np.concatenate([[0.0], np.cumsum(dt)])
-    return Trajectory(s=s, q=q, t_waypoints=t, sd=sd, duration=float(t[-1]))
+    traj = Trajectory(s=s, q=q, t_waypoints=t, sd=sd, duration=float(t[-1]))
+    if spline is not None:
+        joints = np.ascontiguousarray(spline.c[..., : q.shape[1]])
+        traj.__dict__["_spline"] = CubicSpline.construct_fast(joints, spline.x, spline.extrapolate, 0)
+    return traj
 
 
 def _speeds_toppra(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: FloatArray) -> FloatArray | None:
@@ -174,7 +181,9 @@ def _speeds_toppra(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Fl
     return None if sd is None else np.asarray(sd, dtype=float)
 
 
-def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: FloatArray) -> FloatArray | None:
+def _speeds_numpy(
+    s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: FloatArray, spline: CubicSpline | None = None
+) -> FloatArray | None:
     """Gridpoint speeds ds/dt [m/s] ``(N,)``, toppra's problem in closed form; None: ask toppra.
 
     Per-stage arrays are laid out ``(rows, stages)``, so that every min or max over a stage's
@@ -184,8 +193,9 @@ def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Flo
         s: Gridpoints [m] ``(N,)``.
         path_q: Path coordinates at the gridpoints ``(N, D)`` (joints, then s).
         vlim, alim: Velocity and acceleration limits ``(D,)``.
+        spline: The not-a-knot cubic spline of ``path_q`` over ``s`` if built already.
     """
-    dq, ddq = _path_derivatives(s, path_q)
+    dq, ddq = _path_derivatives(s, path_q, spline)
     delta = np.diff(s)
     if not (np.isfinite(dq).all() and np.isfinite(ddq).all()) or 2.0 * delta.min() <= _A_TINY:
         return None
@@ -204,14 +214,16 @@ def _speeds_numpy(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: Flo
     return np.sqrt(x)
 
 
-def _path_derivatives(s: FloatArray, path_q: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _path_derivatives(
+    s: FloatArray, path_q: FloatArray, spline: CubicSpline | None = None
+) -> tuple[FloatArray, FloatArray]:
     """q'(s) and q''(s) at the gridpoints ``(N, D)``, bit for bit those of toppra's SplineInterpolator.
 
     Its spline is scipy's not-a-knot CubicSpline, differentiated as PPolys: at a knot
     starting a piece they are that piece's coefficients c1 and 2 c2, read here directly;
     the last knot is evaluated as toppra evaluates it.
     """
-    spline = CubicSpline(s, path_q, bc_type="not-a-knot")
+    spline = CubicSpline(s, path_q, bc_type="not-a-knot") if spline is None else spline
     d1 = spline.derivative()
     dq = np.concatenate([spline.c[2], d1(s[-1:])])
     ddq = np.concatenate([2.0 * spline.c[1], d1.derivative()(s[-1:])])
