@@ -120,3 +120,21 @@ def test_planner_lays_the_course_faster_with_the_refinement(
 
 def test_refinement_off_leaves_the_smoothed_route(route_plan: Plan) -> None:
     assert "pace_s" not in route_plan.metrics.timings
+
+
+def test_free_end_slopes_shorten_the_ramps_and_keep_the_end_nodes(cfg: Config, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a course whose ramps from and to rest bind (mink turns the mandrel slowly near its ends and
+    lays it 0.2 % faster than a refinement that keeps the route's end slopes), freeing the end slopes
+    changes the mandrel's slope at the ends, keeps the end nodes and shortens the lay-up."""
+    import afpsim.planning.pace as pace_module
+
+    ends_cfg = next(c for c in suite(cfg) if c.name == "k2.5 +0 phi+0").config(cfg)
+    machine = machine_for(ends_cfg)
+    free = plan_course(ends_cfg, machine)
+    monkeypatch.setattr(pace_module, "END_ITERATIONS", 0)
+    held = plan_course(ends_cfg, machine)
+    np.testing.assert_array_equal(free.q[[0, -1]], held.q[[0, -1]])
+    s = free.course.arc_length
+    slope = [np.diff(p.q[[0, 1, -2, -1], 0])[[0, 2]] / np.diff(s[[0, 1, -2, -1]])[[0, 2]] for p in (free, held)]
+    assert np.abs(slope[0] - slope[1]).max() > 0.05  # [rad/m]
+    assert free.trajectory.duration <= 0.999 * held.trajectory.duration  # 2.348 vs 2.353 s

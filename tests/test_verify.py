@@ -69,6 +69,17 @@ def test_match_course_is_in_order() -> None:
     assert failed == 1 and distance == pytest.approx(0.35)  # after pose 0 matched at the far end
 
 
+def test_match_course_finds_the_nearest_point_of_a_long_run_within_tolerance() -> None:
+    # a plan coming to rest: 400 rows 0.2 um apart, all within the 50 um tolerance of the pose 20 um
+    # beside its 30 um mark, so the run of hits outgrows the first search window (64 segments)
+    x = np.linspace(0.0, 8.0e-5, 401)
+    path = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+    course = np.array([[0.0, 0.0, 0.0], [3.0e-5, 2.0e-5, 0.0]])
+    segment, u, failed, _ = match_course(path, course, 5.0e-5)
+    assert failed == -1
+    assert x[segment[1]] + u[1] * (x[1] - x[0]) == pytest.approx(3.0e-5, abs=1e-12)
+
+
 def _result(plan: Plan, machine: Machine, offset_m: float) -> SimResult:
     """A simulation whose tool followed a reference ``offset_m`` beside the course exactly."""
     from afpsim.kinematics import T_mandrel_tcp

@@ -4,8 +4,8 @@ The DP's time term sees only the joints' velocity limits, per stage; the lay-up
 time (:mod:`afpsim.planning.timing`, TOPP-RA) is bound by the acceleration
 limits too, so a route whose joints bend sharply is slower than one that winds
 evenly. Here the change of psi(s) is a cubic spline in arc length (knots every
-``plan.pace_knot_m``; the route's first and last node kept) whose knot values
-minimise a time estimate, every other joint from the closed form on the
+``plan.pace_knot_m``; the route's first and last node kept, its slope there
+free) whose knot values and end slopes minimise a time estimate, every other joint from the closed form on the
 route's wrist branch. The estimate, on every ``plan.pace_stride``-th course
 sample, is the time lost against the lay-up speed v:
 
@@ -17,7 +17,9 @@ TOPP bound from the path's curvature (V, A the limits times
 ``plan.limit_fraction``), hinge(x) = max(x, 0) with a rounded corner. q(psi),
 dq/dpsi and the gradient are analytic in the closed form's coefficients, so
 an evaluation is a few dozen numpy operations on ~100-150 points; a projected
-BFGS (``plan.pace_iterations``) minimises it. Joint limits and the wrist
+BFGS (``plan.pace_iterations``) minimises it over the knots, then
+:data:`END_ITERATIONS` more over the knots and the end slopes (the ramps from
+and to rest: a mandrel that turns slowly at the ends shortens them). Joint limits and the wrist
 singularity enter as quadratic penalties inside the optimisation and as hard
 checks after it: every joint is recomputed from the closed form at every course
 sample (exact poses), and wherever a joint limit, the singularity floor or the
@@ -55,6 +57,8 @@ FIRST_STEP = 0.05
 """Largest change of a knot in the first step [rad]."""
 TOLERANCE = 1.0e-4
 """Relative decrease of the estimate below which the optimisation stops."""
+END_ITERATIONS = 4
+"""Quasi-Newton iterations once the end slopes are free too."""
 
 
 @dataclass(frozen=True)
@@ -158,7 +162,9 @@ def pace_refine(
     N = len(s)
     if N < 8:
         return None
-    sub = np.unique(np.append(np.arange(0, N, stride), N - 1))
+    # every stride-th sample, and the two at either end: the ramps' term then sees the end slope as the
+    # full-sample check after the optimisation does, not a mean over a whole stride
+    sub = np.unique(np.concatenate([np.arange(0, N, stride), [1, N - 2, N - 1]]))
     full = path.near(q[:, 6])
     part = full.take(sub)
     lo, hi = machine.lower.copy(), machine.upper.copy()
@@ -175,22 +181,41 @@ def pace_refine(
         gq[:, 5] += g_sin * np.sign(np.sin(qq[:, 5] + theta)) * np.cos(qq[:, 5] + theta)
         return J + pen, np.einsum("ij,ij->i", gq, dq)
 
-    K = max(4, int(round((s[-1] - s[0]) / knot_m)) + 1)
-    knots = np.linspace(s[0], s[-1], K)
-    # the change of psi is a clamped spline, zero and level at both ends: the route's first and last
-    # nodes and its direction there stay (the part sequencer's transits start and end there)
-    basis = np.eye(K)[:, 1 : K - 1]
-    B_all = CubicSpline(knots, basis, bc_type="clamped")(s)  # (N, k): the change of psi
+    B_all = _change_basis(s, knot_m)
     B = B_all[sub]
 
-    def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
-        J, g = fun(psi0 + B @ x)
-        return J, B.T @ g
+    def over(Bk: FloatArray) -> Callable[[FloatArray], tuple[float, FloatArray]]:
+        def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
+            J, g = fun(psi0 + Bk @ x)
+            return J, Bk.T @ g
 
-    x = _bfgs(fun_x, np.zeros(B.shape[1]), reach, iterations)
+        return fun_x
+
+    # first the knots with the end slopes held, then everything from there: the end slopes alone trade
+    # the ramps from and to rest against the course's middle, which a start from the route does poorly
+    x = _bfgs(over(B[:, :-2]), np.zeros(B.shape[1] - 2), reach, iterations)
+    if iterations > 0:
+        x = _bfgs(over(B), np.append(x, [0.0, 0.0]), reach, END_ITERATIONS)
     delta = B_all @ x
     delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
+
+
+def _change_basis(s: FloatArray, knot_m: float) -> FloatArray:
+    """The change of psi's basis at arc lengths ``s (N,)`` [m]: ``(N, K)``, K - 2 knot columns then 2 end slopes.
+
+    Cubic splines with knots every ``knot_m`` that are zero at both ends, so the route's first and last
+    nodes stay (the part sequencer's transits start and end there): a clamped spline per interior knot
+    (one at that knot, zero and level at the ends), then one per end with slope there and zero at every
+    knot, scaled to a largest value of 1 [rad] like the knot columns.
+    """
+    K = max(4, int(round((s[-1] - s[0]) / knot_m)) + 1)
+    knots = np.linspace(s[0], s[-1], K)
+    columns = [CubicSpline(knots, np.eye(K)[:, 1 : K - 1], bc_type="clamped")(s)]
+    for ends in (((1, 1.0), (1, 0.0)), ((1, 0.0), (1, 1.0))):
+        slope = CubicSpline(knots, np.zeros(K), bc_type=ends)(s)
+        columns.append((slope / np.abs(slope).max())[:, None])
+    return np.hstack(columns)
 
 
 def _pull_back(

@@ -176,6 +176,11 @@ def match_course(p_plan: FloatArray, p_course: FloatArray, tol: float) -> tuple[
                 run_end = first + 1
                 while run_end < d.size and d[run_end] <= tol:
                     run_end += 1
+                if run_end == d.size and hi < n_seg:
+                    # the run of hits reaches the window's edge, so its nearest point may lie beyond it
+                    # (a plan coming to rest has many rows within tol of its last pose)
+                    width *= 4
+                    continue
                 best = first + int(np.argmin(d[first:run_end]))
                 segment[k], param[k] = j0 + best, u[best]
                 j0 = j0 + best
