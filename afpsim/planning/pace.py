@@ -77,54 +77,57 @@ class Pace:
 
     def estimate(self, s: FloatArray, q: FloatArray) -> tuple[float, FloatArray]:
         """Time estimate [s] of joints ``q (n, 7)`` at arc lengths ``s (n,)`` and its gradient ``(n, 7)``."""
+        return self.at(s)(q)
+
+    def at(self, s: FloatArray) -> Callable[[FloatArray], tuple[float, FloatArray]]:
+        """:meth:`estimate` at fixed arc lengths ``s (n,)`` [m], what depends on them alone computed once."""
         h = np.diff(s)
-        d1 = np.diff(q, axis=0) / h[:, None]  # (n-1, 7) at the midpoints
         hm = 0.5 * (h[1:] + h[:-1])
-        d2 = np.diff(d1, axis=0) / hm[:, None]  # (n-2, 7) at the interior samples
-        inv = 1.0 / self.v_cap
-        # 1/bound of every term: |q'|/V (velocity) and sqrt(|q''|/A) (curvature), smooth at 0
-        a1 = np.sqrt(d1 * d1 + TINY)
-        r1 = a1 / self.v
-        a2 = np.sqrt(d2 * d2 + TINY)
-        r2 = np.sqrt(a2 / self.a)
-        e1, ge1 = _hinge(r1 - inv)
-        e2, ge2 = _hinge(r2 - inv)
-        J = float(h @ e1.sum(axis=1) + hm @ e2.sum(axis=1))
-        g1 = h[:, None] * ge1 * d1 / (a1 * self.v)
-        g2 = hm[:, None] * ge2 * 0.5 / r2 * d2 / (a2 * self.a)
-        # ramps from and to rest: v_cap / (min_j A_j / |q_j'|), a smooth max over the joints
-        for i in (0, -1):
-            w = (d1[i] / self.a) ** 2
-            m = float(np.sum(w**4)) ** 0.125
-            J += self.v_cap * m
-            if m > 0.0:
-                g1[i] += self.v_cap * m ** (-7) * w**3 * d1[i] / self.a**2
-        # back through d2 = diff(d1) / hm and d1 = diff(q) / h
-        gd1 = g1.copy()
-        t = g2 / hm[:, None]
-        gd1[1:] += t
-        gd1[:-1] -= t
-        t = gd1 / h[:, None]
-        gq = np.zeros_like(q)
-        gq[1:] += t
-        gq[:-1] -= t
-        return J, gq
+        ih, ihm = (1.0 / h)[:, None], (1.0 / hm)[:, None]
+        iv, ia = 1.0 / self.v, 1.0 / self.a
+        hiv = h[:, None] * iv
+        inv, v_cap = 1.0 / self.v_cap, self.v_cap
+        ends = [0, -1]
+
+        def f(q: FloatArray) -> tuple[float, FloatArray]:
+            d1 = np.diff(q, axis=0)
+            d1 *= ih  # (n-1, 7) at the midpoints
+            d2 = np.diff(d1, axis=0)
+            d2 *= ihm  # (n-2, 7) at the interior samples
+            # 1/bound of every term: |q'|/V (velocity) and sqrt(|q''|/A) (curvature), smooth at 0
+            a1 = np.sqrt(d1 * d1 + TINY)
+            a2 = np.sqrt(d2 * d2 + TINY)
+            r2 = np.sqrt(a2 * ia)
+            e1, ge1 = _hinge(a1 * iv - inv)
+            e2, ge2 = _hinge(r2 - inv)
+            J = float(h @ e1.sum(axis=1) + hm @ e2.sum(axis=1))
+            g1 = ge1 * d1 / a1 * hiv  # dJ/dq'
+            g2 = ge2 * d2 / (r2 * a2) * (0.5 * ia)  # dJ/dq'' / hm
+            # ramps from and to rest: v_cap / (min_j A_j / |q_j'|), a smooth max over the joints
+            x = d1[ends] * ia
+            w = x * x
+            m = np.sum((w * w) ** 2, axis=1) ** 0.125
+            J += v_cap * float(m.sum())
+            m7 = np.zeros(2)
+            np.power(m, -7.0, out=m7, where=m > 0.0)
+            g1[ends] += (v_cap * m7)[:, None] * (w * w * w * x * ia)
+            # back through d2 = diff(d1) / hm and d1 = diff(q) / h
+            g1[1:] += g2
+            g1[:-1] -= g2
+            g1 *= ih
+            gq = np.empty_like(q)
+            gq[0] = -g1[0]
+            np.subtract(g1[:-1], g1[1:], out=gq[1:-1])
+            gq[-1] = g1[-1]
+            return J, gq
+
+        return f
 
 
 def _hinge(x: FloatArray) -> tuple[FloatArray, FloatArray]:
     """max(x, 0) with its corner rounded over a width of SOFT [s/m] (quadratic there), and its derivative."""
-    y = np.clip(x, 0.0, SOFT)
+    y = np.minimum(np.maximum(x, 0.0), SOFT)
     return y * y * (0.5 / SOFT) + np.maximum(x - SOFT, 0.0), y * (1.0 / SOFT)
-
-
-def _penalty(
-    q: FloatArray, sin6: FloatArray, lo: FloatArray, hi: FloatArray, floor: float
-) -> tuple[float, FloatArray, FloatArray]:
-    """Quadratic penalty of limit and singularity violations, and its gradients in q and |sin theta6|."""
-    over = np.clip(q - hi, 0.0, None) - np.clip(lo - q, 0.0, None)
-    under = np.clip(floor - sin6, 0.0, None)
-    value = PENALTY * float(np.sum(over**2) + np.sum(under**2))
-    return value, 2.0 * PENALTY * over, -2.0 * PENALTY * under
 
 
 def pace_refine(
@@ -172,14 +175,19 @@ def pace_refine(
     floor = min_sin_theta6 * 1.05
     ss, psi0 = s[sub], q[sub, 0]
 
+    estimate = pace.at(ss)
+
     def fun(psi: FloatArray) -> tuple[float, FloatArray]:
+        """The estimate plus quadratic penalties of limit and singularity violations, and d/dpsi."""
         qq, dq = part.joints_and_slope(psi)
-        J, gq = pace.estimate(ss, qq)
-        sin6 = np.abs(np.sin(qq[:, 5] + theta))
-        pen, gq_pen, g_sin = _penalty(qq, sin6, lo, hi, floor)
-        gq = gq + gq_pen
-        gq[:, 5] += g_sin * np.sign(np.sin(qq[:, 5] + theta)) * np.cos(qq[:, 5] + theta)
-        return J + pen, np.einsum("ij,ij->i", gq, dq)
+        J, gq = estimate(qq)
+        sn = np.sin(qq[:, 5] + theta)
+        over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
+        under = np.maximum(floor - np.abs(sn), 0.0)
+        J += PENALTY * float(np.vdot(over, over) + under @ under)
+        gq += (2.0 * PENALTY) * over
+        gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
+        return J, np.einsum("ij,ij->i", gq, dq)
 
     B_all = _change_basis(s, knot_m)
     B = B_all[sub]
@@ -211,11 +219,13 @@ def _change_basis(s: FloatArray, knot_m: float) -> FloatArray:
     """
     K = max(4, int(round((s[-1] - s[0]) / knot_m)) + 1)
     knots = np.linspace(s[0], s[-1], K)
-    columns = [CubicSpline(knots, np.eye(K)[:, 1 : K - 1], bc_type="clamped")(s)]
-    for ends in (((1, 1.0), (1, 0.0)), ((1, 0.0), (1, 1.0))):
-        slope = CubicSpline(knots, np.zeros(K), bc_type=ends)(s)
-        columns.append((slope / np.abs(slope).max())[:, None])
-    return np.hstack(columns)
+    values = np.zeros((K, K))
+    values[1 : K - 1, : K - 2] = np.eye(K - 2)
+    start, end = np.zeros(K), np.zeros(K)
+    start[K - 2] = end[K - 1] = 1.0
+    B = CubicSpline(knots, values, bc_type=((1, start), (1, end)))(s)
+    B[:, K - 2 :] /= np.abs(B[:, K - 2 :]).max(axis=0)
+    return B
 
 
 def _pull_back(
