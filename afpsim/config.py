@@ -144,7 +144,7 @@ class PlanConfig:
     the refined psi(s) for a shorter lay-up under the velocity and
     acceleration limits (afpsim.planning.pace): psi changes by a cubic spline
     with knots every ``pace_knot_m`` of arc length (the route's end nodes
-    kept), the time estimate is evaluated on every ``pace_stride``-th course
+    kept, the slopes there free), the time estimate is evaluated on every ``pace_stride``-th course
     sample. ``time_weight = 0`` turns it off too (no time objective at all:
     the plan of earlier versions).
     """
