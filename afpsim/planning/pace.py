@@ -165,45 +165,38 @@ def pace_refine(
     N = len(s)
     if N < 8:
         return None
-    # every stride-th sample, and the two at either end: the ramps' term then sees the end slope as the
-    # full-sample check after the optimisation does, not a mean over a whole stride
-    sub = np.unique(np.concatenate([np.arange(0, N, stride), [1, N - 2, N - 1]]))
     full = path.near(q[:, 6])
-    part = full.take(sub)
     lo, hi = machine.lower.copy(), machine.upper.copy()
     theta = machine.joints[5].theta
     floor = min_sin_theta6 * 1.05
-    ss, psi0 = s[sub], q[sub, 0]
-
-    estimate = pace.at(ss)
-
-    def fun(psi: FloatArray) -> tuple[float, FloatArray]:
-        """The estimate plus quadratic penalties of limit and singularity violations, and d/dpsi."""
-        qq, dq = part.joints_and_slope(psi)
-        J, gq = estimate(qq)
-        sn = np.sin(qq[:, 5] + theta)
-        over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
-        under = np.maximum(floor - np.abs(sn), 0.0)
-        J += PENALTY * float(np.vdot(over, over) + under @ under)
-        gq += (2.0 * PENALTY) * over
-        gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
-        return J, np.einsum("ij,ij->i", gq, dq)
-
     B_all = _change_basis(s, knot_m)
-    B = B_all[sub]
 
-    def over(Bk: FloatArray) -> Callable[[FloatArray], tuple[float, FloatArray]]:
-        def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
-            J, g = fun(psi0 + Bk @ x)
-            return J, Bk.T @ g
+    def objective(sub: NDArray[np.int64], columns: slice) -> Callable[[FloatArray], tuple[float, FloatArray]]:
+        """The estimate on samples ``sub`` plus quadratic penalties of limit and singularity violations, as a
+        function of the coefficients of ``B_all[:, columns]``, and its gradient."""
+        part, estimate, psi0, B = full.take(sub), pace.at(s[sub]), q[sub, 0], B_all[sub, columns]
 
-        return fun_x
+        def fun(x: FloatArray) -> tuple[float, FloatArray]:
+            qq, dq = part.joints_and_slope(psi0 + B @ x)
+            J, gq = estimate(qq)
+            sn = np.sin(qq[:, 5] + theta)
+            over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
+            under = np.maximum(floor - np.abs(sn), 0.0)
+            J += PENALTY * float(np.vdot(over, over) + under @ under)
+            gq += (2.0 * PENALTY) * over
+            gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
+            return J, B.T @ np.einsum("ij,ij->i", gq, dq)
 
+        return fun
+
+    # every stride-th sample and the two at either end: the ramps' term then sees the end slope as the
+    # full-sample check after the optimisation does, not a mean over a whole stride
+    sub = np.unique(np.concatenate([np.arange(0, N, stride), [1, N - 2, N - 1]]))
     # first the knots with the end slopes held, then everything from there: the end slopes alone trade
     # the ramps from and to rest against the course's middle, which a start from the route does poorly
-    x = _bfgs(over(B[:, :-2]), np.zeros(B.shape[1] - 2), reach, iterations)
+    x = _bfgs(objective(sub, slice(0, -2)), np.zeros(B_all.shape[1] - 2), reach, iterations)
     if iterations > 0:
-        x = _bfgs(over(B), np.append(x, [0.0, 0.0]), reach, END_ITERATIONS)
+        x = _bfgs(objective(sub, slice(None)), np.append(x, [0.0, 0.0]), reach, END_ITERATIONS)
     delta = B_all @ x
     delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
