@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PPoly
 from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
@@ -87,12 +87,11 @@ class Pace:
         iv, ia = 1.0 / self.v, 1.0 / self.a
         hiv = h[:, None] * iv
         inv, v_cap = 1.0 / self.v_cap, self.v_cap
-        ends = [0, -1]
 
         def f(q: FloatArray) -> tuple[float, FloatArray]:
-            d1 = np.diff(q, axis=0)
+            d1 = q[1:] - q[:-1]
             d1 *= ih  # (n-1, 7) at the midpoints
-            d2 = np.diff(d1, axis=0)
+            d2 = d1[1:] - d1[:-1]
             d2 *= ihm  # (n-2, 7) at the interior samples
             # 1/bound of every term: |q'|/V (velocity) and sqrt(|q''|/A) (curvature), smooth at 0
             a1 = np.sqrt(d1 * d1 + TINY)
@@ -100,17 +99,18 @@ class Pace:
             r2 = np.sqrt(a2 * ia)
             e1, ge1 = _hinge(a1 * iv - inv)
             e2, ge2 = _hinge(r2 - inv)
-            J = float(h @ e1.sum(axis=1) + hm @ e2.sum(axis=1))
+            J = float((h @ e1).sum() + (hm @ e2).sum())
             g1 = ge1 * d1 / a1 * hiv  # dJ/dq'
             g2 = ge2 * d2 / (r2 * a2) * (0.5 * ia)  # dJ/dq'' / hm
             # ramps from and to rest: v_cap / (min_j A_j / |q_j'|), a smooth max over the joints
-            x = d1[ends] * ia
-            w = x * x
-            m = np.sum((w * w) ** 2, axis=1) ** 0.125
-            J += v_cap * float(m.sum())
-            m7 = np.zeros(2)
-            np.power(m, -7.0, out=m7, where=m > 0.0)
-            g1[ends] += (v_cap * m7)[:, None] * (w * w * w * x * ia)
+            for i in (0, -1):
+                x = d1[i] * ia
+                w = x * x
+                w4 = w * w
+                m = float(w4 @ w4) ** 0.125
+                J += v_cap * m
+                if m > 0.0:
+                    g1[i] += (v_cap * m**-7 * ia) * (w4 * w * x)
             # back through d2 = diff(d1) / hm and d1 = diff(q) / h
             g1[1:] += g2
             g1[:-1] -= g2
@@ -125,9 +125,15 @@ class Pace:
 
 
 def _hinge(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """max(x, 0) with its corner rounded over a width of SOFT [s/m] (quadratic there), and its derivative."""
-    y = np.minimum(np.maximum(x, 0.0), SOFT)
-    return y * y * (0.5 / SOFT) + np.maximum(x - SOFT, 0.0), y * (1.0 / SOFT)
+    """max(x, 0) with its corner rounded over a width of SOFT [s/m] (quadratic there), and its derivative
+    (``x`` is overwritten)."""
+    y = np.maximum(x, 0.0)
+    np.minimum(y, SOFT, out=y)
+    x -= SOFT
+    np.maximum(x, 0.0, out=x)
+    x += y * y * (0.5 / SOFT)
+    y *= 1.0 / SOFT
+    return x, y
 
 
 def pace_refine(
@@ -169,12 +175,12 @@ def pace_refine(
     lo, hi = machine.lower.copy(), machine.upper.copy()
     theta = machine.joints[5].theta
     floor = min_sin_theta6 * 1.05
-    B_all = _change_basis(s, knot_m)
+    basis = _change_basis(s, knot_m)
 
     def objective(sub: NDArray[np.int64], columns: slice) -> Callable[[FloatArray], tuple[float, FloatArray]]:
         """The estimate on samples ``sub`` plus quadratic penalties of limit and singularity violations, as a
-        function of the coefficients of ``B_all[:, columns]``, and its gradient."""
-        part, estimate, psi0, B = full.take(sub), pace.at(s[sub]), q[sub, 0], B_all[sub, columns]
+        function of the coefficients of the basis' ``columns``, and its gradient."""
+        part, estimate, psi0, B = full.take(sub), pace.at(s[sub]), q[sub, 0], basis(s[sub])[:, columns]
 
         def fun(x: FloatArray) -> tuple[float, FloatArray]:
             qq, dq = part.joints_and_slope(psi0 + B @ x)
@@ -194,16 +200,16 @@ def pace_refine(
     sub = np.unique(np.concatenate([np.arange(0, N, stride), [1, N - 2, N - 1]]))
     # first the knots with the end slopes held, then everything from there: the end slopes alone trade
     # the ramps from and to rest against the course's middle, which a start from the route does poorly
-    x = _bfgs(objective(sub, slice(0, -2)), np.zeros(B_all.shape[1] - 2), reach, iterations)
+    x = _bfgs(objective(sub, slice(0, -2)), np.zeros(basis.c.shape[2] - 2), reach, iterations)
     if iterations > 0:
         x = _bfgs(objective(sub, slice(None)), np.append(x, [0.0, 0.0]), reach, END_ITERATIONS)
-    delta = B_all @ x
+    delta = PPoly(basis.c @ x, basis.x)(s)
     delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
 
 
-def _change_basis(s: FloatArray, knot_m: float) -> FloatArray:
-    """The change of psi's basis at arc lengths ``s (N,)`` [m]: ``(N, K)``, K - 2 knot columns then 2 end slopes.
+def _change_basis(s: FloatArray, knot_m: float) -> PPoly:
+    """The change of psi's basis over arc lengths ``s (N,)`` [m]: K columns, K - 2 knots then 2 end slopes.
 
     Cubic splines with knots every ``knot_m`` that are zero at both ends, so the route's first and last
     nodes stay (the part sequencer's transits start and end there): a clamped spline per interior knot
@@ -216,9 +222,10 @@ def _change_basis(s: FloatArray, knot_m: float) -> FloatArray:
     values[1 : K - 1, : K - 2] = np.eye(K - 2)
     start, end = np.zeros(K), np.zeros(K)
     start[K - 2] = end[K - 1] = 1.0
-    B = CubicSpline(knots, values, bc_type=((1, start), (1, end)))(s)
-    B[:, K - 2 :] /= np.abs(B[:, K - 2 :]).max(axis=0)
-    return B
+    spline = CubicSpline(knots, values, bc_type=((1, start), (1, end)))
+    scale = np.ones(K)
+    scale[K - 2 :] = 1.0 / np.abs(PPoly(spline.c[..., K - 2 :], knots)(s)).max(axis=0)
+    return PPoly(spline.c * scale, knots)
 
 
 def _pull_back(
