@@ -138,3 +138,20 @@ def test_free_end_slopes_shorten_the_ramps_and_keep_the_end_nodes(cfg: Config, m
     slope = [np.diff(p.q[[0, 1, -2, -1], 0])[[0, 2]] / np.diff(s[[0, 1, -2, -1]])[[0, 2]] for p in (free, held)]
     assert np.abs(slope[0] - slope[1]).max() > 0.05  # [rad/m]
     assert free.trajectory.duration <= 0.999 * held.trajectory.duration  # 2.348 vs 2.353 s
+
+
+def test_change_basis_keeps_the_end_values_and_frees_only_the_end_slopes() -> None:
+    from afpsim.planning.pace import _change_basis
+
+    s = np.linspace(0.3, 1.1, 401)
+    basis = _change_basis(s, 0.08)
+    K = basis.c.shape[2]
+    knots = np.linspace(s[0], s[-1], K)
+    values, slopes = basis(knots), basis(knots[[0, -1]], 1)
+    expected = np.zeros((K, K))
+    expected[1 : K - 1, : K - 2] = np.eye(K - 2)  # knot columns: 1 at their knot; slope columns: 0 at every knot
+    np.testing.assert_allclose(values, expected, atol=1e-12)
+    np.testing.assert_allclose(slopes[:, : K - 2], 0.0, atol=1e-9)  # knot columns level at both ends
+    assert slopes[0, K - 2] != 0.0 and slopes[1, K - 2] == pytest.approx(0.0, abs=1e-9)
+    assert slopes[1, K - 1] != 0.0 and slopes[0, K - 1] == pytest.approx(0.0, abs=1e-9)
+    assert np.abs(basis(s)[:, K - 2 :]).max(axis=0) == pytest.approx([1.0, 1.0])
