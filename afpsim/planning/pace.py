@@ -4,8 +4,8 @@ The DP's time term sees only the joints' velocity limits, per stage; the lay-up
 time (:mod:`afpsim.planning.timing`, TOPP-RA) is bound by the acceleration
 limits too, so a route whose joints bend sharply is slower than one that winds
 evenly. Here the change of psi(s) is a cubic spline in arc length (knots every
-``plan.pace_knot_m``; the route's first and last node kept) whose knot values
-minimise a time estimate, every other joint from the closed form on the
+``plan.pace_knot_m``; the route's first and last node kept, its slope there
+free) whose knot values and end slopes minimise a time estimate, every other joint from the closed form on the
 route's wrist branch. The estimate, on every ``plan.pace_stride``-th course
 sample, is the time lost against the lay-up speed v:
 
@@ -17,7 +17,9 @@ TOPP bound from the path's curvature (V, A the limits times
 ``plan.limit_fraction``), hinge(x) = max(x, 0) with a rounded corner. q(psi),
 dq/dpsi and the gradient are analytic in the closed form's coefficients, so
 an evaluation is a few dozen numpy operations on ~100-150 points; a projected
-BFGS (``plan.pace_iterations``) minimises it. Joint limits and the wrist
+BFGS (``plan.pace_iterations``) minimises it over the knots, then
+:data:`END_ITERATIONS` more over the knots and the end slopes (the ramps from
+and to rest: a mandrel that turns slowly at the ends shortens them). Joint limits and the wrist
 singularity enter as quadratic penalties inside the optimisation and as hard
 checks after it: every joint is recomputed from the closed form at every course
 sample (exact poses), and wherever a joint limit, the singularity floor or the
@@ -33,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import CubicSpline, PPoly
 from scipy.ndimage import gaussian_filter1d
 
 from afpsim.config import Config
@@ -55,6 +57,8 @@ FIRST_STEP = 0.05
 """Largest change of a knot in the first step [rad]."""
 TOLERANCE = 1.0e-4
 """Relative decrease of the estimate below which the optimisation stops."""
+END_ITERATIONS = 4
+"""Quasi-Newton iterations once the end slopes are free too."""
 
 
 @dataclass(frozen=True)
@@ -73,54 +77,63 @@ class Pace:
 
     def estimate(self, s: FloatArray, q: FloatArray) -> tuple[float, FloatArray]:
         """Time estimate [s] of joints ``q (n, 7)`` at arc lengths ``s (n,)`` and its gradient ``(n, 7)``."""
+        return self.at(s)(q)
+
+    def at(self, s: FloatArray) -> Callable[[FloatArray], tuple[float, FloatArray]]:
+        """:meth:`estimate` at fixed arc lengths ``s (n,)`` [m], what depends on them alone computed once."""
         h = np.diff(s)
-        d1 = np.diff(q, axis=0) / h[:, None]  # (n-1, 7) at the midpoints
         hm = 0.5 * (h[1:] + h[:-1])
-        d2 = np.diff(d1, axis=0) / hm[:, None]  # (n-2, 7) at the interior samples
-        inv = 1.0 / self.v_cap
-        # 1/bound of every term: |q'|/V (velocity) and sqrt(|q''|/A) (curvature), smooth at 0
-        a1 = np.sqrt(d1 * d1 + TINY)
-        r1 = a1 / self.v
-        a2 = np.sqrt(d2 * d2 + TINY)
-        r2 = np.sqrt(a2 / self.a)
-        e1, ge1 = _hinge(r1 - inv)
-        e2, ge2 = _hinge(r2 - inv)
-        J = float(h @ e1.sum(axis=1) + hm @ e2.sum(axis=1))
-        g1 = h[:, None] * ge1 * d1 / (a1 * self.v)
-        g2 = hm[:, None] * ge2 * 0.5 / r2 * d2 / (a2 * self.a)
-        # ramps from and to rest: v_cap / (min_j A_j / |q_j'|), a smooth max over the joints
-        for i in (0, -1):
-            w = (d1[i] / self.a) ** 2
-            m = float(np.sum(w**4)) ** 0.125
-            J += self.v_cap * m
-            if m > 0.0:
-                g1[i] += self.v_cap * m ** (-7) * w**3 * d1[i] / self.a**2
-        # back through d2 = diff(d1) / hm and d1 = diff(q) / h
-        gd1 = g1.copy()
-        t = g2 / hm[:, None]
-        gd1[1:] += t
-        gd1[:-1] -= t
-        t = gd1 / h[:, None]
-        gq = np.zeros_like(q)
-        gq[1:] += t
-        gq[:-1] -= t
-        return J, gq
+        ih, ihm = (1.0 / h)[:, None], (1.0 / hm)[:, None]
+        iv, ia = 1.0 / self.v, 1.0 / self.a
+        hiv = h[:, None] * iv
+        inv, v_cap = 1.0 / self.v_cap, self.v_cap
+
+        def f(q: FloatArray) -> tuple[float, FloatArray]:
+            d1 = q[1:] - q[:-1]
+            d1 *= ih  # (n-1, 7) at the midpoints
+            d2 = d1[1:] - d1[:-1]
+            d2 *= ihm  # (n-2, 7) at the interior samples
+            # 1/bound of every term: |q'|/V (velocity) and sqrt(|q''|/A) (curvature), smooth at 0
+            a1 = np.sqrt(d1 * d1 + TINY)
+            a2 = np.sqrt(d2 * d2 + TINY)
+            r2 = np.sqrt(a2 * ia)
+            e1, ge1 = _hinge(a1 * iv - inv)
+            e2, ge2 = _hinge(r2 - inv)
+            J = float((h @ e1).sum() + (hm @ e2).sum())
+            g1 = ge1 * d1 / a1 * hiv  # dJ/dq'
+            g2 = ge2 * d2 / (r2 * a2) * (0.5 * ia)  # dJ/dq'' / hm
+            # ramps from and to rest: v_cap / (min_j A_j / |q_j'|), a smooth max over the joints
+            for i in (0, -1):
+                x = d1[i] * ia
+                w = x * x
+                w4 = w * w
+                m = float(w4 @ w4) ** 0.125
+                J += v_cap * m
+                if m > 0.0:
+                    g1[i] += (v_cap * m**-7 * ia) * (w4 * w * x)
+            # back through d2 = diff(d1) / hm and d1 = diff(q) / h
+            g1[1:] += g2
+            g1[:-1] -= g2
+            g1 *= ih
+            gq = np.empty_like(q)
+            gq[0] = -g1[0]
+            np.subtract(g1[:-1], g1[1:], out=gq[1:-1])
+            gq[-1] = g1[-1]
+            return J, gq
+
+        return f
 
 
 def _hinge(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """max(x, 0) with its corner rounded over a width of SOFT [s/m] (quadratic there), and its derivative."""
-    y = np.clip(x, 0.0, SOFT)
-    return y * y * (0.5 / SOFT) + np.maximum(x - SOFT, 0.0), y * (1.0 / SOFT)
-
-
-def _penalty(
-    q: FloatArray, sin6: FloatArray, lo: FloatArray, hi: FloatArray, floor: float
-) -> tuple[float, FloatArray, FloatArray]:
-    """Quadratic penalty of limit and singularity violations, and its gradients in q and |sin theta6|."""
-    over = np.clip(q - hi, 0.0, None) - np.clip(lo - q, 0.0, None)
-    under = np.clip(floor - sin6, 0.0, None)
-    value = PENALTY * float(np.sum(over**2) + np.sum(under**2))
-    return value, 2.0 * PENALTY * over, -2.0 * PENALTY * under
+    """max(x, 0) with its corner rounded over a width of SOFT [s/m] (quadratic there), and its derivative
+    (``x`` is overwritten)."""
+    y = np.maximum(x, 0.0)
+    np.minimum(y, SOFT, out=y)
+    x -= SOFT
+    np.maximum(x, 0.0, out=x)
+    x += y * y * (0.5 / SOFT)
+    y *= 1.0 / SOFT
+    return x, y
 
 
 def pace_refine(
@@ -158,39 +171,61 @@ def pace_refine(
     N = len(s)
     if N < 8:
         return None
-    sub = np.unique(np.append(np.arange(0, N, stride), N - 1))
     full = path.near(q[:, 6])
-    part = full.take(sub)
     lo, hi = machine.lower.copy(), machine.upper.copy()
     theta = machine.joints[5].theta
     floor = min_sin_theta6 * 1.05
-    ss, psi0 = s[sub], q[sub, 0]
+    basis = _change_basis(s, knot_m)
 
-    def fun(psi: FloatArray) -> tuple[float, FloatArray]:
-        qq, dq = part.joints_and_slope(psi)
-        J, gq = pace.estimate(ss, qq)
-        sin6 = np.abs(np.sin(qq[:, 5] + theta))
-        pen, gq_pen, g_sin = _penalty(qq, sin6, lo, hi, floor)
-        gq = gq + gq_pen
-        gq[:, 5] += g_sin * np.sign(np.sin(qq[:, 5] + theta)) * np.cos(qq[:, 5] + theta)
-        return J + pen, np.einsum("ij,ij->i", gq, dq)
+    def objective(sub: NDArray[np.int64], columns: slice) -> Callable[[FloatArray], tuple[float, FloatArray]]:
+        """The estimate on samples ``sub`` plus quadratic penalties of limit and singularity violations, as a
+        function of the coefficients of the basis' ``columns``, and its gradient."""
+        part, estimate, psi0, B = full.take(sub), pace.at(s[sub]), q[sub, 0], basis(s[sub])[:, columns]
 
-    K = max(4, int(round((s[-1] - s[0]) / knot_m)) + 1)
-    knots = np.linspace(s[0], s[-1], K)
-    # the change of psi is a clamped spline, zero and level at both ends: the route's first and last
-    # nodes and its direction there stay (the part sequencer's transits start and end there)
-    basis = np.eye(K)[:, 1 : K - 1]
-    B_all = CubicSpline(knots, basis, bc_type="clamped")(s)  # (N, k): the change of psi
-    B = B_all[sub]
+        def fun(x: FloatArray) -> tuple[float, FloatArray]:
+            qq, dq = part.joints_and_slope(psi0 + B @ x)
+            J, gq = estimate(qq)
+            sn = np.sin(qq[:, 5] + theta)
+            over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
+            under = np.maximum(floor - np.abs(sn), 0.0)
+            J += PENALTY * float(np.vdot(over, over) + under @ under)
+            gq += (2.0 * PENALTY) * over
+            gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
+            return J, B.T @ np.einsum("ij,ij->i", gq, dq)
 
-    def fun_x(x: FloatArray) -> tuple[float, FloatArray]:
-        J, g = fun(psi0 + B @ x)
-        return J, B.T @ g
+        return fun
 
-    x = _bfgs(fun_x, np.zeros(B.shape[1]), reach, iterations)
-    delta = B_all @ x
+    # every stride-th sample and the two at either end: the ramps' term then sees the end slope as the
+    # full-sample check after the optimisation does, not a mean over a whole stride
+    sub = np.unique(np.concatenate([np.arange(0, N, stride), [1, N - 2, N - 1]]))
+    # first the knots with the end slopes held, then everything from there: the end slopes alone trade
+    # the ramps from and to rest against the course's middle, which a start from the route does poorly
+    x = _bfgs(objective(sub, slice(0, -2)), np.zeros(basis.c.shape[2] - 2), reach, iterations)
+    if iterations > 0:
+        x = _bfgs(objective(sub, slice(None)), np.append(x, [0.0, 0.0]), reach, END_ITERATIONS)
+    delta = PPoly(basis.c @ x, basis.x)(s)
     delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
+
+
+def _change_basis(s: FloatArray, knot_m: float) -> PPoly:
+    """The change of psi's basis over arc lengths ``s (N,)`` [m]: K columns, K - 2 knots then 2 end slopes.
+
+    Cubic splines with knots every ``knot_m`` that are zero at both ends, so the route's first and last
+    nodes stay (the part sequencer's transits start and end there): a clamped spline per interior knot
+    (one at that knot, zero and level at the ends), then one per end with slope there and zero at every
+    knot, scaled to a largest value of 1 [rad] like the knot columns.
+    """
+    K = max(4, int(round((s[-1] - s[0]) / knot_m)) + 1)
+    knots = np.linspace(s[0], s[-1], K)
+    values = np.zeros((K, K))
+    values[1 : K - 1, : K - 2] = np.eye(K - 2)
+    start, end = np.zeros(K), np.zeros(K)
+    start[K - 2] = end[K - 1] = 1.0
+    spline = CubicSpline(knots, values, bc_type=((1, start), (1, end)))
+    scale = np.ones(K)
+    scale[K - 2 :] = 1.0 / np.abs(PPoly(spline.c[..., K - 2 :], knots)(s)).max(axis=0)
+    return PPoly(spline.c * scale, knots)
 
 
 def _pull_back(
