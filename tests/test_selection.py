@@ -146,3 +146,40 @@ def test_mid_duct_hoop_needs_a_wrist_branch_flip() -> None:
     per_branch = np.stack([feasible[:3].any(axis=(0, 2)), feasible[3:].any(axis=(0, 2))])
     assert per_branch.any(axis=0).all()  # every pose is reachable ...
     assert not per_branch.all(axis=1).any()  # ... but by neither branch all the way round
+
+
+@pytest.mark.parametrize("unlimited", [(), (0, 6), (0, 1, 2, 3, 4, 5, 6)])
+def test_node_costs_are_the_scalar_margin_and_singularity_ramps(
+    machine: Machine, cfg: Config, default_course, unlimited: tuple[int, ...]
+) -> None:
+    """Every node of a few poses on a coarse grid, against the documented formula evaluated node by node:
+    ``margin * sum_j ramp(margin_j / range_j)`` over the limited joints plus ``singularity * ramp(|sin theta6|)``,
+    inf where infeasible (a random mask); joints without limits add nothing."""
+    import dataclasses
+
+    T = course_poses(default_course)[:: default_course.n_samples // 5]
+    sol, _ = ClosedFormIK(machine).manifold(T, psi_grid(36))
+    lo, hi = sol.lower.copy(), sol.upper.copy()
+    lo[list(unlimited)], hi[list(unlimited)] = -np.inf, np.inf
+    sol = dataclasses.replace(sol, lower=lo, upper=hi)
+    feasible = np.random.default_rng(1).random((N_SLOTS,) + sol.sin_theta6.shape) < 0.7
+    w = cost_weights(cfg, machine)
+    node = sel.node_costs(sol, feasible, w)
+    q = sol.slot_q()  # (N, M, slots, 7)
+
+    def ramp(x: float, threshold: float) -> float:
+        return max(1.0 - x / threshold, 0.0) ** 2
+
+    for i in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            for s in range(N_SLOTS):
+                if not feasible[s, i, j]:
+                    assert node[s, i, j] == math.inf
+                    continue
+                margin = 0.0
+                for k in range(7):
+                    if math.isfinite(lo[k]) and math.isfinite(hi[k]):
+                        m = min(q[i, j, s, k] - lo[k], hi[k] - q[i, j, s, k]) / (hi[k] - lo[k])
+                        margin += ramp(m, w.margin_threshold)
+                want = w.margin * margin + w.singularity * ramp(float(sol.sin_theta6[i, j]), w.singularity_threshold)
+                assert node[s, i, j] == pytest.approx(want, rel=1e-12, abs=1e-15)

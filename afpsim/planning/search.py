@@ -145,10 +145,11 @@ def layer(
     feasible &= (sol.sin_theta6 >= problem.min_sin_theta6)[None]
     if inside is not None:
         feasible &= inside[None]
-    node = node_costs(sol, feasible, problem.cost)
+    bw = sol.branch_wrist()
+    node = node_costs(sol, feasible, problem.cost, bw)
     if problem.penalty is not None and samples is not None:
         node += problem.penalty(samples, np.asarray(sol.psi_grid))[None]
-    return Layer(np.asarray(sol.psi_grid), sol.gantry, sol.branch_wrist(), node, lo)
+    return Layer(np.asarray(sol.psi_grid), sol.gantry, bw, node, lo)
 
 
 def _edges(

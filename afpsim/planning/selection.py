@@ -96,51 +96,80 @@ def ramp(x: FloatArray, threshold: float) -> FloatArray:
     return out
 
 
-def node_costs(sol: IKSolutions, feasible: BoolArray, weights: CostWeights) -> FloatArray:
+def node_costs(sol: IKSolutions, feasible: BoolArray, weights: CostWeights, bw: FloatArray | None = None) -> FloatArray:
     """Penalty of every node, inf where infeasible, ``(N_SLOTS, N, M)``.
 
     ``margin * sum_j ramp(margin_j / range_j)`` over the limited joints plus
     ``singularity * ramp(|sin theta6|)``. Computed in cache-sized blocks of
-    poses on every core.
+    poses on every core. ``bw``: ``sol.branch_wrist()`` if known.
     """
     out = np.empty(feasible.shape)
 
     def block(a: int, b: int) -> None:
-        _node_costs_into(sol.take(slice(a, b)), feasible[:, a:b], weights, out[:, a:b])
+        part = None if bw is None else bw[:, :, a:b]
+        _node_costs_into(sol.take(slice(a, b)), feasible[:, a:b], weights, out[:, a:b], part)
 
     over_row_blocks(sol.sin_theta6.shape[0], sol.sin_theta6.shape[1], block)
     return out
 
 
-def _node_costs_into(sol: IKSolutions, feasible: BoolArray, weights: CostWeights, out: FloatArray) -> None:
+def _limit_ramps(q: FloatArray, joints: list[int], lo: FloatArray, hi: FloatArray, threshold: float) -> FloatArray:
+    """``ramp(margin_j / range_j)`` of joint ``joints[i]`` at values ``q[i]``, ``(len(joints), ...)``, in one pass.
+
+    margin / range = (half - |q - mid|) / (2 half); ramp = (1 - that / threshold)^2 below it.
+    """
+    j = np.asarray(joints)
+    shape = (-1,) + (1,) * (q.ndim - 1)
+    mid, half = 0.5 * (lo[j] + hi[j]), 0.5 * (hi[j] - lo[j])
+    r = np.subtract(q, mid.reshape(shape))
+    np.abs(r, out=r)
+    r *= (1.0 / (2.0 * half * threshold)).reshape(shape)
+    r += 1.0 - 1.0 / (2.0 * threshold)
+    np.maximum(r, 0.0, out=r)
+    r *= r
+    return r
+
+
+def _summed(ramps: FloatArray) -> FloatArray | float:
+    """The rows of ``ramps`` added in order (0 for none)."""
+    if ramps.shape[0] == 0:
+        return 0.0
+    total = ramps[0]
+    for row in ramps[1:]:
+        total = total + row
+    return total
+
+
+def _node_costs_into(
+    sol: IKSolutions, feasible: BoolArray, weights: CostWeights, out: FloatArray, bw: FloatArray | None = None
+) -> None:
     lo, hi = sol.lower, sol.upper
     threshold = weights.margin_threshold
+    limited = [i for i in range(7) if math.isfinite(lo[i]) and math.isfinite(hi[i])]
 
-    def pen(q: FloatArray, i: int) -> FloatArray | float:
-        if not (math.isfinite(lo[i]) and math.isfinite(hi[i])):
-            return 0.0
-        mid, half = 0.5 * (lo[i] + hi[i]), 0.5 * (hi[i] - lo[i])
-        # margin / range = (half - |q - mid|) / (2 half); ramp = (1 - that / threshold)^2 below it
-        r = np.abs(q - mid)
-        r *= 1.0 / (2.0 * half * threshold)
-        r += 1.0 - 1.0 / (2.0 * threshold)
-        np.clip(r, 0.0, None, out=r)
-        r *= r
-        return r
+    def ramps(q: FloatArray, joints: list[int]) -> FloatArray:
+        return _limit_ramps(q, joints, lo, hi, threshold)
 
     shared = weights.singularity * ramp(sol.sin_theta6, weights.singularity_threshold)
-    shared += weights.margin * (
-        pen(sol.psi_grid, 0) + pen(sol.gantry[0], 1) + pen(sol.gantry[1], 2) + pen(sol.gantry[2], 3)
-    )
-    bw = sol.branch_wrist()
+    arm: list[int] = [j for j in (0, 1, 2, 3) if j in limited]
+    if arm:
+        planes = {0: sol.psi_grid, 1: sol.gantry[0], 2: sol.gantry[1], 3: sol.gantry[2]}
+        q_arm = sol.gantry[[j - 1 for j in arm]] if 0 not in arm else np.stack([planes[j] for j in arm])
+        shared += weights.margin * _summed(ramps(q_arm, arm))
+    wrist: list[int] = [j for j in (4, 5) if j in limited]
+    offsets = (TWO_PI * np.asarray(WRAPS, dtype=float)).reshape(-1, 1, 1)
     for bi in range(2):
         if not feasible[bi * NW : (bi + 1) * NW].any():
             out[bi * NW : (bi + 1) * NW] = np.inf
             continue
-        branch = shared + weights.margin * (pen(bw[bi, 0], 4) + pen(bw[bi, 1], 5))
-        for ki, k in enumerate(WRAPS):
-            s = bi * NW + ki
-            out[s] = branch + weights.margin * pen(bw[bi, 2] + TWO_PI * k, 6)
+        w = sol.branch_wrist()[bi] if bw is None else bw[bi]
+        branch = shared + weights.margin * _summed(ramps(w[[j - 4 for j in wrist]], wrist)) if wrist else shared
+        slots = out[bi * NW : (bi + 1) * NW]
+        if 6 in limited:
+            np.multiply(ramps(w[2][None] + offsets, [6, 6, 6]), weights.margin, out=slots)
+            slots += branch
+        else:
+            slots[...] = branch
     out[~feasible] = np.inf
 
 
