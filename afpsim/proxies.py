@@ -178,23 +178,27 @@ def tool_clearance(
     what each body's smallest clearance along the course needs: exact below the
     soft threshold, the course minimum within the tolerance, and elsewhere an
     upper bound (what :func:`afpsim.planning.clearance.check_head` reports).
+    The poses round every body's smallest are measured in one call (each body
+    only round its own).
     """
     T = np.asarray(T_mandrel_tcp, dtype=float)
-    n = T.shape[0]
+    n, n_bodies = T.shape[0], len(model.tool_bodies)
     idx = np.unique(np.append(np.arange(0, n, stride), n - 1))
     coarse = _tool_clearance_at(model, T[idx], exact, over_poses=minimum)
-    out = np.empty((len(model.tool_bodies), n))
-    near = np.zeros(n, dtype=bool)
+    window = np.zeros((n_bodies, n), dtype=bool)
     for b, i in enumerate(idx[np.argmin(coarse, axis=1)]):
-        # only body b is measured round its own minimum; the others are interpolated there
-        near[:] = False
-        near[max(i - stride, 0) : i + stride + 1] = True
-        near[idx] = False
-        rows = np.flatnonzero(near)
-        at = np.concatenate([idx, rows])
+        window[b, max(i - stride, 0) : i + stride + 1] = True
+    window[:, idx] = False
+    rows = np.flatnonzero(window.any(axis=0))
+    # only body b is measured round its own minimum; the others are interpolated there
+    fine = _tool_clearance_at(model, T[rows], exact, window[:, rows].T, minimum) if rows.size else coarse[:, :0]
+    out = np.empty((n_bodies, n))
+    grid = np.arange(n)
+    for b in range(n_bodies):
+        mine = window[b, rows]
+        at = np.concatenate([idx, rows[mine]])
         order = np.argsort(at)
-        fine = _tool_clearance_at(model, T[rows], exact, b, minimum)[0] if rows.size else np.zeros(0)
-        out[b] = np.interp(np.arange(n), at[order], np.concatenate([coarse[b], fine])[order])
+        out[b] = np.interp(grid, at[order], np.concatenate([coarse[b], fine[b, mine]])[order])
     return out
 
 
@@ -206,9 +210,12 @@ class ToolPatches:
         owner: Body of every patch, ``(P,)``.
         centres: Patch centres in T [m], ``(P, 3)``.
         radii: Largest distance of a patch's samples from its centre [m], ``(P,)``.
-        points: Every patch's samples one after the other [m], ``(K, 3)``.
+        points: Every patch's samples one after the other (body by body) [m], ``(K, 3)``.
         start: First sample of every patch in ``points``, ``(P,)``.
         size: Samples of every patch, ``(P,)``.
+        patch: Patch of every sample, ``(K,)``.
+        offset: Distance of every sample from its patch's centre [m], ``(K,)``.
+        body_start: First sample of every body in ``points``, ``(B,)``.
     """
 
     owner: NDArray[np.int64]
@@ -217,18 +224,14 @@ class ToolPatches:
     points: FloatArray
     start: NDArray[np.int64]
     size: NDArray[np.int64]
-
-    def samples(self, patches: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Indices into ``points`` of the samples of ``patches`` ``(n,)``, and each run's start in them."""
-        size = self.size[patches]
-        first = np.concatenate([[0], np.cumsum(size)[:-1]])
-        flat = np.repeat(self.start[patches] - first, size) + np.arange(int(size.sum()))
-        return flat, first
+    patch: NDArray[np.int64]
+    offset: FloatArray
+    body_start: NDArray[np.int64]
 
 
 def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
     """Patches of :data:`PATCH_CELLS` sample spacings of every body's samples."""
-    owner, centres, radii, groups = [], [], [], []
+    owner, centres, radii, groups, offsets = [], [], [], [], []
     for b, body in enumerate(bodies):
         cell = np.floor(body.points / (PATCH_CELLS * max(body.spacing, 1e-9))).astype(np.int64)
         _, patch = np.unique(cell, axis=0, return_inverse=True)
@@ -238,63 +241,88 @@ def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
             c = pts.mean(axis=0)
             owner.append(b)
             centres.append(c)
-            radii.append(float(np.linalg.norm(pts - c, axis=1).max()))
+            offsets.append(np.linalg.norm(pts - c, axis=1))
+            radii.append(float(offsets[-1].max()))
             groups.append(pts)
     size = np.array([g.shape[0] for g in groups], dtype=np.int64)
     start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
-    points = np.concatenate(groups)
-    return ToolPatches(np.array(owner, dtype=np.int64), np.array(centres), np.array(radii), points, start, size)
+    owners = np.array(owner, dtype=np.int64)
+    return ToolPatches(
+        owners,
+        np.array(centres),
+        np.array(radii),
+        np.concatenate(groups),
+        start,
+        size,
+        np.repeat(np.arange(size.size), size),
+        np.concatenate(offsets),
+        start[np.searchsorted(owners, np.arange(len(bodies)))],
+    )
+
+
+def _place(T: FloatArray, r: NDArray[np.int64], p: FloatArray) -> FloatArray:
+    """Points ``p (m, 3)`` of frames ``T[r]`` written in M: ``R[r] p + t[r]`` [m], ``(m, 3)``."""
+    R, t = T.reshape(-1, 16)[r], T[r, :3, 3]
+    out = np.empty_like(p)
+    for i in range(3):
+        v = R[:, 4 * i] * p[:, 0]
+        v += R[:, 4 * i + 1] * p[:, 1]
+        v += R[:, 4 * i + 2] * p[:, 2]
+        v += t[:, i]
+        out[:, i] = v
+    return out
 
 
 def _tool_clearance_at(
-    model: ClearanceModel, T: FloatArray, exact: bool = False, body: int | None = None, over_poses: bool = False
+    model: ClearanceModel,
+    T: FloatArray,
+    exact: bool = False,
+    active: NDArray[np.bool_] | None = None,
+    over_poses: bool = False,
 ) -> FloatArray:
-    """Sampled minimum clearance of every tool-rigid body (or of ``body`` alone) at poses ``(n, 4, 4)`` [m].
+    """Sampled minimum clearance of every tool-rigid body at poses ``(n, 4, 4)`` [m], ``(n_bodies, n)``.
 
-    Returns ``(n_bodies, n)`` (``(1, n)`` for one body). Each body's samples
-    are grouped in patches (:class:`ToolPatches`), and a patch's centre
-    distance minus its radius bounds its samples' from below. A patch is
-    measured point by point where that bound is under the soft threshold, or
-    under the smallest minimum measured so far less a tolerance that grows
-    with the distance above the soft threshold (0 at it, at most 10 mm; 0
-    everywhere with ``exact``): the minimum is exact near the thresholds and
-    within that tolerance above them. One distance call per round for all
-    bodies and patches. ``over_poses`` takes "the smallest minimum so far"
-    over all the poses instead of per pose: a pose whose patches' bounds stay
-    above the body's smallest clearance at any pose (less the tolerance) keeps
-    an upper bound, measured on its patches under the soft threshold and its
-    nearest one; the minimum over the poses stays what it was.
+    ``active`` ``(n, n_bodies)``: measure body b at pose i only where it is
+    True (inf elsewhere; default every body everywhere). Each body's samples
+    are grouped in patches (:class:`ToolPatches`): a sample is no nearer than
+    its patch centre's distance less its offset from the centre (the distance
+    is 1-Lipschitz), one distance call for the patch centres. A sample is
+    measured where that bound is under the soft threshold, or under the
+    smallest minimum measured so far less a tolerance that grows with the
+    distance above the soft threshold (0 at it, at most 10 mm; 0 everywhere
+    with ``exact``): the minimum is exact near the thresholds and within that
+    tolerance above them (the first round also measures every body's
+    least-bounded sample at every pose). One distance call per round for all
+    bodies. ``over_poses`` takes "the smallest minimum so far" over all the
+    poses instead of per pose: a pose whose samples' bounds stay above the
+    body's smallest clearance at any pose (less the tolerance) keeps an upper
+    bound, measured on its samples under the soft threshold and its
+    least-bounded one; the minimum over the poses stays what it was.
     """
     tp = model.patches if model.patches is not None else tool_patches(model.tool_bodies)
-    keep = np.arange(tp.owner.size) if body is None else np.flatnonzero(tp.owner == body)
-    bodies = list(range(len(model.tool_bodies))) if body is None else [body]
-    owner = np.searchsorted(bodies, tp.owner[keep])  # local body index per kept patch
-    R, t = T[:, :3, :3], T[:, :3, 3]
-    pc = np.matmul(R, tp.centres[keep].T).transpose(0, 2, 1) + t[:, None]
-    K = tp.points.shape[0]
-    placed: FloatArray | None = None  # every sample at every pose, (n * K, 3), once a round needs them
-    bound = solid_distance(model, pc) - tp.radii[keep]
-    soft = np.array([model.tool_bodies[b].soft_clearance + model.tool_bodies[b].radius for b in bodies])[owner]
+    n, n_bodies = T.shape[0], len(model.tool_bodies)
+    on = np.ones((n, n_bodies), dtype=bool) if active is None else active
+    r, c = np.nonzero(on[:, tp.owner])
+    centre = np.full((n, tp.owner.size), np.inf)
+    centre[r, c] = solid_distance(model, _place(T, r, tp.centres[c]))
+    owner = tp.owner[tp.patch]  # body of every sample
+    bound = centre[:, tp.patch] - tp.offset  # lower bound of every sample's distance, (n, K)
+    soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])
     value = np.full_like(bound, np.inf)
-    need = bound < soft
-    rows_all = np.arange(T.shape[0])
-    members = [np.flatnonzero(owner == b) for b in range(len(bodies))]
-    for cols in members:
-        need[rows_all, cols[np.argmin(bound[:, cols], axis=1)]] = True
+    least = np.full((n, n_bodies), np.inf)
+    need = bound < soft[owner]
+    for b in range(n_bodies):
+        i = np.flatnonzero(on[:, b])
+        lo = tp.body_start[b]
+        need[i, lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1)] = True
     while need.any():
-        r, c = np.nonzero(need)
-        flat, first = tp.samples(keep[c])
-        if placed is None:
-            placed = (np.matmul(R, tp.points.T).transpose(0, 2, 1) + t[:, None]).reshape(-1, 3)
-        pts = placed[np.repeat(r * K, tp.size[keep[c]]) + flat]
-        value[r, c] = np.minimum.reduceat(solid_distance(model, pts), first)
-        best = np.stack([value[:, cols].min(axis=1) for cols in members], axis=1)
-        best = (best.min(axis=0, keepdims=True) if over_poses else best)[:, owner]
+        r, k = np.nonzero(need)
+        value[r, k] = solid_distance(model, _place(T, r, tp.points[k]))
+        least = np.minimum.reduceat(value, tp.body_start, axis=1)  # (n, n_bodies)
+        best = least.min(axis=0, keepdims=True) if over_poses else least
         tol = 0.0 if exact else np.clip(0.25 * (best - soft), 0.0, 0.01)
-        need = np.isinf(value) & (bound < best - tol)
-    out = np.empty((len(bodies), T.shape[0]))
-    for i, b in enumerate(bodies):
-        out[i] = value[:, members[i]].min(axis=1) - model.tool_bodies[b].radius
+        need = np.isinf(value) & (bound < (best - tol)[:, owner])
+    out: FloatArray = least.T - np.array([b.radius for b in model.tool_bodies])[:, None]
     return out
 
 
