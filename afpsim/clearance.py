@@ -78,8 +78,7 @@ def _section_gap(
     vz *= vz
     vx += vz
     vx -= a2  # rho^2
-    v = 1.0 - s / L
-    radius = duct.throat_radius_m + (duct.face_radius_m - duct.throat_radius_m) * (1.0 + v * v * v * (3.0 * v - 4.0))
+    radius = _radius(duct, s)
     np.maximum(vx, 0.0, out=vx)
     gap = np.sqrt(vx, out=vx)
     gap -= radius
@@ -89,6 +88,20 @@ def _section_gap(
         return gap
     out: FloatArray = np.copysign(a2 + gap * gap, gap)
     return out
+
+
+def _radius(duct: SDuct, s: FloatArray) -> FloatArray:
+    """Section radius at stations ``s`` [m] (:meth:`SDuct.radius`'s polynomial, by Horner in place), ``s.shape``."""
+    v = s * (-1.0 / duct.length_m)
+    v += 1.0  # 1 - s / L
+    r = v * 3.0
+    r -= 4.0
+    r *= v
+    r *= v
+    r *= v  # v^3 (3 v - 4)
+    r *= duct.face_radius_m - duct.throat_radius_m
+    r += duct.face_radius_m  # R_t + (R_f - R_t) (1 + v^3 (3 v - 4))
+    return r
 
 
 def _stations(w: float, L: float, s: FloatArray, step: float) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -111,10 +124,38 @@ def _stations(w: float, L: float, s: FloatArray, step: float) -> tuple[FloatArra
     np.add(s0d, c0s, out=sn[2])
     low, high = t[0] < 0.0, t[2] > L
     if low.any():
-        t[0, low], c[0, low], sn[0, low] = 0.0, 1.0, 0.0
+        for row, value in ((t, 0.0), (c, 1.0), (sn, 0.0)):
+            np.copyto(row[0], value, where=low)
     if high.any():
-        t[2, high], c[2, high], sn[2, high] = L, math.cos(w * L), math.sin(w * L)
+        for row, value in ((t, L), (c, math.cos(w * L)), (sn, math.sin(w * L))):
+            np.copyto(row[2], value, where=high)
     return t, c, sn
+
+
+def _parabola_step(
+    duct: SDuct, x: FloatArray, y2: FloatArray, pz: FloatArray, s: FloatArray, step: float
+) -> FloatArray:
+    """Stations ``s (n,)`` moved to the vertex of the parabola through the section gaps at ``s - step, s, s + step``.
+
+    The move is 0 where the parabola opens downwards, at most 0.05 m, and the
+    station stays in ``[0, L]``; a new array.
+    """
+    L = duct.length_m
+    t, c, sn = _stations(math.pi / L, L, s, step)
+    gm, g0, gp = _section_gap(duct, x, y2, pz, t, signed=False, cos_sin=(c, sn))
+    curv = gp - 2.0 * g0
+    curv += gm
+    up = curv > 0.0
+    gp -= gm
+    gp *= -0.5 * step
+    np.copyto(curv, 1.0, where=~up)
+    gp /= curv
+    move = gp
+    np.copyto(move, 0.0, where=~up)
+    np.clip(move, -0.05, 0.05, out=move)
+    move += s
+    np.clip(move, 0.0, L, out=move)
+    return move
 
 
 def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
@@ -124,8 +165,9 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     station; for a constant radius that is the foot of the point on the
     centreline, and the varying radius moves it by about ``R R'`` along the
     duct (the envelope correction). So: the centreline foot by Newton, then
-    the station that minimises the distance from the section circle by three
-    parabolic steps from there; then the flat end caps.
+    the station that minimises the distance from the section circle by
+    parabolic steps from there (three; the third only where the second still
+    moved the station); then the flat end caps.
 
     Args:
         duct: The mandrel.
@@ -143,7 +185,7 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     y2, pz = p[:, 1] * p[:, 1], np.ascontiguousarray(p[:, 2])
     s = np.clip(x, 0.0, L)
     k1, k2 = -h2 * w, h2 * w * w
-    for _ in range(3):  # foot of the point on the centreline: (p - c(s)) . c'(s) = 0
+    for _ in range(2):  # foot of the point on the centreline: (p - c(s)) . c'(s) = 0
         ws = w * s
         c = np.cos(ws)
         z1 = np.sin(ws, out=ws)
@@ -160,21 +202,14 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
         g /= dg
         s -= g
         np.clip(s, 0.0, L, out=s)
-    for step in (1e-3, 2e-4, 2e-4):  # the section circle nearest the point: parabola through s - step, s, s + step
-        t, c, sn = _stations(w, L, s, step)
-        gm, g0, gp = _section_gap(duct, x, y2, pz, t, signed=False, cos_sin=(c, sn))
-        curv = gp - 2.0 * g0
-        curv += gm
-        up = curv > 0.0
-        gp -= gm
-        gp *= -0.5 * step
-        np.copyto(curv, 1.0, where=~up)
-        gp /= curv
-        move = gp
-        np.copyto(move, 0.0, where=~up)
-        np.clip(move, -0.05, 0.05, out=move)
-        s += move
-        np.clip(s, 0.0, L, out=s)
+    # the section circle nearest the point: parabolas through s - step, s, s + step; the last step only
+    # where the one before still moved s by more than 1 um (elsewhere it moves it by less than 1e-11 m)
+    s = _parabola_step(duct, x, y2, pz, s, 1e-3)
+    moved = _parabola_step(duct, x, y2, pz, s, 2e-4)
+    again = np.flatnonzero(np.abs(moved - s) > 1e-6)
+    s = moved
+    if again.size:
+        s[again] = _parabola_step(duct, x[again], y2[again], pz[again], s[again], 2e-4)
     g2 = _section_gap(duct, x, y2, pz, s)
     d = np.copysign(np.sqrt(np.abs(g2)), g2)
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
