@@ -31,11 +31,10 @@ from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.kinematics import T_world_mandrel
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
+from afpsim.patches import ToolPatches, place, tool_patches
 
 FloatArray = NDArray[np.float64]
-
-PATCH_CELLS = 2.0
-"""Patch size of the head check in sample spacings."""
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -202,77 +201,6 @@ def tool_clearance(
     return out
 
 
-@dataclass(frozen=True)
-class ToolPatches:
-    """The tool bodies' samples grouped in patches (the head check's lower bounds), built once per model.
-
-    Attributes:
-        owner: Body of every patch, ``(P,)``.
-        centres: Patch centres in T [m], ``(P, 3)``.
-        radii: Largest distance of a patch's samples from its centre [m], ``(P,)``.
-        points: Every patch's samples one after the other (body by body) [m], ``(K, 3)``.
-        start: First sample of every patch in ``points``, ``(P,)``.
-        size: Samples of every patch, ``(P,)``.
-        patch: Patch of every sample, ``(K,)``.
-        offset: Distance of every sample from its patch's centre [m], ``(K,)``.
-        body_start: First sample of every body in ``points``, ``(B,)``.
-    """
-
-    owner: NDArray[np.int64]
-    centres: FloatArray
-    radii: FloatArray
-    points: FloatArray
-    start: NDArray[np.int64]
-    size: NDArray[np.int64]
-    patch: NDArray[np.int64]
-    offset: FloatArray
-    body_start: NDArray[np.int64]
-
-
-def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
-    """Patches of :data:`PATCH_CELLS` sample spacings of every body's samples."""
-    owner, centres, radii, groups, offsets = [], [], [], [], []
-    for b, body in enumerate(bodies):
-        cell = np.floor(body.points / (PATCH_CELLS * max(body.spacing, 1e-9))).astype(np.int64)
-        _, patch = np.unique(cell, axis=0, return_inverse=True)
-        patch = patch.reshape(-1)
-        for k in range(int(patch.max()) + 1):
-            pts = body.points[patch == k]
-            c = pts.mean(axis=0)
-            owner.append(b)
-            centres.append(c)
-            offsets.append(np.linalg.norm(pts - c, axis=1))
-            radii.append(float(offsets[-1].max()))
-            groups.append(pts)
-    size = np.array([g.shape[0] for g in groups], dtype=np.int64)
-    start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
-    owners = np.array(owner, dtype=np.int64)
-    return ToolPatches(
-        owners,
-        np.array(centres),
-        np.array(radii),
-        np.concatenate(groups),
-        start,
-        size,
-        np.repeat(np.arange(size.size), size),
-        np.concatenate(offsets),
-        start[np.searchsorted(owners, np.arange(len(bodies)))],
-    )
-
-
-def _place(T: FloatArray, r: NDArray[np.int64], p: FloatArray) -> FloatArray:
-    """Points ``p (m, 3)`` of frames ``T[r]`` written in M: ``R[r] p + t[r]`` [m], ``(m, 3)``."""
-    R, t = T.reshape(-1, 16)[r], T[r, :3, 3]
-    out = np.empty_like(p)
-    for i in range(3):
-        v = R[:, 4 * i] * p[:, 0]
-        v += R[:, 4 * i + 1] * p[:, 1]
-        v += R[:, 4 * i + 2] * p[:, 2]
-        v += t[:, i]
-        out[:, i] = v
-    return out
-
-
 def _tool_clearance_at(
     model: ClearanceModel,
     T: FloatArray,
@@ -304,7 +232,7 @@ def _tool_clearance_at(
     on = np.ones((n, n_bodies), dtype=bool) if active is None else active
     r, c = np.nonzero(on[:, tp.owner])
     centre = np.full((n, tp.owner.size), np.inf)
-    centre[r, c] = solid_distance(model, _place(T, r, tp.centres[c]))
+    centre[r, c] = solid_distance(model, place(T, r, tp.centres[c]))
     owner = tp.owner[tp.patch]  # body of every sample
     bound = centre[:, tp.patch] - tp.offset  # lower bound of every sample's distance, (n, K)
     soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])
@@ -317,7 +245,7 @@ def _tool_clearance_at(
         need[i, lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1)] = True
     while need.any():
         r, k = np.nonzero(need)
-        value[r, k] = solid_distance(model, _place(T, r, tp.points[k]))
+        value[r, k] = solid_distance(model, place(T, r, tp.points[k]))
         least = np.minimum.reduceat(value, tp.body_start, axis=1)  # (n, n_bodies)
         best = least.min(axis=0, keepdims=True) if over_poses else least
         tol = 0.0 if exact else np.clip(0.25 * (best - soft), 0.0, 0.01)
@@ -340,6 +268,10 @@ def column_up(machine: Machine, psi: FloatArray) -> FloatArray:
     return out
 
 
+COLUMN_STRIDE = 4
+"""The first round of :func:`column_clearance` measures every this many samples of a column."""
+
+
 def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> FloatArray:
     """Clearance of the column bodies for wrist centres ``(..., 3)`` and directions ``(..., 3)`` [m], ``(B, ...)``.
 
@@ -347,21 +279,91 @@ def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> F
     whole grid). Only the samples within the part's bounding cylinder (plus
     the soft threshold and the body's radius) are measured; a column that
     stays outside gets its distance from that cylinder, a lower bound that is
-    already above the soft threshold.
+    already above the soft threshold. Of the samples within, every
+    :data:`COLUMN_STRIDE`-th first, then the others that those do not already
+    bound above the column's smallest so far (the distance is 1-Lipschitz
+    along the column): the same minimum, fewer distances. One distance call
+    per round for both bodies.
     """
     wc, up = np.broadcast_arrays(np.asarray(wc, float), np.asarray(up, float))
-    out = np.empty((len(model.column_bodies), *wc.shape[:-1]))
-    wy, wz = wc[..., 1, None], wc[..., 2, None] - model.axis_z
-    uy, uz = up[..., 1, None], up[..., 2, None]
-    for b, body in enumerate(model.column_bodies):
+    shape = wc.shape[:-1]
+    wc, up = wc.reshape(-1, 3), up.reshape(-1, 3)
+    bodies = model.column_bodies
+    out = np.empty((len(bodies), wc.shape[0]))
+    enter = np.zeros(wc.shape[0], dtype=bool)
+    for b, body in enumerate(bodies):
+        enter |= _column_outside(model, body, wc, up, out[b])
+    rows = np.flatnonzero(enter)
+    wc, up = wc[rows], up[rows]
+    wy, wz = wc[:, 1, None], wc[:, 2, None] - model.axis_z
+    uy, uz = up[:, 1, None], up[:, 2, None]
+    d, first, rest = [], [], []
+    for body in bodies:
         t = body.points[:, 2]
-        y, z = wy + t * uy, wz + t * uz  # (..., K): the samples' offsets from the rotation axis
-        r_yz = np.sqrt(y * y + z * z)
-        near = r_yz < model.r_bound + body.soft_clearance + body.radius + body.spacing
-        d = r_yz - model.r_bound  # lower bound outside the cylinder
-        if near.any():
-            at = np.nonzero(near)
-            p = wc[at[:-1]] + t[at[-1], None] * up[at[:-1]]
-            d[near] = solid_distance(model, p)
-        out[b] = d.min(axis=-1) - body.radius
-    return out
+        y, z = wy + t * uy, wz + t * uz  # (m, K): the samples' offsets from the rotation axis
+        db = np.sqrt(y * y + z * z)
+        db -= model.r_bound  # lower bound outside the cylinder
+        r, k = np.nonzero(db < body.soft_clearance + body.radius + body.spacing)
+        on = k % COLUMN_STRIDE == 0
+        first.append((r[on], k[on]))
+        rest.append((r[~on], k[~on]))
+        db[r[~on], k[~on]] = np.inf  # measured below, or bounded above the minimum by the first round
+        d.append(db)
+    _column_round(model, wc, up, d, first)
+    todo = []
+    for b, body in enumerate(bodies):
+        t, (r, k) = body.points[:, 2], rest[b]
+        lo = k - k % COLUMN_STRIDE  # the neighbours on either side: measured, or outside the cylinder
+        hi = np.minimum(lo + COLUMN_STRIDE, t.size - 1)
+        bound = d[b][r, lo] - (t[k] - t[lo])
+        past = lo + COLUMN_STRIDE < t.size
+        np.maximum(bound, d[b][r, hi] - (t[hi] - t[k]), out=bound, where=past)
+        need = bound < d[b].min(axis=1)[r]
+        todo.append((r[need], k[need]))
+    _column_round(model, wc, up, d, todo)
+    for b, body in enumerate(bodies):
+        out[b, rows] = d[b].min(axis=1) - body.radius
+    return out.reshape(len(bodies), *shape)
+
+
+def _column_outside(
+    model: ClearanceModel, body: ClearanceBody, wc: FloatArray, up: FloatArray, out: FloatArray
+) -> BoolArray:
+    """Which columns ``(m,)`` may bring a sample of ``body`` into the cylinder where :func:`column_clearance` measures.
+
+    A sample's distance from the rotation axis is convex along the column, so
+    its least is at the samples next to the vertex of that parabola: for the
+    other columns, ``out`` ``(m,)`` gets their clearance (the cylinder bound
+    of those samples, as :func:`column_clearance` writes it).
+    """
+    t = body.points[:, 2]
+    wy, wz = wc[:, 1], wc[:, 2] - model.axis_z
+    uy, uz = up[:, 1], up[:, 2]
+    u2 = uy * uy + uz * uz
+    vertex = -(wy * uy + wz * uz) / np.maximum(u2, 1e-300)
+    step = (t[-1] - t[0]) / max(t.size - 1, 1)
+    k0 = np.clip(np.floor((vertex - t[0]) / max(step, 1e-300)), 0, t.size - 1).astype(np.int64)
+    k = np.clip(k0[:, None] + np.arange(-1, 3), 0, t.size - 1)  # (m, 4) round the vertex
+    tk = t[k]
+    y, z = wy[:, None] + tk * uy[:, None], wz[:, None] + tk * uz[:, None]
+    r_yz = np.sqrt(y * y + z * z)
+    least = r_yz.min(axis=1) - model.r_bound
+    out[:] = least - body.radius
+    return least < body.soft_clearance + body.radius + body.spacing + 1e-9
+
+
+def _column_round(
+    model: ClearanceModel,
+    wc: FloatArray,
+    up: FloatArray,
+    d: list[FloatArray],
+    at: list[tuple[NDArray[np.int64], NDArray[np.int64]]],
+) -> None:
+    """Measure the column samples ``at[b]`` (rows, samples) of every body into ``d[b]`` ``(m, K)``: one call."""
+    pts = [wc[r] + body.points[k, 2, None] * up[r] for body, (r, k) in zip(model.column_bodies, at, strict=True)]
+    sizes = [p.shape[0] for p in pts]
+    if not sum(sizes):
+        return
+    measured = solid_distance(model, np.concatenate(pts))
+    for b, part in enumerate(np.split(measured, np.cumsum(sizes)[:-1])):
+        d[b][at[b]] = part
