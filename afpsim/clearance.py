@@ -158,6 +158,36 @@ def _parabola_step(
     return move
 
 
+def _centreline_foot(duct: SDuct, x: FloatArray, pz: FloatArray, steps: int = 2) -> FloatArray:
+    """Station of the foot of points on the centreline, in ``[0, L]`` ``(n,)``: Newton steps from ``x``.
+
+    ``x``: the points' axial stations ``p_x + L/2``; ``pz``: their heights. The
+    foot solves ``(p - c(s)) . c'(s) = 0`` (after two steps a third moves it by < 1e-15 m).
+    """
+    L, h2 = duct.length_m, 0.5 * duct.offset_m
+    w = math.pi / L
+    s = np.clip(x, 0.0, L)
+    k1, k2 = -h2 * w, h2 * w * w
+    for _ in range(steps):
+        ws = w * s
+        c = np.cos(ws)
+        z1 = np.sin(ws, out=ws)
+        z1 *= k1  # centreline slope; its height is h2 c, its curvature term -h2 w^2 c
+        dz = h2 * c
+        np.subtract(pz, dz, out=dz)
+        g = dz * z1
+        g += x - s
+        z1 *= z1
+        dg = -1.0 - z1
+        dz *= k2
+        dz *= c
+        dg -= dz
+        g /= dg
+        s -= g
+        np.clip(s, 0.0, L, out=s)
+    return s
+
+
 def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     """Signed distance of points from the capped mandrel solid [m], positive outside.
 
@@ -179,29 +209,10 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     p = np.asarray(p_mandrel, dtype=float)
     shape = p.shape[:-1]
     p = p.reshape(-1, 3)
-    L, h2 = duct.length_m, 0.5 * duct.offset_m
-    w = math.pi / L
+    L = duct.length_m
     x = p[:, 0] + 0.5 * L  # axial station of the point's plane
     y2, pz = p[:, 1] * p[:, 1], np.ascontiguousarray(p[:, 2])
-    s = np.clip(x, 0.0, L)
-    k1, k2 = -h2 * w, h2 * w * w
-    for _ in range(2):  # foot of the point on the centreline: (p - c(s)) . c'(s) = 0
-        ws = w * s
-        c = np.cos(ws)
-        z1 = np.sin(ws, out=ws)
-        z1 *= k1  # centreline slope; its height is h2 c, its curvature term -h2 w^2 c
-        dz = h2 * c
-        np.subtract(pz, dz, out=dz)
-        g = dz * z1
-        g += x - s
-        z1 *= z1
-        dg = -1.0 - z1
-        dz *= k2
-        dz *= c
-        dg -= dz
-        g /= dg
-        s -= g
-        np.clip(s, 0.0, L, out=s)
+    s = _centreline_foot(duct, x, pz)
     # the section circle nearest the point: parabolas through s - step, s, s + step; the last step only
     # where the one before still moved s by more than 1 um (elsewhere it moves it by less than 1e-11 m)
     s = _parabola_step(duct, x, y2, pz, s, 1e-3)
@@ -221,6 +232,73 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
             d[out] = np.hypot(beyond[out], np.maximum(rho - float(duct.radius(end)), 0.0))
     d = np.maximum(d, beyond)
     return d.reshape(shape)
+
+
+def part_distance_bound(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
+    """A lower bound of the distance from the capped mandrel solid [m], ``(...)``, for a third of the work.
+
+    The solid lies in the union of the balls of radius R(s) round c(s) (each
+    section disc does), so its distance is at least ``min_s |p - c(s)| - R(s)``.
+    Round the centreline foot s0 (at distance D0) ``f(s) = |p - c(s)|^2`` is
+    convex, ``f'' >= 2 mu`` with ``mu = 1 - |c''|max (|p_z - c_z(s0)| + |c_z'|max
+    Delta1)`` (``|c'| >= 1``), while ``|s - s0| <= Delta1 = D0 + |x - s0| + R_max - R_min``;
+    farther the axial gap alone exceeds ``D0 - R_min``, more than the bound. R grows at most like
+    ``R'max |s - s0|``. So, with ``a^2 = D0^2 - f'(s0)^2 / (4 mu)`` and the
+    vertex shift ``f'(s0) / (2 mu)``, the least is at least
+    ``a sqrt(1 - R'max^2 / mu) - R'max |shift| - R(s0)`` (within a millimetre
+    or so near the part). Where ``mu <= 4 R'max^2`` (far from it): the distance
+    from the box that holds the centreline, less R_face. Then the end planes,
+    as in :func:`part_distance`.
+
+    Args:
+        duct: The mandrel.
+        p_mandrel: Points in M [m], ``(..., 3)``.
+    """
+    p = np.asarray(p_mandrel, dtype=float)
+    shape = p.shape[:-1]
+    p = p.reshape(-1, 3)
+    L, h2 = duct.length_m, 0.5 * duct.offset_m
+    w = math.pi / L
+    x = p[:, 0] + 0.5 * L
+    y2, pz = p[:, 1] * p[:, 1], np.ascontiguousarray(p[:, 2])
+    s = _centreline_foot(duct, x, pz, steps=1)
+    ws = w * s
+    dz = np.cos(ws)
+    dz *= -h2
+    dz += pz  # p_z - c_z(s0)
+    dx = x - s
+    f = dx * dx
+    f += y2
+    f += dz * dz  # D0^2
+    half_slope = np.sin(ws, out=ws)
+    half_slope *= (-h2 * w) * dz  # c_z'(s0) (p_z - c_z)
+    half_slope += dx  # -f'(s0) / 2 = (p - c) . c'
+    r_face = max(duct.face_radius_m, duct.throat_radius_m)
+    k = abs(duct.face_radius_m - duct.throat_radius_m) / L * 16.0 / 9.0  # max |R'|: 12 v^2 (1 - v) <= 16/9
+    mu = np.abs(dx)
+    mu += np.sqrt(f)
+    mu += r_face - min(duct.face_radius_m, duct.throat_radius_m)  # Delta1
+    mu *= h2 * w  # |c_z'| <= h2 w
+    mu += np.abs(dz)
+    mu *= -h2 * w * w  # |c''| <= h2 w^2
+    mu += 1.0
+    ok = mu > 4.0 * k * k
+    np.maximum(mu, 4.0 * k * k, out=mu)
+    shift = half_slope / mu  # the vertex of f's quadratic bound, from s0
+    f -= half_slope * shift  # a^2
+    np.maximum(f, 0.0, out=f)
+    lb = np.sqrt(f)
+    lb *= np.sqrt(1.0 - k * k / mu)
+    lb -= k * np.abs(shift)
+    lb -= _radius(duct, s)
+    beyond = np.maximum(-x, x - L)
+    if not ok.all():
+        far = ~ok  # |p - c(s)| >= the distance from the box [0, L] x {0} x [-h2, h2] round the centreline
+        gap = np.maximum(np.abs(pz[far]) - h2, 0.0)
+        lb[far] = np.sqrt(np.maximum(beyond[far], 0.0) ** 2 + y2[far] + gap * gap) - r_face
+    lb -= 1e-12  # rounding
+    out: FloatArray = np.maximum(lb, beyond)
+    return out.reshape(shape)
 
 
 @dataclass(frozen=True)

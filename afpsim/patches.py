@@ -80,13 +80,15 @@ def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
 
 
 def place(T: FloatArray, r: NDArray[np.int64], p: FloatArray) -> FloatArray:
-    """Points ``p (m, 3)`` of frames ``T[r]`` written in M: ``R[r] p + t[r]`` [m], ``(m, 3)``."""
-    R, t = T.reshape(-1, 16)[r], T[r, :3, 3]
+    """Points ``p (m, 3)`` of frames ``T[r]`` ``(n, 4, 4)`` written in M: ``R[r] p + t[r]`` [m], ``(m, 3)``."""
+    A = np.ascontiguousarray(T[:, :3, :].transpose(1, 2, 0))  # (3, 4, n): every entry's row over the frames
     out = np.empty_like(p)
+    px, py, pz = p[:, 0], p[:, 1], p[:, 2]
     for i in range(3):
-        v = R[:, 4 * i] * p[:, 0]
-        v += R[:, 4 * i + 1] * p[:, 1]
-        v += R[:, 4 * i + 2] * p[:, 2]
-        v += t[:, i]
+        row = A[i]
+        v = row[0][r] * px
+        v += row[1][r] * py
+        v += row[2][r] * pz
+        v += row[3][r]
         out[:, i] = v
     return out

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim.cell import nose_rotation
-from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, segment_points
+from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, part_distance_bound, segment_points
 from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.kinematics import T_world_mandrel
 from afpsim.machine import Machine
@@ -67,11 +67,23 @@ class ClearanceModel:
 def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     """Signed distance from what turns with the mandrel: the part and its axle stubs [m], ``(...)``."""
     p = np.asarray(p_mandrel, dtype=float)
+    out: FloatArray = np.minimum(part_distance(model.duct, p), _axle_distance(model, p))
+    return out
+
+
+def solid_distance_bound(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
+    """A lower bound of :func:`solid_distance` for a third of its work [m], ``(...)`` (:func:`part_distance_bound`)."""
+    p = np.asarray(p_mandrel, dtype=float)
+    out: FloatArray = np.minimum(part_distance_bound(model.duct, p), _axle_distance(model, p))
+    return out
+
+
+def _axle_distance(model: ClearanceModel, p: FloatArray) -> FloatArray:
+    """Distance from the axle stubs [m], ``(...)``."""
     lo, hi = model.axle_x
     ax = np.abs(p[..., 0])
     along = np.maximum(np.maximum(lo - ax, ax - hi), 0.0)
-    axle = np.sqrt(along**2 + p[..., 1] ** 2 + (p[..., 2] - model.axis_z) ** 2) - model.axle_radius
-    out: FloatArray = np.minimum(part_distance(model.duct, p), axle)
+    out: FloatArray = np.sqrt(along**2 + p[..., 1] ** 2 + (p[..., 2] - model.axis_z) ** 2) - model.axle_radius
     return out
 
 
@@ -175,8 +187,9 @@ def tool_clearance(
     ``exact`` measures every body's sampled minimum exactly, also far above its
     soft threshold (see :func:`_tool_clearance_at`). ``minimum`` measures only
     what each body's smallest clearance along the course needs: exact below the
-    soft threshold, the course minimum within the tolerance, and elsewhere an
-    upper bound (what :func:`afpsim.planning.clearance.check_head` reports).
+    soft threshold, the course minimum exactly (the sampled one, as ``exact``
+    finds it), and elsewhere an upper bound (what
+    :func:`afpsim.planning.clearance.check_head` reports).
     The poses round every body's smallest are measured in one call (each body
     only round its own).
     """
@@ -213,43 +226,57 @@ def _tool_clearance_at(
     ``active`` ``(n, n_bodies)``: measure body b at pose i only where it is
     True (inf elsewhere; default every body everywhere). Each body's samples
     are grouped in patches (:class:`ToolPatches`): a sample is no nearer than
-    its patch centre's distance less its offset from the centre (the distance
-    is 1-Lipschitz), one distance call for the patch centres. A sample is
-    measured where that bound is under the soft threshold, or under the
-    smallest minimum measured so far less a tolerance that grows with the
-    distance above the soft threshold (0 at it, at most 10 mm; 0 everywhere
-    with ``exact``): the minimum is exact near the thresholds and within that
-    tolerance above them (the first round also measures every body's
-    least-bounded sample at every pose). One distance call per round for all
-    bodies. ``over_poses`` takes "the smallest minimum so far" over all the
-    poses instead of per pose: a pose whose samples' bounds stay above the
-    body's smallest clearance at any pose (less the tolerance) keeps an upper
-    bound, measured on its samples under the soft threshold and its
-    least-bounded one; the minimum over the poses stays what it was.
+    its patch centre's distance bound (:func:`solid_distance_bound`, one call
+    for all patch centres) less its offset from the centre (the distance is
+    1-Lipschitz). A sample is measured where that bound is under the soft
+    threshold, or under the smallest minimum measured so far less a tolerance
+    that grows with the distance above the soft threshold (0 at it, at most
+    10 mm; 0 everywhere with ``exact`` or ``over_poses``): the minimum is exact
+    near the thresholds and within that tolerance above them (the first round
+    also measures every body's least-bounded sample at every pose). Before a
+    sample is measured, its own bound (:func:`solid_distance_bound`, a third
+    of the work and within about a millimetre) is tried. One bound call and
+    one distance call per round for all bodies. ``over_poses`` takes "the
+    smallest minimum so far" over all the poses instead of per pose: a pose
+    whose samples' bounds stay above the body's smallest clearance at any
+    pose keeps an upper bound, measured on its samples under the soft
+    threshold and its least-bounded one; the minimum over the poses is exact.
     """
     tp = model.patches if model.patches is not None else tool_patches(model.tool_bodies)
     n, n_bodies = T.shape[0], len(model.tool_bodies)
     on = np.ones((n, n_bodies), dtype=bool) if active is None else active
     r, c = np.nonzero(on[:, tp.owner])
     centre = np.full((n, tp.owner.size), np.inf)
-    centre[r, c] = solid_distance(model, place(T, r, tp.centres[c]))
+    centre[r, c] = solid_distance_bound(model, place(T, r, tp.centres[c]))
     owner = tp.owner[tp.patch]  # body of every sample
     bound = centre[:, tp.patch] - tp.offset  # lower bound of every sample's distance, (n, K)
     soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])
     value = np.full_like(bound, np.inf)
     least = np.full((n, n_bodies), np.inf)
-    need = bound < soft[owner]
+    threshold = np.broadcast_to(soft[owner], bound.shape)
+    need, forced, refined = bound < threshold, np.zeros_like(bound, dtype=bool), np.zeros_like(bound, dtype=bool)
     for b in range(n_bodies):
         i = np.flatnonzero(on[:, b])
         lo = tp.body_start[b]
-        need[i, lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1)] = True
-    while need.any():
+        forced[i, lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1)] = True
+    while True:
+        fresh = need & ~refined  # the sample's own bound first: a third of a distance's work
+        if fresh.any():
+            r, k = np.nonzero(fresh)
+            bound[r, k] = np.maximum(bound[r, k], solid_distance_bound(model, place(T, r, tp.points[k])))
+            refined |= fresh
+            need &= bound < threshold
+        need |= forced
+        forced[:] = False
+        if not need.any():
+            break
         r, k = np.nonzero(need)
         value[r, k] = solid_distance(model, place(T, r, tp.points[k]))
         least = np.minimum.reduceat(value, tp.body_start, axis=1)  # (n, n_bodies)
         best = least.min(axis=0, keepdims=True) if over_poses else least
-        tol = 0.0 if exact else np.clip(0.25 * (best - soft), 0.0, 0.01)
-        need = np.isinf(value) & (bound < (best - tol)[:, owner])
+        tol = 0.0 if exact or over_poses else np.clip(0.25 * (best - soft), 0.0, 0.01)
+        threshold = (best - tol)[:, owner]
+        need = np.isinf(value) & (bound < threshold)
     out: FloatArray = least.T - np.array([b.radius for b in model.tool_bodies])[:, None]
     return out
 

@@ -197,7 +197,7 @@ class RouteClearance:
                 "min_allowed_mm": body.min_clearance * 1e3,
                 "soft_mm": body.soft_clearance * 1e3,
                 # below the soft threshold the sampled minimum is measured; above it the arm's is a lower
-                # bound and the head's is within 10 mm (the check spends no time where nothing is close)
+                # bound and the head's course minimum is measured too (its values elsewhere are upper bounds)
                 "exact": bool(self.clear[b, i] < body.soft_clearance),
             }
         worst = min(per_body, key=lambda k: per_body[k]["min_mm"])
