@@ -23,6 +23,7 @@ points along their axis (radius the capsule's). Two frames matter:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -104,13 +105,16 @@ def _radius(duct: SDuct, s: FloatArray) -> FloatArray:
     return r
 
 
+_SIDES = np.array([-1.0, 0.0, 1.0])[:, None]
+
+
 def _stations(w: float, L: float, s: FloatArray, step: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Stations ``s - step, s, s + step`` clipped to ``[0, L]`` ``(3, n)``, and their ``cos(w t)``, ``sin(w t)``.
 
     One cosine and sine per point: the outer stations' by the angle sum (within
     a few 1e-16 of ``np.cos``, ``np.sin``), the clipped ones' at the ends exactly.
     """
-    t = s + step * np.array([-1.0, 0.0, 1.0])[:, None]
+    t = s + step * _SIDES
     c = np.empty_like(t)
     sn = np.empty_like(t)
     ws = w * s
@@ -152,9 +156,11 @@ def _parabola_step(
     gp /= curv
     move = gp
     np.copyto(move, 0.0, where=~up)
-    np.clip(move, -0.05, 0.05, out=move)
+    np.maximum(move, -0.05, out=move)  # np.clip's, without its overhead on small arrays
+    np.minimum(move, 0.05, out=move)
     move += s
-    np.clip(move, 0.0, L, out=move)
+    np.maximum(move, 0.0, out=move)
+    np.minimum(move, L, out=move)
     return move
 
 
@@ -166,7 +172,7 @@ def _centreline_foot(duct: SDuct, x: FloatArray, pz: FloatArray, steps: int = 2)
     """
     L, h2 = duct.length_m, 0.5 * duct.offset_m
     w = math.pi / L
-    s = np.clip(x, 0.0, L)
+    s = np.minimum(np.maximum(x, 0.0), L)
     k1, k2 = -h2 * w, h2 * w * w
     for _ in range(steps):
         ws = w * s
@@ -184,8 +190,19 @@ def _centreline_foot(duct: SDuct, x: FloatArray, pz: FloatArray, steps: int = 2)
         dg -= dz
         g /= dg
         s -= g
-        np.clip(s, 0.0, L, out=s)
+        np.maximum(s, 0.0, out=s)
+        np.minimum(s, L, out=s)
     return s
+
+
+@functools.lru_cache(maxsize=16)
+def _end_discs(duct: SDuct) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The end sections' centres (y, z) in M and radii [m], at s = 0 and s = L (kept per mandrel)."""
+    ends = []
+    for end in (0.0, duct.length_m):
+        centre = duct.centreline(end)
+        ends.append((float(centre[1]), float(centre[2]), float(duct.radius(end))))
+    return ends[0], ends[1]
 
 
 def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
@@ -225,11 +242,10 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     d = np.copysign(np.sqrt(np.abs(g2)), g2)
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
     beyond = np.maximum(-x, x - L)
-    for end, out in ((0.0, x < 0.0), (L, x > L)):
+    for (cy, cz, radius), out in zip(_end_discs(duct), (x < 0.0, x > L), strict=True):
         if out.any():
-            centre = duct.centreline(end)
-            rho = np.hypot(p[out, 1] - centre[1], p[out, 2] - centre[2])
-            d[out] = np.hypot(beyond[out], np.maximum(rho - float(duct.radius(end)), 0.0))
+            rho = np.hypot(p[out, 1] - cy, p[out, 2] - cz)
+            d[out] = np.hypot(beyond[out], np.maximum(rho - radius, 0.0))
     d = np.maximum(d, beyond)
     return d.reshape(shape)
 

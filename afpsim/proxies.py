@@ -203,7 +203,11 @@ def tool_clearance(
     window[:, idx] = False
     rows = np.flatnonzero(window.any(axis=0))
     # only body b is measured round its own minimum; the others are interpolated there
-    fine = _tool_clearance_at(model, T[rows], exact, window[:, rows].T, minimum) if rows.size else coarse[:, :0]
+    # with ``minimum`` only what is below the coarse poses' least is measured there (exact, or the coarse least stays)
+    ceiling = coarse.min(axis=1) if minimum else None
+    fine = (
+        _tool_clearance_at(model, T[rows], exact, window[:, rows].T, minimum, ceiling) if rows.size else coarse[:, :0]
+    )
     out = np.empty((n_bodies, n))
     grid = np.arange(n)
     for b in range(n_bodies):
@@ -220,6 +224,7 @@ def _tool_clearance_at(
     exact: bool = False,
     active: NDArray[np.bool_] | None = None,
     over_poses: bool = False,
+    ceiling: FloatArray | None = None,
 ) -> FloatArray:
     """Sampled minimum clearance of every tool-rigid body at poses ``(n, 4, 4)`` [m], ``(n_bodies, n)``.
 
@@ -241,6 +246,9 @@ def _tool_clearance_at(
     whose samples' bounds stay above the body's smallest clearance at any
     pose keeps an upper bound, measured on its samples under the soft
     threshold and its least-bounded one; the minimum over the poses is exact.
+    ``ceiling`` ``(n_bodies,)``: clearances known elsewhere (the coarse poses'
+    least): only samples that may be below them are measured beyond the
+    least-bounded one and those under the soft threshold.
     """
     tp = model.patches if model.patches is not None else tool_patches(model.tool_bodies)
     n, n_bodies = T.shape[0], len(model.tool_bodies)
@@ -274,6 +282,8 @@ def _tool_clearance_at(
         value[r, k] = solid_distance(model, place(T, r, tp.points[k]))
         least = np.minimum.reduceat(value, tp.body_start, axis=1)  # (n, n_bodies)
         best = least.min(axis=0, keepdims=True) if over_poses else least
+        if ceiling is not None:  # a minimum known from elsewhere: only what is below it is measured
+            best = np.minimum(best, ceiling + np.array([b.radius for b in model.tool_bodies]))
         tol = 0.0 if exact or over_poses else np.clip(0.25 * (best - soft), 0.0, 0.01)
         threshold = (best - tol)[:, owner]
         need = np.isinf(value) & (bound < threshold)
