@@ -3,7 +3,7 @@
 :func:`afpsim.proxies.tool_clearance` measures a patch's centre and bounds
 each of its samples from below by that distance less the sample's offset from
 the centre (the distance from the part is 1-Lipschitz); only the samples whose
-bound is low enough are measured (:func:`place` puts them at their poses).
+bound is low enough are measured (:func:`place_rows` puts them at their poses).
 """
 
 from __future__ import annotations
@@ -79,13 +79,18 @@ def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
     )
 
 
-def place(T: FloatArray, r: NDArray[np.int64], p: FloatArray) -> FloatArray:
-    """Points ``p (m, 3)`` of frames ``T[r]`` ``(n, 4, 4)`` written in M: ``R[r] p + t[r]`` [m], ``(m, 3)``."""
-    A = np.ascontiguousarray(T[:, :3, :].transpose(1, 2, 0))  # (3, 4, n): every entry's row over the frames
+def frame_rows(T: FloatArray) -> FloatArray:
+    """The top three rows of frames ``(n, 4, 4)`` as ``(3, 4, n)``: every entry's values over the frames."""
+    out: FloatArray = np.ascontiguousarray(T[:, :3, :].transpose(1, 2, 0))
+    return out
+
+
+def place_rows(rows: FloatArray, r: NDArray[np.int64], p: FloatArray) -> FloatArray:
+    """Points ``p (m, 3)`` of the frames ``r`` of :func:`frame_rows`' ``rows`` written in M: ``R p + t`` [m]."""
     out = np.empty_like(p)
     px, py, pz = p[:, 0], p[:, 1], p[:, 2]
     for i in range(3):
-        row = A[i]
+        row = rows[i]
         v = row[0][r] * px
         v += row[1][r] * py
         v += row[2][r] * pz

@@ -31,7 +31,7 @@ from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.kinematics import T_world_mandrel
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
-from afpsim.patches import ToolPatches, place, tool_patches
+from afpsim.patches import ToolPatches, frame_rows, place_rows, tool_patches
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -251,43 +251,51 @@ def _tool_clearance_at(
     least-bounded one and those under the soft threshold.
     """
     tp = model.patches if model.patches is not None else tool_patches(model.tool_bodies)
-    n, n_bodies = T.shape[0], len(model.tool_bodies)
+    n, n_bodies, K = T.shape[0], len(model.tool_bodies), tp.points.shape[0]
+    rows = frame_rows(T)
     on = np.ones((n, n_bodies), dtype=bool) if active is None else active
     r, c = np.nonzero(on[:, tp.owner])
     centre = np.full((n, tp.owner.size), np.inf)
-    centre[r, c] = solid_distance_bound(model, place(T, r, tp.centres[c]))
+    centre[r, c] = solid_distance_bound(model, place_rows(rows, r, tp.centres[c]))
     owner = tp.owner[tp.patch]  # body of every sample
-    bound = centre[:, tp.patch] - tp.offset  # lower bound of every sample's distance, (n, K)
-    soft = np.array([b.soft_clearance + b.radius for b in model.tool_bodies])
-    value = np.full_like(bound, np.inf)
+    bound = np.ascontiguousarray(centre[:, tp.patch] - tp.offset)  # lower bound of every sample's distance, (n, K)
+    flat_bound = bound.reshape(-1)  # (pose, sample) pairs below are flat indices pose * K + sample
+    radius = np.array([b.radius for b in model.tool_bodies])
+    soft = np.array([b.soft_clearance for b in model.tool_bodies]) + radius
+    value = np.full(n * K, np.inf)
     least = np.full((n, n_bodies), np.inf)
+    refined = np.zeros(n * K, dtype=bool)
     threshold = np.broadcast_to(soft[owner], bound.shape)
-    need, forced, refined = bound < threshold, np.zeros_like(bound, dtype=bool), np.zeros_like(bound, dtype=bool)
+    need = np.flatnonzero(bound < threshold)
+    forced = []  # every body's least-bounded sample at every pose it is measured at
     for b in range(n_bodies):
         i = np.flatnonzero(on[:, b])
         lo = tp.body_start[b]
-        forced[i, lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1)] = True
+        forced.append(i * K + lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1))
     while True:
-        fresh = need & ~refined  # the sample's own bound first: a third of a distance's work
-        if fresh.any():
-            r, k = np.nonzero(fresh)
-            bound[r, k] = np.maximum(bound[r, k], solid_distance_bound(model, place(T, r, tp.points[k])))
-            refined |= fresh
-            need &= bound < threshold
-        need |= forced
-        forced[:] = False
-        if not need.any():
+        fresh = need[~refined[need]]  # the sample's own bound first: a third of a distance's work
+        if fresh.size:
+            r = fresh // K
+            lb = solid_distance_bound(model, place_rows(rows, r, tp.points[fresh - r * K]))
+            np.maximum(flat_bound[fresh], lb, out=lb)
+            flat_bound[fresh] = lb
+            refined[fresh] = True
+            need = need[flat_bound[need] < np.broadcast_to(threshold, bound.shape).reshape(-1)[need]]
+        if forced:
+            need = np.union1d(need, np.concatenate(forced))
+            forced = []
+        if not need.size:
             break
-        r, k = np.nonzero(need)
-        value[r, k] = solid_distance(model, place(T, r, tp.points[k]))
-        least = np.minimum.reduceat(value, tp.body_start, axis=1)  # (n, n_bodies)
+        r = need // K
+        value[need] = solid_distance(model, place_rows(rows, r, tp.points[need - r * K]))
+        least = np.minimum.reduceat(value.reshape(n, K), tp.body_start, axis=1)  # (n, n_bodies)
         best = least.min(axis=0, keepdims=True) if over_poses else least
         if ceiling is not None:  # a minimum known from elsewhere: only what is below it is measured
-            best = np.minimum(best, ceiling + np.array([b.radius for b in model.tool_bodies]))
+            best = np.minimum(best, ceiling + radius)
         tol = 0.0 if exact or over_poses else np.clip(0.25 * (best - soft), 0.0, 0.01)
         threshold = (best - tol)[:, owner]
-        need = np.isinf(value) & (bound < threshold)
-    out: FloatArray = least.T - np.array([b.radius for b in model.tool_bodies])[:, None]
+        need = np.flatnonzero(np.isinf(value).reshape(n, K) & (bound < threshold))
+    out: FloatArray = least.T - radius[:, None]
     return out
 
 
