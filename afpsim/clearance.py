@@ -259,10 +259,10 @@ def part_distance_bound(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     convex, ``f'' >= 2 mu`` with ``mu = 1 - |c''|max (|p_z - c_z(s0)| + |c_z'|max
     Delta1)`` (``|c'| >= 1``), while ``|s - s0| <= Delta1 = D0 + |x - s0| + R_max - R_min``;
     farther the axial gap alone exceeds ``D0 - R_min``, more than the bound. R grows at most like
-    ``R'max |s - s0|``. So, with ``a^2 = D0^2 - f'(s0)^2 / (4 mu)`` and the
-    vertex shift ``f'(s0) / (2 mu)``, the least is at least
-    ``a sqrt(1 - R'max^2 / mu) - R'max |shift| - R(s0)`` (within a millimetre
-    or so near the part). Where ``mu <= 4 R'max^2`` (far from it): the distance
+    ``R'max |s - s_v|`` from the vertex ``s_v = s0 - f'(s0) / (2 mu)`` of that
+    quadratic (clipped to [0, L]). So, with ``a^2 = D0^2 - f'(s0)^2 / (4 mu)``,
+    the least is at least ``a sqrt(1 - R'max^2 / mu) - R(s_v)`` (within a
+    millimetre or so near the part). Where ``mu <= 4 R'max^2`` (far from it): the distance
     from the box that holds the centreline, less R_face. Then the end planes,
     as in :func:`part_distance`.
 
@@ -305,8 +305,10 @@ def part_distance_bound(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     np.maximum(f, 0.0, out=f)
     lb = np.sqrt(f)
     lb *= np.sqrt(1.0 - k * k / mu)
-    lb -= k * np.abs(shift)
-    lb -= _radius(duct, s)
+    shift += s  # the vertex station; R(s) <= R(vertex) + R'max |s - vertex| in [0, L]
+    np.maximum(shift, 0.0, out=shift)
+    np.minimum(shift, L, out=shift)
+    lb -= _radius(duct, shift)
     beyond = np.maximum(-x, x - L)
     if not ok.all():
         far = ~ok  # |p - c(s)| >= the distance from the box [0, L] x {0} x [-h2, h2] round the centreline
