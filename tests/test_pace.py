@@ -120,3 +120,38 @@ def test_planner_lays_the_course_faster_with_the_refinement(
 
 def test_refinement_off_leaves_the_smoothed_route(route_plan: Plan) -> None:
     assert "pace_s" not in route_plan.metrics.timings
+
+
+def test_free_end_slopes_shorten_the_ramps_and_keep_the_end_nodes(cfg: Config, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On a course whose ramps from and to rest bind (mink turns the mandrel slowly near its ends and
+    lays it 0.2 % faster than a refinement that keeps the route's end slopes), freeing the end slopes
+    changes the mandrel's slope at the ends, keeps the end nodes and shortens the lay-up."""
+    import afpsim.planning.pace as pace_module
+
+    ends_cfg = next(c for c in suite(cfg) if c.name == "k2.5 +0 phi+0").config(cfg)
+    machine = machine_for(ends_cfg)
+    free = plan_course(ends_cfg, machine)
+    monkeypatch.setattr(pace_module, "END_ITERATIONS", 0)
+    held = plan_course(ends_cfg, machine)
+    np.testing.assert_array_equal(free.q[[0, -1]], held.q[[0, -1]])
+    s = free.course.arc_length
+    slope = [np.diff(p.q[[0, 1, -2, -1], 0])[[0, 2]] / np.diff(s[[0, 1, -2, -1]])[[0, 2]] for p in (free, held)]
+    assert np.abs(slope[0] - slope[1]).max() > 0.05  # [rad/m]
+    assert free.trajectory.duration <= 0.999 * held.trajectory.duration  # 2.348 vs 2.353 s
+
+
+def test_change_basis_keeps_the_end_values_and_frees_only_the_end_slopes() -> None:
+    from afpsim.planning.pace import _change_basis
+
+    s = np.linspace(0.3, 1.1, 401)
+    basis = _change_basis(s, 0.08)
+    K = basis.c.shape[2]
+    knots = np.linspace(s[0], s[-1], K)
+    values, slopes = basis(knots), basis(knots[[0, -1]], 1)
+    expected = np.zeros((K, K))
+    expected[1 : K - 1, : K - 2] = np.eye(K - 2)  # knot columns: 1 at their knot; slope columns: 0 at every knot
+    np.testing.assert_allclose(values, expected, atol=1e-12)
+    np.testing.assert_allclose(slopes[:, : K - 2], 0.0, atol=1e-9)  # knot columns level at both ends
+    assert slopes[0, K - 2] != 0.0 and slopes[1, K - 2] == pytest.approx(0.0, abs=1e-9)
+    assert slopes[1, K - 1] != 0.0 and slopes[0, K - 1] == pytest.approx(0.0, abs=1e-9)
+    assert np.abs(basis(s)[:, K - 2 :]).max(axis=0) == pytest.approx([1.0, 1.0])
