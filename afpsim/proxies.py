@@ -231,21 +231,21 @@ def _tool_clearance_at(
     ``active`` ``(n, n_bodies)``: measure body b at pose i only where it is
     True (inf elsewhere; default every body everywhere). Each body's samples
     are grouped in patches (:class:`ToolPatches`): a sample is no nearer than
-    its patch centre's distance bound (:func:`solid_distance_bound`, one call
-    for all patch centres) less its offset from the centre (the distance is
-    1-Lipschitz). A sample is measured where that bound is under the soft
-    threshold, or under the smallest minimum measured so far less a tolerance
-    that grows with the distance above the soft threshold (0 at it, at most
-    10 mm; 0 everywhere with ``exact`` or ``over_poses``): the minimum is exact
-    near the thresholds and within that tolerance above them (the first round
-    also measures every body's least-bounded sample at every pose). Before a
-    sample is measured, its own bound (:func:`solid_distance_bound`, a third
-    of the work and within about a millimetre) is tried. One bound call and
-    one distance call per round for all bodies. ``over_poses`` takes "the
-    smallest minimum so far" over all the poses instead of per pose: a pose
-    whose samples' bounds stay above the body's smallest clearance at any
-    pose keeps an upper bound, measured on its samples under the soft
-    threshold and its least-bounded one; the minimum over the poses is exact.
+    its patch centre's distance less its offset from the centre (the distance
+    is 1-Lipschitz), one call for all patch centres. A sample is measured where
+    that bound is under the soft threshold, or under the smallest minimum
+    measured so far less a tolerance that grows with the distance above the
+    soft threshold (0 at it, at most 10 mm; 0 everywhere with ``exact`` or
+    ``over_poses``): the minimum is exact near the thresholds and within that
+    tolerance above them (the first round also measures every body's
+    least-bounded sample at every pose). One distance call per round for all
+    bodies. ``over_poses`` takes "the smallest minimum so far" over all the
+    poses instead of per pose: a pose whose samples' bounds stay above the
+    body's smallest clearance at any pose keeps an upper bound, measured on
+    its samples under the soft threshold and its least-bounded one; the
+    minimum over the poses is exact. There the patch centres get the cheap
+    :func:`solid_distance_bound` (a third of the work, within about a
+    millimetre), and so does every sample before it is measured.
     ``ceiling`` ``(n_bodies,)``: clearances known elsewhere (the coarse poses'
     least): only samples that may be below them are measured beyond the
     least-bounded one and those under the soft threshold.
@@ -256,7 +256,8 @@ def _tool_clearance_at(
     on = np.ones((n, n_bodies), dtype=bool) if active is None else active
     r, c = np.nonzero(on[:, tp.owner])
     centre = np.full((n, tp.owner.size), np.inf)
-    centre[r, c] = solid_distance_bound(model, place_rows(rows, r, tp.centres[c]))
+    # the course minimum (``over_poses``) bounds first, cheaply; per pose the centres' own distances prune best
+    centre[r, c] = (solid_distance_bound if over_poses else solid_distance)(model, place_rows(rows, r, tp.centres[c]))
     owner = tp.owner[tp.patch]  # body of every sample
     bound = np.ascontiguousarray(centre[:, tp.patch] - tp.offset)  # lower bound of every sample's distance, (n, K)
     flat_bound = bound.reshape(-1)  # (pose, sample) pairs below are flat indices pose * K + sample
@@ -273,7 +274,7 @@ def _tool_clearance_at(
         lo = tp.body_start[b]
         forced.append(i * K + lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1))
     while True:
-        fresh = need[~refined[need]]  # the sample's own bound first: a third of a distance's work
+        fresh = need[~refined[need]] if over_poses else need[:0]  # the sample's own bound first
         if fresh.size:
             r = fresh // K
             lb = solid_distance_bound(model, place_rows(rows, r, tp.points[fresh - r * K]))
