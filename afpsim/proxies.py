@@ -26,16 +26,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from afpsim.cell import nose_rotation
-from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, segment_points
+from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, part_distance_bound, segment_points
 from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.kinematics import T_world_mandrel
 from afpsim.machine import Machine
 from afpsim.mandrel import SDuct
+from afpsim.patches import ToolPatches, frame_rows, place_rows, tool_patches
 
 FloatArray = NDArray[np.float64]
-
-PATCH_CELLS = 2.0
-"""Patch size of the head check in sample spacings."""
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -68,11 +67,23 @@ class ClearanceModel:
 def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     """Signed distance from what turns with the mandrel: the part and its axle stubs [m], ``(...)``."""
     p = np.asarray(p_mandrel, dtype=float)
+    out: FloatArray = np.minimum(part_distance(model.duct, p), _axle_distance(model, p))
+    return out
+
+
+def solid_distance_bound(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
+    """A lower bound of :func:`solid_distance` for a third of its work [m], ``(...)`` (:func:`part_distance_bound`)."""
+    p = np.asarray(p_mandrel, dtype=float)
+    out: FloatArray = np.minimum(part_distance_bound(model.duct, p), _axle_distance(model, p))
+    return out
+
+
+def _axle_distance(model: ClearanceModel, p: FloatArray) -> FloatArray:
+    """Distance from the axle stubs [m], ``(...)``."""
     lo, hi = model.axle_x
     ax = np.abs(p[..., 0])
     along = np.maximum(np.maximum(lo - ax, ax - hi), 0.0)
-    axle = np.sqrt(along**2 + p[..., 1] ** 2 + (p[..., 2] - model.axis_z) ** 2) - model.axle_radius
-    out: FloatArray = np.minimum(part_distance(model.duct, p), axle)
+    out: FloatArray = np.sqrt(along**2 + p[..., 1] ** 2 + (p[..., 2] - model.axis_z) ** 2) - model.axle_radius
     return out
 
 
@@ -176,125 +187,116 @@ def tool_clearance(
     ``exact`` measures every body's sampled minimum exactly, also far above its
     soft threshold (see :func:`_tool_clearance_at`). ``minimum`` measures only
     what each body's smallest clearance along the course needs: exact below the
-    soft threshold, the course minimum within the tolerance, and elsewhere an
-    upper bound (what :func:`afpsim.planning.clearance.check_head` reports).
+    soft threshold, the course minimum exactly (the sampled one, as ``exact``
+    finds it), and elsewhere an upper bound (what
+    :func:`afpsim.planning.clearance.check_head` reports).
+    The poses round every body's smallest are measured in one call (each body
+    only round its own).
     """
     T = np.asarray(T_mandrel_tcp, dtype=float)
-    n = T.shape[0]
+    n, n_bodies = T.shape[0], len(model.tool_bodies)
     idx = np.unique(np.append(np.arange(0, n, stride), n - 1))
     coarse = _tool_clearance_at(model, T[idx], exact, over_poses=minimum)
-    out = np.empty((len(model.tool_bodies), n))
-    near = np.zeros(n, dtype=bool)
+    window = np.zeros((n_bodies, n), dtype=bool)
     for b, i in enumerate(idx[np.argmin(coarse, axis=1)]):
-        # only body b is measured round its own minimum; the others are interpolated there
-        near[:] = False
-        near[max(i - stride, 0) : i + stride + 1] = True
-        near[idx] = False
-        rows = np.flatnonzero(near)
-        at = np.concatenate([idx, rows])
+        window[b, max(i - stride, 0) : i + stride + 1] = True
+    window[:, idx] = False
+    rows = np.flatnonzero(window.any(axis=0))
+    # only body b is measured round its own minimum; the others are interpolated there
+    # with ``minimum`` only what is below the coarse poses' least is measured there (exact, or the coarse least stays)
+    ceiling = coarse.min(axis=1) if minimum else None
+    fine = (
+        _tool_clearance_at(model, T[rows], exact, window[:, rows].T, minimum, ceiling) if rows.size else coarse[:, :0]
+    )
+    out = np.empty((n_bodies, n))
+    grid = np.arange(n)
+    for b in range(n_bodies):
+        mine = window[b, rows]
+        at = np.concatenate([idx, rows[mine]])
         order = np.argsort(at)
-        fine = _tool_clearance_at(model, T[rows], exact, b, minimum)[0] if rows.size else np.zeros(0)
-        out[b] = np.interp(np.arange(n), at[order], np.concatenate([coarse[b], fine])[order])
+        out[b] = np.interp(grid, at[order], np.concatenate([coarse[b], fine[b, mine]])[order])
     return out
 
 
-@dataclass(frozen=True)
-class ToolPatches:
-    """The tool bodies' samples grouped in patches (the head check's lower bounds), built once per model.
-
-    Attributes:
-        owner: Body of every patch, ``(P,)``.
-        centres: Patch centres in T [m], ``(P, 3)``.
-        radii: Largest distance of a patch's samples from its centre [m], ``(P,)``.
-        points: Every patch's samples one after the other [m], ``(K, 3)``.
-        start: First sample of every patch in ``points``, ``(P,)``.
-        size: Samples of every patch, ``(P,)``.
-    """
-
-    owner: NDArray[np.int64]
-    centres: FloatArray
-    radii: FloatArray
-    points: FloatArray
-    start: NDArray[np.int64]
-    size: NDArray[np.int64]
-
-    def samples(self, patches: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Indices into ``points`` of the samples of ``patches`` ``(n,)``, and each run's start in them."""
-        size = self.size[patches]
-        first = np.concatenate([[0], np.cumsum(size)[:-1]])
-        flat = np.repeat(self.start[patches] - first, size) + np.arange(int(size.sum()))
-        return flat, first
-
-
-def tool_patches(bodies: tuple[ClearanceBody, ...]) -> ToolPatches:
-    """Patches of :data:`PATCH_CELLS` sample spacings of every body's samples."""
-    owner, centres, radii, groups = [], [], [], []
-    for b, body in enumerate(bodies):
-        cell = np.floor(body.points / (PATCH_CELLS * max(body.spacing, 1e-9))).astype(np.int64)
-        _, patch = np.unique(cell, axis=0, return_inverse=True)
-        patch = patch.reshape(-1)
-        for k in range(int(patch.max()) + 1):
-            pts = body.points[patch == k]
-            c = pts.mean(axis=0)
-            owner.append(b)
-            centres.append(c)
-            radii.append(float(np.linalg.norm(pts - c, axis=1).max()))
-            groups.append(pts)
-    size = np.array([g.shape[0] for g in groups], dtype=np.int64)
-    start = np.concatenate([[0], np.cumsum(size)[:-1]]).astype(np.int64)
-    points = np.concatenate(groups)
-    return ToolPatches(np.array(owner, dtype=np.int64), np.array(centres), np.array(radii), points, start, size)
-
-
 def _tool_clearance_at(
-    model: ClearanceModel, T: FloatArray, exact: bool = False, body: int | None = None, over_poses: bool = False
+    model: ClearanceModel,
+    T: FloatArray,
+    exact: bool = False,
+    active: NDArray[np.bool_] | None = None,
+    over_poses: bool = False,
+    ceiling: FloatArray | None = None,
 ) -> FloatArray:
-    """Sampled minimum clearance of every tool-rigid body (or of ``body`` alone) at poses ``(n, 4, 4)`` [m].
+    """Sampled minimum clearance of every tool-rigid body at poses ``(n, 4, 4)`` [m], ``(n_bodies, n)``.
 
-    Returns ``(n_bodies, n)`` (``(1, n)`` for one body). Each body's samples
-    are grouped in patches (:class:`ToolPatches`), and a patch's centre
-    distance minus its radius bounds its samples' from below. A patch is
-    measured point by point where that bound is under the soft threshold, or
-    under the smallest minimum measured so far less a tolerance that grows
-    with the distance above the soft threshold (0 at it, at most 10 mm; 0
-    everywhere with ``exact``): the minimum is exact near the thresholds and
-    within that tolerance above them. One distance call per round for all
-    bodies and patches. ``over_poses`` takes "the smallest minimum so far"
-    over all the poses instead of per pose: a pose whose patches' bounds stay
-    above the body's smallest clearance at any pose (less the tolerance) keeps
-    an upper bound, measured on its patches under the soft threshold and its
-    nearest one; the minimum over the poses stays what it was.
+    ``active`` ``(n, n_bodies)``: measure body b at pose i only where it is
+    True (inf elsewhere; default every body everywhere). Each body's samples
+    are grouped in patches (:class:`ToolPatches`): a sample is no nearer than
+    its patch centre's distance less its offset from the centre (the distance
+    is 1-Lipschitz), one call for all patch centres. A sample is measured where
+    that bound is under the soft threshold, or under the smallest minimum
+    measured so far less a tolerance that grows with the distance above the
+    soft threshold (0 at it, at most 10 mm; 0 everywhere with ``exact`` or
+    ``over_poses``): the minimum is exact near the thresholds and within that
+    tolerance above them (the first round also measures every body's
+    least-bounded sample at every pose). One distance call per round for all
+    bodies. ``over_poses`` takes "the smallest minimum so far" over all the
+    poses instead of per pose: a pose whose samples' bounds stay above the
+    body's smallest clearance at any pose keeps an upper bound, measured on
+    its samples under the soft threshold and its least-bounded one; the
+    minimum over the poses is exact. There the patch centres get the cheap
+    :func:`solid_distance_bound` (a third of the work, within about a
+    millimetre), and so does every sample before it is measured.
+    ``ceiling`` ``(n_bodies,)``: clearances known elsewhere (the coarse poses'
+    least): only samples that may be below them are measured beyond the
+    least-bounded one and those under the soft threshold.
     """
     tp = model.patches if model.patches is not None else tool_patches(model.tool_bodies)
-    keep = np.arange(tp.owner.size) if body is None else np.flatnonzero(tp.owner == body)
-    bodies = list(range(len(model.tool_bodies))) if body is None else [body]
-    owner = np.searchsorted(bodies, tp.owner[keep])  # local body index per kept patch
-    R, t = T[:, :3, :3], T[:, :3, 3]
-    pc = np.matmul(R, tp.centres[keep].T).transpose(0, 2, 1) + t[:, None]
-    K = tp.points.shape[0]
-    placed: FloatArray | None = None  # every sample at every pose, (n * K, 3), once a round needs them
-    bound = solid_distance(model, pc) - tp.radii[keep]
-    soft = np.array([model.tool_bodies[b].soft_clearance + model.tool_bodies[b].radius for b in bodies])[owner]
-    value = np.full_like(bound, np.inf)
-    need = bound < soft
-    rows_all = np.arange(T.shape[0])
-    members = [np.flatnonzero(owner == b) for b in range(len(bodies))]
-    for cols in members:
-        need[rows_all, cols[np.argmin(bound[:, cols], axis=1)]] = True
-    while need.any():
-        r, c = np.nonzero(need)
-        flat, first = tp.samples(keep[c])
-        if placed is None:
-            placed = (np.matmul(R, tp.points.T).transpose(0, 2, 1) + t[:, None]).reshape(-1, 3)
-        pts = placed[np.repeat(r * K, tp.size[keep[c]]) + flat]
-        value[r, c] = np.minimum.reduceat(solid_distance(model, pts), first)
-        best = np.stack([value[:, cols].min(axis=1) for cols in members], axis=1)
-        best = (best.min(axis=0, keepdims=True) if over_poses else best)[:, owner]
-        tol = 0.0 if exact else np.clip(0.25 * (best - soft), 0.0, 0.01)
-        need = np.isinf(value) & (bound < best - tol)
-    out = np.empty((len(bodies), T.shape[0]))
-    for i, b in enumerate(bodies):
-        out[i] = value[:, members[i]].min(axis=1) - model.tool_bodies[b].radius
+    n, n_bodies, K = T.shape[0], len(model.tool_bodies), tp.points.shape[0]
+    rows = frame_rows(T)
+    on = np.ones((n, n_bodies), dtype=bool) if active is None else active
+    r, c = np.nonzero(on[:, tp.owner])
+    centre = np.full((n, tp.owner.size), np.inf)
+    # the course minimum (``over_poses``) bounds first, cheaply; per pose the centres' own distances prune best
+    centre[r, c] = (solid_distance_bound if over_poses else solid_distance)(model, place_rows(rows, r, tp.centres[c]))
+    owner = tp.owner[tp.patch]  # body of every sample
+    bound = np.ascontiguousarray(centre[:, tp.patch] - tp.offset)  # lower bound of every sample's distance, (n, K)
+    flat_bound = bound.reshape(-1)  # (pose, sample) pairs below are flat indices pose * K + sample
+    radius = np.array([b.radius for b in model.tool_bodies])
+    soft = np.array([b.soft_clearance for b in model.tool_bodies]) + radius
+    value = np.full(n * K, np.inf)
+    least = np.full((n, n_bodies), np.inf)
+    refined = np.zeros(n * K, dtype=bool)
+    threshold = np.broadcast_to(soft[owner], bound.shape)
+    need = np.flatnonzero(bound < threshold)
+    forced = []  # every body's least-bounded sample at every pose it is measured at
+    for b in range(n_bodies):
+        i = np.flatnonzero(on[:, b])
+        lo = tp.body_start[b]
+        forced.append(i * K + lo + np.argmin(bound[i, lo : lo + np.count_nonzero(owner == b)], axis=1))
+    while True:
+        fresh = need[~refined[need]] if over_poses else need[:0]  # the sample's own bound first
+        if fresh.size:
+            r = fresh // K
+            lb = solid_distance_bound(model, place_rows(rows, r, tp.points[fresh - r * K]))
+            np.maximum(flat_bound[fresh], lb, out=lb)
+            flat_bound[fresh] = lb
+            refined[fresh] = True
+            need = need[flat_bound[need] < np.broadcast_to(threshold, bound.shape).reshape(-1)[need]]
+        if forced:
+            need = np.union1d(need, np.concatenate(forced))
+            forced = []
+        if not need.size:
+            break
+        r = need // K
+        value[need] = solid_distance(model, place_rows(rows, r, tp.points[need - r * K]))
+        least = np.minimum.reduceat(value.reshape(n, K), tp.body_start, axis=1)  # (n, n_bodies)
+        best = least.min(axis=0, keepdims=True) if over_poses else least
+        if ceiling is not None:  # a minimum known from elsewhere: only what is below it is measured
+            best = np.minimum(best, ceiling + radius)
+        tol = 0.0 if exact or over_poses else np.clip(0.25 * (best - soft), 0.0, 0.01)
+        threshold = (best - tol)[:, owner]
+        need = np.flatnonzero(np.isinf(value).reshape(n, K) & (bound < threshold))
+    out: FloatArray = least.T - radius[:, None]
     return out
 
 
@@ -312,6 +314,10 @@ def column_up(machine: Machine, psi: FloatArray) -> FloatArray:
     return out
 
 
+COLUMN_STRIDE = 4
+"""The first round of :func:`column_clearance` measures every this many samples of a column."""
+
+
 def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> FloatArray:
     """Clearance of the column bodies for wrist centres ``(..., 3)`` and directions ``(..., 3)`` [m], ``(B, ...)``.
 
@@ -319,21 +325,91 @@ def column_clearance(model: ClearanceModel, wc: FloatArray, up: FloatArray) -> F
     whole grid). Only the samples within the part's bounding cylinder (plus
     the soft threshold and the body's radius) are measured; a column that
     stays outside gets its distance from that cylinder, a lower bound that is
-    already above the soft threshold.
+    already above the soft threshold. Of the samples within, every
+    :data:`COLUMN_STRIDE`-th first, then the others that those do not already
+    bound above the column's smallest so far (the distance is 1-Lipschitz
+    along the column): the same minimum, fewer distances. One distance call
+    per round for both bodies.
     """
     wc, up = np.broadcast_arrays(np.asarray(wc, float), np.asarray(up, float))
-    out = np.empty((len(model.column_bodies), *wc.shape[:-1]))
-    wy, wz = wc[..., 1, None], wc[..., 2, None] - model.axis_z
-    uy, uz = up[..., 1, None], up[..., 2, None]
-    for b, body in enumerate(model.column_bodies):
+    shape = wc.shape[:-1]
+    wc, up = wc.reshape(-1, 3), up.reshape(-1, 3)
+    bodies = model.column_bodies
+    out = np.empty((len(bodies), wc.shape[0]))
+    enter = np.zeros(wc.shape[0], dtype=bool)
+    for b, body in enumerate(bodies):
+        enter |= _column_outside(model, body, wc, up, out[b])
+    rows = np.flatnonzero(enter)
+    wc, up = wc[rows], up[rows]
+    wy, wz = wc[:, 1, None], wc[:, 2, None] - model.axis_z
+    uy, uz = up[:, 1, None], up[:, 2, None]
+    d, first, rest = [], [], []
+    for body in bodies:
         t = body.points[:, 2]
-        y, z = wy + t * uy, wz + t * uz  # (..., K): the samples' offsets from the rotation axis
-        r_yz = np.sqrt(y * y + z * z)
-        near = r_yz < model.r_bound + body.soft_clearance + body.radius + body.spacing
-        d = r_yz - model.r_bound  # lower bound outside the cylinder
-        if near.any():
-            at = np.nonzero(near)
-            p = wc[at[:-1]] + t[at[-1], None] * up[at[:-1]]
-            d[near] = solid_distance(model, p)
-        out[b] = d.min(axis=-1) - body.radius
-    return out
+        y, z = wy + t * uy, wz + t * uz  # (m, K): the samples' offsets from the rotation axis
+        db = np.sqrt(y * y + z * z)
+        db -= model.r_bound  # lower bound outside the cylinder
+        r, k = np.nonzero(db < body.soft_clearance + body.radius + body.spacing)
+        on = k % COLUMN_STRIDE == 0
+        first.append((r[on], k[on]))
+        rest.append((r[~on], k[~on]))
+        db[r[~on], k[~on]] = np.inf  # measured below, or bounded above the minimum by the first round
+        d.append(db)
+    _column_round(model, wc, up, d, first)
+    todo = []
+    for b, body in enumerate(bodies):
+        t, (r, k) = body.points[:, 2], rest[b]
+        lo = k - k % COLUMN_STRIDE  # the neighbours on either side: measured, or outside the cylinder
+        hi = np.minimum(lo + COLUMN_STRIDE, t.size - 1)
+        bound = d[b][r, lo] - (t[k] - t[lo])
+        past = lo + COLUMN_STRIDE < t.size
+        np.maximum(bound, d[b][r, hi] - (t[hi] - t[k]), out=bound, where=past)
+        need = bound < d[b].min(axis=1)[r]
+        todo.append((r[need], k[need]))
+    _column_round(model, wc, up, d, todo)
+    for b, body in enumerate(bodies):
+        out[b, rows] = d[b].min(axis=1) - body.radius
+    return out.reshape(len(bodies), *shape)
+
+
+def _column_outside(
+    model: ClearanceModel, body: ClearanceBody, wc: FloatArray, up: FloatArray, out: FloatArray
+) -> BoolArray:
+    """Which columns ``(m,)`` may bring a sample of ``body`` into the cylinder where :func:`column_clearance` measures.
+
+    A sample's distance from the rotation axis is convex along the column, so
+    its least is at the samples next to the vertex of that parabola: for the
+    other columns, ``out`` ``(m,)`` gets their clearance (the cylinder bound
+    of those samples, as :func:`column_clearance` writes it).
+    """
+    t = body.points[:, 2]
+    wy, wz = wc[:, 1], wc[:, 2] - model.axis_z
+    uy, uz = up[:, 1], up[:, 2]
+    u2 = uy * uy + uz * uz
+    vertex = -(wy * uy + wz * uz) / np.maximum(u2, 1e-300)
+    step = (t[-1] - t[0]) / max(t.size - 1, 1)
+    k0 = np.clip(np.floor((vertex - t[0]) / max(step, 1e-300)), 0, t.size - 1).astype(np.int64)
+    k = np.clip(k0[:, None] + np.arange(-1, 3), 0, t.size - 1)  # (m, 4) round the vertex
+    tk = t[k]
+    y, z = wy[:, None] + tk * uy[:, None], wz[:, None] + tk * uz[:, None]
+    r_yz = np.sqrt(y * y + z * z)
+    least = r_yz.min(axis=1) - model.r_bound
+    out[:] = least - body.radius
+    return least < body.soft_clearance + body.radius + body.spacing + 1e-9
+
+
+def _column_round(
+    model: ClearanceModel,
+    wc: FloatArray,
+    up: FloatArray,
+    d: list[FloatArray],
+    at: list[tuple[NDArray[np.int64], NDArray[np.int64]]],
+) -> None:
+    """Measure the column samples ``at[b]`` (rows, samples) of every body into ``d[b]`` ``(m, K)``: one call."""
+    pts = [wc[r] + body.points[k, 2, None] * up[r] for body, (r, k) in zip(model.column_bodies, at, strict=True)]
+    sizes = [p.shape[0] for p in pts]
+    if not sum(sizes):
+        return
+    measured = solid_distance(model, np.concatenate(pts))
+    for b, part in enumerate(np.split(measured, np.cumsum(sizes)[:-1])):
+        d[b][at[b]] = part
