@@ -153,16 +153,17 @@ def _node_costs_into(
     shared = weights.singularity * ramp(sol.sin_theta6, weights.singularity_threshold)
     arm: list[int] = [j for j in (0, 1, 2, 3) if j in limited]
     if arm:
-        planes = {0: sol.psi_grid, 1: sol.gantry[0], 2: sol.gantry[1], 3: sol.gantry[2]}
-        q_arm = sol.gantry[[j - 1 for j in arm]] if 0 not in arm else np.stack([planes[j] for j in arm])
-        shared += weights.margin * _summed(ramps(q_arm, arm))
+        planes = (sol.psi_grid, sol.gantry[0], sol.gantry[1], sol.gantry[2])
+        shared += weights.margin * _summed(ramps(np.stack([planes[j] for j in arm]), arm))
     wrist: list[int] = [j for j in (4, 5) if j in limited]
     offsets = (TWO_PI * np.asarray(WRAPS, dtype=float)).reshape(-1, 1, 1)
+    if bw is None:
+        bw = sol.branch_wrist()
     for bi in range(2):
         if not feasible[bi * NW : (bi + 1) * NW].any():
             out[bi * NW : (bi + 1) * NW] = np.inf
             continue
-        w = sol.branch_wrist()[bi] if bw is None else bw[bi]
+        w = bw[bi]
         branch = shared + weights.margin * _summed(ramps(w[[j - 4 for j in wrist]], wrist)) if wrist else shared
         slots = out[bi * NW : (bi + 1) * NW]
         if 6 in limited:
