@@ -36,7 +36,7 @@ with ``(u, x_i)`` and at ``s_{i+1}`` with ``(u, x_i + 2 ds u)``), in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
 
@@ -72,6 +72,7 @@ class Trajectory:
         t_waypoints: Time at which each waypoint is passed [s], ``(N,)``.
         sd: Path speed ds/dt at each waypoint [m/s], ``(N,)``.
         duration: Total time [s].
+        spline: The not-a-knot cubic spline q(s) through the waypoints if known (built on first use otherwise).
     """
 
     s: FloatArray
@@ -79,10 +80,13 @@ class Trajectory:
     t_waypoints: FloatArray
     sd: FloatArray
     duration: float
+    spline: CubicSpline | None = field(default=None, repr=False, compare=False)
 
     @cached_property
     def _spline(self) -> CubicSpline:
         """q(s) through the waypoints, built once (every sample, CSV and report reads it)."""
+        if self.spline is not None:
+            return self.spline
         return CubicSpline(self.s, self.q, axis=0, bc_type="not-a-knot")
 
     def path_state(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -154,11 +158,12 @@ def time_parameterize(
     sd = np.maximum(sd, 0.0)
     dt = 2.0 * np.diff(s) / np.maximum(sd[:-1] + sd[1:], 1e-12)
     t = np.concatenate([[0.0], np.cumsum(dt)])
-    traj = Trajectory(s=s, q=q, t_waypoints=t, sd=sd, duration=float(t[-1]))
+    joints = None
     if spline is not None:
-        joints = np.ascontiguousarray(spline.c[..., : q.shape[1]])
-        traj.__dict__["_spline"] = CubicSpline.construct_fast(joints, spline.x, spline.extrapolate, 0)
-    return traj
+        joints = CubicSpline.construct_fast(
+            np.ascontiguousarray(spline.c[..., : q.shape[1]]), spline.x, spline.extrapolate, 0
+        )
+    return Trajectory(s=s, q=q, t_waypoints=t, sd=sd, duration=float(t[-1]), spline=joints)
 
 
 def _speeds_toppra(s: FloatArray, path_q: FloatArray, vlim: FloatArray, alim: FloatArray) -> FloatArray | None:
