@@ -13,27 +13,13 @@ from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.manifold import ClosedFormIK
 from afpsim.planning.planner import course_poses, plan_course, pose_manifold
-from afpsim.planning.segments import branch_runs, reversed_course, route_branch, shifted
+from afpsim.planning.segments import branch_runs, greedy_runs, reversed_course, route_branch, shifted
 
 
 def _runs_on_the_whole_grid(cfg: Config, machine: Machine, course: Course) -> list[tuple[int, int]]:
     """branch_runs as it was: the cover from the whole psi grid, then the greedy runs."""
     _, feasible = pose_manifold(cfg, machine, course_poses(course))
-    cover = np.stack([feasible[0:3].any(axis=(0, 2)), feasible[3:6].any(axis=(0, 2))])
-    n, runs, i = course.n_samples, [], 0
-    while i < n:
-        reach = []
-        for b in range(2):
-            j = i
-            while j < n and cover[b, j]:
-                j += 1
-            reach.append(j)
-        j = max(reach)
-        if j == i:
-            return [(0, n - 1)]
-        runs.append((i, j - 1))
-        i = j
-    return runs
+    return greedy_runs(np.stack([feasible[0:3].any(axis=(0, 2)), feasible[3:6].any(axis=(0, 2))]))
 
 
 @pytest.mark.slow

@@ -241,7 +241,8 @@ def _pull_back(
     """The input psi plus ``lam * delta``, lam shrunk where a sample fails; None when it is no faster."""
     lo, hi = machine.lower, machine.upper
     lam = np.ones_like(delta)
-    before = pace.estimate(s, q)[0]
+    estimate = pace.at(s)
+    before = estimate(q)[0]
     for _ in range(12):
         psi = q[:, 0] + lam * delta
         qq = full.joints(psi)
@@ -251,7 +252,7 @@ def _pull_back(
         if ok is not None and not bad.any():
             bad = ~ok(qq)
         if not bad.any():
-            return qq if pace.estimate(s, qq)[0] < before else None
+            return qq if estimate(qq)[0] < before else None
         grow = np.convolve(bad.astype(float), np.ones(41), mode="same") > 0
         lam = np.where(grow, 0.5 * lam, lam)
         lam[bad & (lam < 1e-2)] = 0.0

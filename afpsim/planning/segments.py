@@ -36,6 +36,7 @@ from afpsim.planning.planner import Plan, course_poses, parameterize, plan_cours
 from afpsim.planning.selection import NW
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 @dataclass(frozen=True)
@@ -187,7 +188,14 @@ def branch_runs(cfg: Config, machine: Machine, course: Course) -> list[tuple[int
     n = course.n_samples
     if coarse.all(axis=1).any():
         return [(0, n - 1)]
-    cover = branch_cover(cfg, machine, T, grid)
+    return greedy_runs(branch_cover(cfg, machine, T, grid))
+
+
+def greedy_runs(cover: BoolArray) -> list[tuple[int, int]]:
+    """Sample ranges ``(i0, i1)`` from a branch cover ``(2, N)`` (branch b feasible somewhere at sample i):
+    from each start the branch that reaches farthest, in course order; ``[(0, N - 1)]`` where a sample has
+    neither (the planner's diagnosis then names it)."""
+    n = cover.shape[1]
     runs: list[tuple[int, int]] = []
     i = 0
     while i < n:
