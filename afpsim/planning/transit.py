@@ -86,6 +86,11 @@ PHASES = PART_PHASES
 """Phase names of the part program (DESIGN.md section 7)."""
 CHECK_SAMPLES = 48
 """Samples of a joint move checked for clearance."""
+RAISE_STEP_M = 0.05
+"""Ram height added per step of the safe retract [m] (world up at its two middle corners)."""
+RAISE_STEPS = 40
+"""Steps of the safe retract's ram height tried beyond the first."""
+
 SCREEN_SAMPLES = np.unique(np.r_[np.arange(0, CHECK_SAMPLES, 4), CHECK_SAMPLES - 1])
 """The samples of a move (of the ``CHECK_SAMPLES``) the sequencer's screen looks at: a move the roller
 blocks at one of them is one the check refuses, and one it clears there is priced as if clear."""
@@ -284,9 +289,9 @@ def mandrel_turns(q_from: FloatArray, q_to: FloatArray, continuous: bool) -> int
     return int(np.rint((q_from[0] - q_to[0]) / (2.0 * math.pi))) if continuous else 0
 
 
-def _safe_standoff(machine: Machine, q: FloatArray, envelope: PartEnvelope, clearance: float) -> float:
-    """Stand-off along -z_T [m] that puts the roller outside the part's swept radius plus the clearance."""
-    u = standoff_direction(machine, q)
+def _safe_standoff(machine: Machine, q: FloatArray, u: FloatArray, envelope: PartEnvelope, clearance: float) -> float:
+    """Stand-off along -z_T [m] (direction ``u``, :func:`standoff_direction`) that puts the roller outside the
+    part's swept radius plus the clearance."""
     room = _reach(machine, q, u, 2.0)
     d = np.linspace(0.0, room, 101)
     c = roller_centres(machine, q[None] + d[:, None] * u[None])
@@ -331,18 +336,18 @@ def _heights(machine: Machine, envelope: PartEnvelope, e: _Ends, clearance: floa
     """The safe retract's corners at every ram height tried, lowest first: retract, up, across, down.
 
     Up along the tool axis until the roller is outside the swept radius, then
-    the ram raised (world up) by 0.05 m a step at the two middle corners, up
-    to 40 steps or until both reach the ram's range.
+    the ram raised (world up) by :data:`RAISE_STEP_M` a step at the two middle corners, up
+    to :data:`RAISE_STEPS` steps or until both reach the ram's range.
     """
-    lift_from = _safe_standoff(machine, e.q_from, envelope, clearance)
-    lift_to = _safe_standoff(machine, e.q_to, envelope, clearance)
+    lift_from = _safe_standoff(machine, e.q_from, e.u_from, envelope, clearance)
+    lift_to = _safe_standoff(machine, e.q_to, e.u_to, envelope, clearance)
     up = [e.q_from + max(lift_from, e.d_from) * e.u_from, e.q_to + max(lift_to, e.d_to) * e.u_to]
     lo = machine.lower[3]
     trials: list[list[FloatArray]] = []
-    for k in range(41):
+    for k in range(RAISE_STEPS + 1):
         mid = [c.copy() for c in up]
         for c in mid:
-            c[3] = max(c[3] - 0.05 * k, lo)
+            c[3] = max(c[3] - RAISE_STEP_M * k, lo)
         trials.append([e.q_ret, *mid, e.q_app])
         if all(c[3] <= lo for c in mid):
             break
@@ -451,7 +456,7 @@ class Standoff:
     def of(cls, machine: Machine, envelope: PartEnvelope, q: FloatArray, limits: TransitLimits) -> Standoff:
         u = standoff_direction(machine, q)
         d = _reach(machine, q, u, limits.standoff_m)
-        return cls(q, u, d, max(_safe_standoff(machine, q, envelope, limits.clearance_m), d))
+        return cls(q, u, d, max(_safe_standoff(machine, q, u, envelope, limits.clearance_m), d))
 
 
 def transit_bound(
@@ -508,8 +513,8 @@ def transit_bounds(
     i, j = blocked[:, 0], blocked[:, 1]
     up_from = np.array([ends[k].q + ends[k].lift * ends[k].u for k in i])  # (P, 7)
     up_to = np.array([starts[k].q + starts[k].lift * starts[k].u for k in j]) + shift[i, j]
-    raise_by = 0.05 * np.arange(41)[:, None]  # (H, 1): every height, the ones past the range repeat the last
-    mids = [np.broadcast_to(c, (41,) + c.shape).copy() for c in (up_from, up_to)]
+    raise_by = RAISE_STEP_M * np.arange(RAISE_STEPS + 1)[:, None]  # (H, 1): every height, past the range the last
+    mids = [np.broadcast_to(c, (RAISE_STEPS + 1,) + c.shape).copy() for c in (up_from, up_to)]
     for c in mids:
         c[..., 3] = np.maximum(c[..., 3] - raise_by, machine.lower[3])
     legs = [mids[0] - q_ret[i], mids[1] - mids[0], q_app[i, j] - mids[1]]
