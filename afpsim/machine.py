@@ -8,10 +8,11 @@ from the :class:`Machine` this module returns.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -353,3 +354,26 @@ def machine_for(cfg: Config) -> Machine:
             f"{machine.tool.max_roller_width:g} m ({machine.source})"
         )
     return replace(machine, tool=replace(machine.tool, roller_width=width))
+
+
+_T = TypeVar("_T")
+
+
+def per_machine(
+    cache: dict[Hashable, tuple[Machine, _T]], machine: Machine, key: Hashable, build: Callable[[], _T]
+) -> _T:
+    """What ``build()`` makes for ``machine`` (and ``key``), kept in ``cache`` for the last 8 machines.
+
+    A batch plans many courses on one cell. Keyed by the machine's identity and
+    ``key``; the machine is kept with the value, so a new machine that reuses a
+    dead one's id never gets its value.
+    """
+    slot = (id(machine), key)
+    hit = cache.get(slot)
+    if hit is not None and hit[0] is machine:
+        return hit[1]
+    value = build()
+    if len(cache) >= 8:
+        cache.pop(next(iter(cache)))
+    cache[slot] = (machine, value)
+    return value

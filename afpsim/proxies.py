@@ -20,6 +20,7 @@ stubs (:func:`solid_distance`).
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ from afpsim.cell import nose_rotation
 from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, part_distance_bound, segment_points
 from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.kinematics import T_world_mandrel
-from afpsim.machine import Machine
+from afpsim.machine import Machine, per_machine
 from afpsim.mandrel import SDuct
 from afpsim.patches import ToolPatches, frame_rows, place_rows, tool_patches
 
@@ -87,21 +88,13 @@ def _axle_distance(model: ClearanceModel, p: FloatArray) -> FloatArray:
     return out
 
 
-_MODELS: dict[tuple[int, SDuct], tuple[Machine, ClearanceModel]] = {}
+_MODELS: dict[Hashable, tuple[Machine, ClearanceModel]] = {}
 """The last few models built, by machine (identity) and mandrel: a batch plans many courses on one cell."""
 
 
 def clearance_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     """Proxies from the machine file's ``[head]`` and ``[cell]`` sections (built once per machine and mandrel)."""
-    key = (id(machine), duct)
-    hit = _MODELS.get(key)
-    if hit is not None and hit[0] is machine:
-        return hit[1]
-    model = _build_model(machine, duct)
-    if len(_MODELS) >= 8:
-        _MODELS.pop(next(iter(_MODELS)))
-    _MODELS[key] = (machine, model)
-    return model
+    return per_machine(_MODELS, machine, duct, lambda: _build_model(machine, duct))
 
 
 def _build_model(machine: Machine, duct: SDuct) -> ClearanceModel:

@@ -28,6 +28,7 @@ Slots: a solution is addressed by (branch index bi, wrap k), bi = 0 for b = +1,
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -36,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from afpsim.errors import MachineFileError
 from afpsim.intervals import true_runs, wrap_angle
 from afpsim.kinematics import R_MANDREL_BASE, T_base_frames
-from afpsim.machine import Machine
+from afpsim.machine import Machine, per_machine
 from afpsim.planning.blocks import over_row_blocks
 
 FloatArray = NDArray[np.float64]
@@ -395,17 +396,10 @@ class ClosedFormIK:
         return q
 
 
-_IK: dict[int, tuple[Machine, ClosedFormIK]] = {}
+_IK: dict[Hashable, tuple[Machine, ClosedFormIK]] = {}
 """The closed forms of the last few machines, by identity (a batch plans many courses on one cell)."""
 
 
 def closed_form(machine: Machine) -> ClosedFormIK:
     """The :class:`ClosedFormIK` of ``machine``, built once per machine object."""
-    hit = _IK.get(id(machine))
-    if hit is not None and hit[0] is machine:
-        return hit[1]
-    ik = ClosedFormIK(machine)
-    if len(_IK) >= 8:
-        _IK.pop(next(iter(_IK)))
-    _IK[id(machine)] = (machine, ik)
-    return ik
+    return per_machine(_IK, machine, None, lambda: ClosedFormIK(machine))

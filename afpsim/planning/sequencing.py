@@ -244,7 +244,7 @@ def _best_chain(
     start = np.full((n, K), np.inf)
     for c, opts in enumerate(options):
         own[c, : sizes[c]] = pricer.own_costs(opts)
-        first = pricer.own_costs(opts).copy()
+        first = own[c, : sizes[c]]
         start[c, : sizes[c]] = first if before is None else first + pricer.matrix(pricer.alone(before), opts)[0]
     r = np.arange(n)
     found: dict[tuple[int, int], float] = {}
