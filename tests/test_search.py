@@ -63,27 +63,15 @@ def test_streamed_full_search_returns_the_banded_dp_route_node_for_node(
     assert found.cost == ref.cost
 
 
-@pytest.mark.parametrize("wrap", [False, True])
-@pytest.mark.parametrize("dies", [0, 1])
-def test_a_wrist_branch_that_dies_and_revives_between_blocks_keeps_the_banded_dp_route(
-    cfg: Config, machine: Machine, course, monkeypatch: pytest.MonkeyPatch, wrap: bool, dies: int
-) -> None:
-    """Both wrist branches feasible (the joint limits ignored), then one dead over whole blocks and
-    feasible again (a wrist flip is no step, so the route takes the other): the kernel skips a dead
-    branch's edges and recursion, and still returns banded_dp's route and cost."""
-    M, n = 48, 40
+def _dead_branch_layers(cfg: Config, machine: Machine, course, M: int, n: int, dies: int):
+    """Closed-form layers on the full grid (joint limits ignored) where wrist branch ``dies`` is infeasible over
+    stages 12..22 and the other has holes at 30..32."""
     stages = _stages(course, cfg, 180)[:n]
-    T = course_poses(course)[stages]
-    dt = np.full(n - 1, 0.4)
-    sol, _ = ClosedFormIK(machine).manifold(T, psi_grid(M))
+    sol, _ = ClosedFormIK(machine).manifold(course_poses(course)[stages], psi_grid(M))
     feasible = np.ones((sel.N_SLOTS, n, M), dtype=bool)
-    feasible[3 * dies : 3 * dies + 3, 12:23] = False  # dead over two whole blocks of 5 stages and more
-    feasible[3 * (1 - dies) : 3 * (2 - dies), 30:33, ::2] = False  # the other with holes
+    feasible[3 * dies : 3 * dies + 3, 12:23] = False
+    feasible[3 * (1 - dies) : 3 * (2 - dies), 30:33, ::2] = False
     node = sel.node_costs(sol, feasible, cost_weights(cfg, machine))
-    ref = sel.banded_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights, continuous=wrap)
-    assert ref is not None and np.all(ref.slot // 3 == 1 - dies)
-    problem = dataclasses.replace(_problem(cfg, machine, 0.0), continuous=wrap)
-    monkeypatch.setattr(search, "BLOCK_EDGES", 6 * 9 * M * 5)  # 5 stages per block
     lo = np.zeros((n, 1), dtype=np.int64)
 
     def layers(i0: int, i1: int) -> search.Layer:
@@ -96,6 +84,24 @@ def test_a_wrist_branch_that_dies_and_revives_between_blocks_keeps_the_banded_dp
             lo[i0 : i1 + 1],
         )
 
+    return sol, node, layers
+
+
+@pytest.mark.parametrize("wrap", [False, True])
+@pytest.mark.parametrize("dies", [0, 1])
+def test_a_wrist_branch_that_dies_and_revives_between_blocks_keeps_the_banded_dp_route(
+    cfg: Config, machine: Machine, course, monkeypatch: pytest.MonkeyPatch, wrap: bool, dies: int
+) -> None:
+    """Both wrist branches feasible (the joint limits ignored), then one dead over whole blocks and
+    feasible again (a wrist flip is no step, so the route takes the other): the kernel skips a dead
+    branch's edges and recursion, and still returns banded_dp's route and cost."""
+    M, n = 48, 40
+    dt = np.full(n - 1, 0.4)
+    sol, node, layers = _dead_branch_layers(cfg, machine, course, M, n, dies)
+    ref = sel.banded_dp(sol, node, dt, machine.velocity_limits, machine.cost_weights, continuous=wrap)
+    assert ref is not None and np.all(ref.slot // 3 == 1 - dies)
+    problem = dataclasses.replace(_problem(cfg, machine, 0.0), continuous=wrap)
+    monkeypatch.setattr(search, "BLOCK_EDGES", 6 * 9 * M * 5)  # 5 stages per block
     k = search._band(search.Grid(M), dt, float(machine.velocity_limits[0]))
     table = search.layer_table(layers, n, M, dt, problem, k, wrap)
     assert table is not None
@@ -103,6 +109,57 @@ def test_a_wrist_branch_that_dies_and_revives_between_blocks_keeps_the_banded_dp
     assert found is not None
     assert np.array_equal(found.j % M, ref.j % M) and np.array_equal(found.slot, ref.slot)
     assert found.cost == pytest.approx(ref.cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("case", ["windows", "full", "full-continuous", "dead-branch", "dead-branch-continuous"])
+def test_the_compiled_dp_step_is_the_vectorised_one_bit_for_bit(
+    cfg: Config, machine: Machine, course, monkeypatch: pytest.MonkeyPatch, case: str
+) -> None:
+    """dp_kernel.advance against advance_numpy: the same final costs and back-pointers, bit for bit, on
+    two drifting windows of a limited mandrel (columns off the grid), the whole grid with and without wrap,
+    and a wrist branch dead over whole blocks; time weight on, blocks of a few stages."""
+    continuous = case.endswith("continuous")
+    problem = dataclasses.replace(_problem(cfg, machine, 2.0), continuous=continuous)
+    M, n = 90, 40
+    if case.startswith("dead"):
+        _, _, layers = _dead_branch_layers(cfg, machine, course, M, n, dies=1)
+        dt = np.full(n - 1, 0.4)
+        width, wrap = M, continuous
+    else:
+        stages = _stages(course, cfg, M)[:n]
+        T = course_poses(course)[stages]
+        dt = np.diff(course.arc_length[stages]) / cfg.process.layup_speed_m_s
+        grid = search.Grid(M)
+        if case == "windows":
+            half = 6
+            route = search.full_search(problem, T, grid, dt)
+            assert route is not None
+            wobble = np.random.default_rng(7).integers(-2, 3, size=n)
+            # round the full grid's route, and one that leaves the grid's low end
+            lo = np.stack([route.j - half + wobble, np.minimum(np.arange(n) // 4 - 8, M - 1)], axis=1)
+            width, wrap = 2 * (2 * half + 1), False
+
+            def layers(i0: int, i1: int) -> search.Layer:
+                return search.layer(problem, T[i0 : i1 + 1], grid, lo[i0 : i1 + 1], 2 * half + 1)
+
+        else:
+            width, wrap = M, continuous
+
+            def layers(i0: int, i1: int) -> search.Layer:
+                return search.layer(problem, T[i0 : i1 + 1], grid, np.zeros(i1 + 1 - i0, dtype=np.int64), M)
+
+    k = search._band(search.Grid(M), dt, float(machine.velocity_limits[0]))
+    monkeypatch.setattr(search, "BLOCK_EDGES", 6 * (2 * k + 1) * width * 5)  # 5 stages per block
+    tables = []
+    for compiled in (True, False):
+        monkeypatch.setattr(search, "COMPILED", compiled)
+        tables.append(search.layer_table(layers, n, width, dt, problem, k, wrap))
+    fast, slow = tables
+    assert fast is not None and slow is not None
+    assert np.isfinite(slow.cost).any() and np.isinf(slow.cost).any()  # reached and unreachable end nodes
+    assert np.array_equal(fast.cost, slow.cost)
+    assert np.array_equal(fast.back, slow.back)
+    assert np.count_nonzero(slow.back) > slow.back.size // 4
 
 
 @pytest.mark.parametrize("seed", range(3))

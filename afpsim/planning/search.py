@@ -18,6 +18,12 @@ Two searches use the one kernel (:func:`layer_table`):
   nearly the same; ``benchmarks/bench_search.py`` measures the loss against
   the full grid on the bench suite.
 
+The recursion over the stages is sequential, which numpy does poorly (seven
+calls a stage on a few thousand edges); its step is compiled
+(:mod:`afpsim.planning.dp_kernel`, numba), with the vectorised step
+(:func:`advance_numpy`) kept as the reference it matches bit for bit
+(``COMPILED = False`` runs it).
+
 Cost of an edge, as in :mod:`afpsim.planning.selection`: the weighted joint
 travel plus ``time_weight`` x the time the slowest joint needs for the move at
 its velocity limit, ``max_j |dq_j| / v_j`` [s].
@@ -33,6 +39,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.planning.dp_kernel import advance
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK
 from afpsim.planning.selection import CostWeights, band_width, node_costs
 
@@ -40,6 +47,9 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _NW = len(WRAPS)
+COMPILED = True
+"""The DP's step compiled (:func:`afpsim.planning.dp_kernel.advance`); False: the vectorised reference
+(:func:`advance_numpy`), the same costs and back-pointers bit for bit."""
 BLOCK_EDGES = 1 << 18
 """Edges (stage steps x slots x band x samples) per block (at least 4 steps): the block's temporaries
 stay in the L2 cache, and a window level's few hundred stages take a few blocks (measured on the
@@ -152,13 +162,19 @@ def layer(
     return Layer(np.asarray(sol.psi_grid), sol.gantry, bw, node, lo)
 
 
-def _edges(
-    L: Layer, dt: FloatArray, problem: Problem, deltas: IntArray, wrap: bool
-) -> tuple[list[int], FloatArray, NDArray[np.intp], NDArray[np.int16]]:
-    """Banded edges of a layer's steps: live wrist branches, cost, flat source node and back-pointer code.
+def live_branches(L: Layer) -> list[int]:
+    """The wrist branches with a feasible node in the layer (ascending; branch 0 when none has).
 
-    A wrist branch without a feasible node in the layer is dead: its nodes stay at cost inf
-    and no edge into it is made. For step r (stage r to r + 1), target slot s of the live
+    A dead branch's nodes stay at cost inf and no edge into it is made."""
+    return [b for b in range(2) if np.isfinite(L.node[b * _NW : (b + 1) * _NW]).any()] or [0]
+
+
+def _edges(
+    L: Layer, dt: FloatArray, problem: Problem, deltas: IntArray, wrap: bool, live: list[int]
+) -> tuple[FloatArray, NDArray[np.intp], NDArray[np.int16]]:
+    """Banded edges of a layer's steps on the ``live`` wrist branches: cost, flat source node and back-pointer code.
+
+    For step r (stage r to r + 1), target slot s of the live
     branches, offset index di and target column c of window b the source column is
     ``c + lo[r + 1, b] - lo[r, b] - deltas[di]`` (in the same window); returns the live
     branches (ascending), ``cost`` ``(n_live, n - 1, C, D)`` per live branch (the same for its
@@ -167,7 +183,7 @@ def _edges(
     (``slot_s`` of all N_SLOTS: a source is on its target's branch); a source wrap off the
     slots has ``source = N_SLOTS * C``, the DP's sentinel node of cost inf. An edge is
     feasible where the slowest joint's time at its velocity limit, ``max_j |dq_j| / v_j``,
-    fits the step's ``dt``.
+    fits the step's ``dt``. Returns ``cost``, ``source`` and ``code``.
     """
     n, C = L.psi.shape
     B = L.lo.shape[1]
@@ -201,8 +217,6 @@ def _edges(
         cost += d
     if valid is not None:
         np.copyto(slow, np.inf, where=~valid.reshape(n - 1, C, D))
-    # a wrist branch without a feasible node in the layer has no edge worth computing
-    live = [b for b in range(2) if np.isfinite(L.node[b * _NW : (b + 1) * _NW]).any()] or [0]
     bw = L.bw[live]
     now = bw[:, :, 1:, :, None]  # (B, 3, n-1, C, 1)
     prev = bw.reshape(len(live), 3, -1).take(flat, axis=2)  # (B, 3, n-1, C, D)
@@ -254,7 +268,54 @@ def _edges(
                 outside = high if outside is None else outside | high
             if outside is not None:
                 np.copyto(out_src[:, s], N_SLOTS * C, where=outside)  # the sentinel node of cost inf
-    return live, edge_cost, out_src, out_code
+    return edge_cost, out_src, out_code
+
+
+def advance_numpy(
+    L: Layer,
+    dt: FloatArray,
+    problem: Problem,
+    k: int,
+    wrap: bool,
+    live: list[int],
+    cost: FloatArray,
+    back: NDArray[np.int16],
+) -> None:
+    """:func:`afpsim.planning.dp_kernel.advance` vectorised (the reference): the DP's costs over a layer's steps.
+
+    ``cost`` ``(N_SLOTS C + 1,)``: every node's cost at the layer's first stage and the sentinel (inf), advanced in
+    place to its last stage; ``back`` ``(n - 1, N_SLOTS, C)``: the back-pointer codes of the stages after the first.
+    """
+    deltas = np.arange(-k, k + 1)
+    D = len(deltas)
+    steps, width = L.psi.shape[0] - 1, L.psi.shape[1]
+    edge_cost, source, code = _edges(L, dt, problem, deltas, wrap, live)
+    # the live branches' slots: both, or one branch's three (a dead branch's nodes stay inf)
+    s0, s1 = live[0] * _NW, (live[-1] + 1) * _NW
+    node = L.node[s0:s1, 1:].transpose(1, 0, 2).reshape(steps, -1)  # (steps, S * C)
+    nodes, codes = cost[s0 * width : s1 * width], code.reshape(steps, -1)
+    backs = back.reshape(steps, -1)[:, s0 * width : s1 * width]  # rows stay contiguous views
+    cand = np.empty((len(live), _NW, width, D))
+    flat_cand, slot_cand = cand.reshape(-1), cand.reshape(s1 - s0, width, D)
+    # flat index of (slot, column, offset 0) in a step's (S, C, D) candidates; + argmin picks the offset
+    base = (np.arange((s1 - s0) * width) * D).reshape(s1 - s0, width)
+    at = np.empty((s1 - s0, width), dtype=np.intp)
+    flat_at, picked = at.reshape(-1), np.empty(nodes.size)
+    per_step = edge_cost.transpose(1, 0, 2, 3)[:, :, None]  # (steps, live branches, 1, C, D)
+    for r in range(steps):
+        cost.take(source[r], out=slot_cand)
+        cand += per_step[r]  # (S, C, D)
+        slot_cand.argmin(axis=2, out=at)
+        at += base
+        flat_cand.take(flat_at, out=picked)
+        np.add(picked, node[r], out=nodes)
+        codes[r].take(flat_at, out=backs[r])
+
+
+def _plain(a: NDArray[np.generic], dtype: type | None = None) -> NDArray[np.generic]:
+    """``a`` C-contiguous and writable (a copy only where it is not): the compiled step's one specialization
+    (numba types read-only arrays apart)."""
+    return np.require(a, dtype, ["C", "W"])
 
 
 def layer_table(
@@ -282,6 +343,7 @@ def layer_table(
     """
     deltas = np.arange(-k, k + 1)
     D = len(deltas)
+    inv_v = 1.0 / np.asarray(problem.v_max, dtype=float)
     block = max(4, BLOCK_EDGES // (N_SLOTS * D * width))
     back = np.zeros((n_stages, N_SLOTS, width), dtype=np.int16)
     lo_all: IntArray | None = None
@@ -298,27 +360,28 @@ def layer_table(
             cost[:-1] = L.node[:, 0].reshape(-1)
         if i1 == i0:
             break
-        live, edge_cost, source, code = _edges(L, dt[i0:i1], problem, deltas, wrap)
-        # the live branches' slots: both, or one branch's three (a dead branch's nodes stay inf)
-        s0, s1 = live[0] * _NW, (live[-1] + 1) * _NW
-        node = L.node[s0:s1, 1:].transpose(1, 0, 2).reshape(i1 - i0, -1)  # (steps, S * C)
-        nodes, codes = cost[s0 * width : s1 * width], code.reshape(i1 - i0, -1)
-        backs = back.reshape(n_stages, -1)[:, s0 * width : s1 * width]  # rows stay contiguous views
-        cand = np.empty((len(live), _NW, width, D))
-        flat_cand, slot_cand = cand.reshape(-1), cand.reshape(s1 - s0, width, D)
-        # flat index of (slot, column, offset 0) in a step's (S, C, D) candidates; + argmin picks the offset
-        base = (np.arange((s1 - s0) * width) * D).reshape(s1 - s0, width)
-        at = np.empty((s1 - s0, width), dtype=np.intp)
-        flat_at, picked = at.reshape(-1), np.empty(nodes.size)
-        steps = edge_cost.transpose(1, 0, 2, 3)[:, :, None]  # (steps, live branches, 1, C, D)
-        for r in range(i1 - i0):
-            cost.take(source[r], out=slot_cand)
-            cand += steps[r]  # (S, C, D)
-            slot_cand.argmin(axis=2, out=at)
-            at += base
-            flat_cand.take(flat_at, out=picked)
-            np.add(picked, node[r], out=nodes)
-            codes[r].take(flat_at, out=backs[i0 + r + 1])
+        live = live_branches(L)
+        if COMPILED:
+            c = _plain
+            advance(
+                c(L.psi),
+                c(L.gantry),
+                c(L.bw),
+                c(L.node),
+                c(L.lo),
+                c(dt[i0:i1]),
+                c(problem.weights, dtype=float),
+                inv_v,
+                float(problem.time_weight),
+                k,
+                wrap,
+                wrap and problem.continuous,
+                np.asarray(live, dtype=np.int64),
+                cost,
+                back[i0 + 1 : i1 + 1],
+            )
+        else:
+            advance_numpy(L, dt[i0:i1], problem, k, wrap, live, cost, back[i0 + 1 : i1 + 1])
         if not np.isfinite(cost[:-1]).any():
             return None
     assert cost is not None and lo_all is not None
