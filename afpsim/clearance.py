@@ -196,7 +196,7 @@ def _centreline_foot(duct: SDuct, x: FloatArray, pz: FloatArray, steps: int = 2)
 
 
 @functools.lru_cache(maxsize=16)
-def _end_discs(duct: SDuct) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+def end_discs(duct: SDuct) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """The end sections' centres (y, z) in M and radii [m], at s = 0 and s = L (kept per mandrel)."""
     ends = []
     for end in (0.0, duct.length_m):
@@ -242,7 +242,7 @@ def part_distance(duct: SDuct, p_mandrel: FloatArray) -> FloatArray:
     d = np.copysign(np.sqrt(np.abs(g2)), g2)
     # the flat caps: beyond an end plane the nearest point is on the end disc or its rim
     beyond = np.maximum(-x, x - L)
-    for (cy, cz, radius), out in zip(_end_discs(duct), (x < 0.0, x > L), strict=True):
+    for (cy, cz, radius), out in zip(end_discs(duct), (x < 0.0, x > L), strict=True):
         if out.any():
             rho = np.hypot(p[out, 1] - cy, p[out, 2] - cz)
             d[out] = np.hypot(beyond[out], np.maximum(rho - radius, 0.0))

@@ -19,15 +19,24 @@ stubs (:func:`solid_distance`).
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim import distance_kernel
 from afpsim.cell import nose_rotation
-from afpsim.clearance import ClearanceBody, box_surface_points, part_distance, part_distance_bound, segment_points
+from afpsim.clearance import (
+    ClearanceBody,
+    box_surface_points,
+    end_discs,
+    part_distance,
+    part_distance_bound,
+    segment_points,
+)
 from afpsim.contracts import HEAD_BODY_GEOM, HOUSING_GEOMS, NOSE_GEOM
 from afpsim.kinematics import T_world_mandrel
 from afpsim.machine import Machine, per_machine
@@ -65,9 +74,16 @@ class ClearanceModel:
     patches: ToolPatches | None = None
 
 
+COMPILED = True
+"""The distances compiled (:mod:`afpsim.distance_kernel`); False: the vectorised reference
+(:func:`afpsim.clearance.part_distance`, :func:`afpsim.clearance.part_distance_bound`)."""
+
+
 def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     """Signed distance from what turns with the mandrel: the part and its axle stubs [m], ``(...)``."""
     p = np.asarray(p_mandrel, dtype=float)
+    if COMPILED:
+        return _compiled(distance_kernel.solid_distance, model, p)
     out: FloatArray = np.minimum(part_distance(model.duct, p), _axle_distance(model, p))
     return out
 
@@ -75,8 +91,27 @@ def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
 def solid_distance_bound(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     """A lower bound of :func:`solid_distance` for a third of its work [m], ``(...)`` (:func:`part_distance_bound`)."""
     p = np.asarray(p_mandrel, dtype=float)
+    if COMPILED:
+        return _compiled(distance_kernel.solid_distance_bound, model, p)
     out: FloatArray = np.minimum(part_distance_bound(model.duct, p), _axle_distance(model, p))
     return out
+
+
+def _compiled(kernel: Callable[..., None], model: ClearanceModel, p: FloatArray) -> FloatArray:
+    """A :mod:`afpsim.distance_kernel` function of points ``p (..., 3)`` [m], ``(...)``."""
+    flat = np.require(p.reshape(-1, 3), np.float64, ["C", "W"])
+    out = np.empty(flat.shape[0])
+    axle = np.array((*model.axle_x, model.axle_radius, model.axis_z))
+    kernel(np.array(_duct_shape(model.duct)), axle, flat, out)
+    result: FloatArray = out.reshape(p.shape[:-1])
+    return result
+
+
+@functools.lru_cache(maxsize=16)
+def _duct_shape(duct: SDuct) -> tuple[float, ...]:
+    """What :mod:`afpsim.distance_kernel` reads of a mandrel: L, H / 2, the radii and the end discs."""
+    (y0, z0, r0), (y1, z1, r1) = end_discs(duct)
+    return (duct.length_m, 0.5 * duct.offset_m, duct.face_radius_m, duct.throat_radius_m, y0, z0, r0, y1, z1, r1)
 
 
 def _axle_distance(model: ClearanceModel, p: FloatArray) -> FloatArray:
