@@ -83,6 +83,43 @@ def test_time_estimate_gradient_matches_finite_differences(
     assert J > 0.0
 
 
+@pytest.mark.parametrize("branch", [0, 1])
+@pytest.mark.parametrize("push", [0.0, 0.6])
+def test_the_compiled_objective_is_the_vectorised_one(
+    route_plan: Plan, bench_cfg: Config, bench_machine: Machine, branch: int, push: float
+) -> None:
+    """pace_kernel.objective against the vectorised objective on every 8th sample of a course, both wrist
+    branches, at the route (``push`` 0) and far enough off it (0.6 rad knots) that the joint-limit and
+    singularity penalties bite: the value and gradient to rounding. Wrist offsets exercise the wraps."""
+    import afpsim.planning.pace as pace_mod
+
+    machine = bench_machine
+    ik = ClosedFormIK(machine)
+    sub = np.unique(np.append(np.arange(0, route_plan.course.n_samples, 8), route_plan.course.n_samples - 1))
+    T = course_poses(route_plan.course)[sub]
+    path = BranchPath.of(ik, machine, T, np.full(len(sub), branch), route_plan.q[sub, 6])
+    path = dataclasses.replace(path, offset=np.array([0.0, 0.3, -0.2]))
+    s = route_plan.course.arc_length[sub]
+    basis = pace_mod._change_basis(route_plan.course.arc_length, bench_cfg.plan.pace_knot_m)
+    B = np.ascontiguousarray(basis(s))
+    lo, hi = machine.lower.copy(), machine.upper.copy()
+    lo[4:6], hi[4:6] = -1.0, 1.0  # tight wrist limits: the penalties are not all zero
+    pace = _pace(bench_cfg, machine)
+    args = (path, pace, s, route_plan.q[sub, 0], B, lo, hi, machine.joints[5].theta, 0.3)
+    fast, slow = pace_mod.pace_objective(*args, compiled=True), pace_mod.pace_objective(*args, compiled=False)
+    rng = np.random.default_rng(branch)
+    for _ in range(4):
+        x = push * rng.uniform(-1.0, 1.0, B.shape[1])
+        (J, g), (J0, g0) = fast(x), slow(x)
+        assert J == pytest.approx(J0, rel=1e-12)
+        np.testing.assert_allclose(g, g0, rtol=1e-9, atol=1e-9 * np.abs(g0).max())
+        assert J > 0.0 and np.abs(g0).max() > 0.0
+    free = pace_mod.pace_objective(
+        path, pace, s, route_plan.q[sub, 0], B, np.full(7, -np.inf), np.full(7, np.inf), 0.0, 0.0, compiled=False
+    )
+    assert fast(x)[0] > free(x)[0] + 1.0 or push == 0.0  # with the push the penalties bite
+
+
 def test_refined_path_is_exact_inside_the_limits_and_faster(
     route_plan: Plan, bench_cfg: Config, bench_machine: Machine
 ) -> None:

@@ -42,6 +42,7 @@ from afpsim.config import Config
 from afpsim.machine import Machine
 from afpsim.paths import Course
 from afpsim.planning.clearance import ClearancePlan
+from afpsim.planning.pace_kernel import objective
 from afpsim.planning.refine import BranchPath
 
 FloatArray = NDArray[np.float64]
@@ -180,20 +181,8 @@ def pace_refine(
     def objective(sub: NDArray[np.int64], columns: slice) -> Callable[[FloatArray], tuple[float, FloatArray]]:
         """The estimate on samples ``sub`` plus quadratic penalties of limit and singularity violations, as a
         function of the coefficients of the basis' ``columns``, and its gradient."""
-        part, estimate, psi0, B = full.take(sub), pace.at(s[sub]), q[sub, 0], basis(s[sub])[:, columns]
-
-        def fun(x: FloatArray) -> tuple[float, FloatArray]:
-            qq, dq = part.joints_and_slope(psi0 + B @ x)
-            J, gq = estimate(qq)
-            sn = np.sin(qq[:, 5] + theta)
-            over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
-            under = np.maximum(floor - np.abs(sn), 0.0)
-            J += PENALTY * float(np.vdot(over, over) + under @ under)
-            gq += (2.0 * PENALTY) * over
-            gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
-            return J, B.T @ np.einsum("ij,ij->i", gq, dq)
-
-        return fun
+        B = np.ascontiguousarray(basis(s[sub])[:, columns])
+        return pace_objective(full.take(sub), pace, s[sub], q[sub, 0], B, lo, hi, theta, floor)
 
     # every stride-th sample and the two at either end: the ramps' term then sees the end slope as the
     # full-sample check after the optimisation does, not a mean over a whole stride
@@ -206,6 +195,82 @@ def pace_refine(
     delta = PPoly(basis.c @ x, basis.x)(s)
     delta[[0, -1]] = 0.0  # the spline's value at its end knots, without rounding
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
+
+
+COMPILED = True
+"""The objective compiled (:func:`afpsim.planning.pace_kernel.objective`); False: the vectorised reference
+(:func:`pace_objective` with ``compiled=False``), the same to rounding."""
+
+Objective = Callable[[FloatArray], tuple[float, FloatArray]]
+
+
+def pace_objective(
+    part: BranchPath,
+    pace: Pace,
+    s: FloatArray,
+    psi0: FloatArray,
+    B: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    theta: float,
+    floor: float,
+    compiled: bool | None = None,
+) -> Objective:
+    """The pace objective of points at arc lengths ``s (m,)`` [m] as a function of the change's coefficients.
+
+    The estimate of the joints ``part.joints_and_slope(psi0 + B @ x)`` (``psi0 (m,)`` [rad], ``B (m, K)``)
+    plus :data:`PENALTY` times the squared excursions past the joint limits ``lo``, ``hi`` ``(7,)`` and below
+    the singularity ``floor`` of ``|sin(q6 + theta)|``; returns ``fun(x) -> (J, dJ/dx (K,))``. ``compiled``
+    (default :data:`COMPILED`): by :func:`afpsim.planning.pace_kernel.objective`, one call an evaluation;
+    else vectorised, the reference.
+    """
+    if COMPILED if compiled is None else compiled:
+
+        def f(a: NDArray[np.generic], dtype: type | None = None) -> NDArray[np.generic]:
+            return np.require(a, dtype, ["C", "W"])  # one compiled specialization: C-contiguous and writable
+
+        args = (
+            f(psi0, dtype=float),
+            f(B, dtype=float),
+            f(part.C0),
+            f(part.C1),
+            f(part.C2),
+            f(part.flip),
+            f(part.offset, dtype=float),
+            f(part.q7_near, dtype=float),
+            f(np.diff(s)),
+            1.0 / pace.v,
+            1.0 / pace.a,
+            float(pace.v_cap),
+            f(lo, dtype=float),
+            f(hi, dtype=float),
+            float(theta),
+            float(floor),
+            PENALTY,
+            SOFT,
+            TINY,
+        )
+
+        def compiled_fun(x: FloatArray) -> tuple[float, FloatArray]:
+            J, g = objective(f(x, dtype=float), *args)
+            return float(J), g
+
+        return compiled_fun
+
+    estimate = pace.at(s)
+
+    def fun(x: FloatArray) -> tuple[float, FloatArray]:
+        qq, dq = part.joints_and_slope(psi0 + B @ x)
+        J, gq = estimate(qq)
+        sn = np.sin(qq[:, 5] + theta)
+        over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
+        under = np.maximum(floor - np.abs(sn), 0.0)
+        J += PENALTY * float(np.vdot(over, over) + under @ under)
+        gq += (2.0 * PENALTY) * over
+        gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
+        return J, B.T @ np.einsum("ij,ij->i", gq, dq)
+
+    return fun
 
 
 def _change_basis(s: FloatArray, knot_m: float) -> PPoly:
