@@ -174,13 +174,27 @@ def _write_plan(tmp_path: Path, plan: Plan) -> Path:
 
 
 def test_plan_file_round_trip(tmp_path: Path, short_plan: Plan, machine: Machine) -> None:
+    """The file holds the trajectory at its 1 ms rows to its 12 digits and reads back as the not-a-knot cubic
+    through them. So: at the rows, the trajectory; between them, the cubic through the trajectory's own rows
+    (the file adds only rounding); and that cubic is within its interpolation error of the trajectory, whose
+    acceleration jumps (at most 2 a_j, TOPP's bang-bang) bound it by a_j h^2 / 8 and its rate by a_j h / 4."""
+    from scipy.interpolate import CubicSpline
+
+    traj = short_plan.trajectory
     pf = read_plan_file(_write_plan(tmp_path, short_plan), machine)
-    t = np.linspace(0.0, short_plan.trajectory.duration, 97)
-    q_ref, qd_ref, _ = short_plan.trajectory.sample(t)
+    assert pf.duration == pytest.approx(traj.duration, abs=1e-9)
+    q_rows = traj.sample(pf.t)[0]
+    np.testing.assert_allclose(pf.q, q_rows, rtol=0.0, atol=5e-11)
+    t = np.linspace(0.0, traj.duration, 4001)
     q, qd, _ = pf.sample(t)
-    assert pf.duration == pytest.approx(short_plan.trajectory.duration, abs=1e-9)
-    np.testing.assert_allclose(q, q_ref, atol=1e-8)  # 12 digits in the file, cubic between 1 ms rows
-    np.testing.assert_allclose(qd, qd_ref, atol=1e-4)
+    rows = CubicSpline(pf.t, q_rows, axis=0, bc_type="not-a-knot")
+    np.testing.assert_allclose(q, rows(t), rtol=0.0, atol=5e-11)
+    np.testing.assert_allclose(qd, rows(t, 1), rtol=0.0, atol=1e-7)
+    h = float(np.diff(pf.t).max())
+    q_ref, qd_ref, _ = traj.sample(t)
+    a = machine.acceleration_limits
+    assert np.all(np.abs(q - q_ref) <= a * h * h / 8.0)
+    assert np.all(np.abs(qd - qd_ref) <= a * h / 4.0)
 
 
 def _corrupt(text: str, case: str) -> str:
