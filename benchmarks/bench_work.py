@@ -6,7 +6,9 @@ For each course of the bench suite (default: the six slowest against mink
 before the speed-up): the manifold planner's and mink's planner work, best of
 ``--repeat`` calls in one process, as wall time and as CPU time of the process,
 each less the time parameterization both share (its own CPU time, measured
-round ``afpsim.planning.planner.time_parameterize``), and their ratio. The
+round ``afpsim.planning.planner.time_parameterize``: the call that made the
+plan's trajectory; the manifold's pace check parameterizes a second path, which
+is its work), and their ratio. The
 manifold planner runs without the report's analysis (``analysis=False``, as
 ``afpsim bench`` times it). Run with another checkout's interpreter
 (``/path/to/checkout/.venv/bin/python benchmarks/bench_work.py``) to measure
@@ -47,13 +49,13 @@ def main() -> None:
     base = Config()
     _warm_up(base)
     analysis = "analysis" in inspect.signature(planner.plan_course).parameters
-    shared = [0.0]
+    calls: list[tuple[Any, float]] = []  # (trajectory, CPU time) of every time parameterization of a plan
     parameterize = planner.time_parameterize
 
     def timed_parameterize(*a: Any, **k: Any) -> Any:
         c0 = time.process_time()
         out = parameterize(*a, **k)
-        shared[0] += time.process_time() - c0
+        calls.append((out, time.process_time() - c0))
         return out
 
     planner.time_parameterize = timed_parameterize  # mink's plan calls it through planner.parameterize too
@@ -76,7 +78,7 @@ def main() -> None:
             walls, cpus = [], []
             for _ in range(args.repeat):
                 gc.collect()
-                shared[0] = 0.0
+                calls.clear()
                 t0, c0 = time.perf_counter(), time.process_time()
                 if method == "mink":
                     plan = plan_with("mink", cfg, machine, course, model=model, strict=False)
@@ -88,7 +90,9 @@ def main() -> None:
                 t = dict(getattr(plan.metrics, "timings", {}))
                 extra = t.get("topology_s", 0.0) if method == "manifold" and not analysis else 0.0
                 walls.append(wall - t.get("timing_s", 0.0) - extra)
-                cpus.append(cpu - shared[0] - extra)
+                # shared: the plan's own trajectory's parameterization (the manifold's pace check makes another)
+                shared = sum(c for traj, c in calls if traj is plan.trajectory)
+                cpus.append(cpu - shared - extra)
             row[method] = (min(walls), min(cpus))
         (mw, mc), (kw, kc) = row["manifold"], row["mink"]
         print(

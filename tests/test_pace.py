@@ -11,8 +11,9 @@ from afpsim import kinematics as kin
 from afpsim.app.bench.suite import suite
 from afpsim.config import Config
 from afpsim.machine import Machine, machine_for
+from afpsim.planning.clearance import ClearancePlan
 from afpsim.planning.manifold import ClosedFormIK
-from afpsim.planning.pace import Pace, pace_refine
+from afpsim.planning.pace import Pace, faster_route, pace_refine
 from afpsim.planning.planner import Plan, course_poses, parameterize, plan_course
 from afpsim.planning.refine import BranchPath, sample_branch
 
@@ -192,3 +193,32 @@ def test_change_basis_keeps_the_end_values_and_frees_only_the_end_slopes() -> No
     assert slopes[0, K - 2] != 0.0 and slopes[1, K - 2] == pytest.approx(0.0, abs=1e-9)
     assert slopes[1, K - 1] != 0.0 and slopes[0, K - 1] == pytest.approx(0.0, abs=1e-9)
     assert np.abs(basis(s)[:, K - 2 :]).max(axis=0) == pytest.approx([1.0, 1.0])
+
+
+def test_the_planner_keeps_a_paced_path_only_where_the_time_parameterization_confirms_it(cfg: Config) -> None:
+    """On the quick suite's short k2.5 +30 course the estimate prefers a reshaped psi(s) that TOPP lays 0.2 %
+    slower; the plan keeps the refined route there, and on every quick course it is no slower than with the
+    refinement off (and faster on the hoop, where the refinement helps)."""
+    from afpsim.planning import planner
+
+    for case in suite(cfg, quick=True):
+        on_cfg = case.config(cfg)
+        machine = machine_for(on_cfg)
+        on, off = plan_course(on_cfg, machine, analysis=False), plan_course(_off(on_cfg), machine, analysis=False)
+        assert on.trajectory.duration <= off.trajectory.duration
+        assert on.metrics.timings["timing_s"] > 0.0
+        if case.name == "k2.5 +30 phi-90":
+            # the refinement alone would have made it slower
+            T = course_poses(off.course)
+            path = BranchPath.of(
+                ClosedFormIK(machine), machine, T, sample_branch(off.route, off.route_index, len(T)), off.q[:, 6]
+            )
+            guard = ClearancePlan(on_cfg, machine, off.course, T, planner.psi_grid(on_cfg.plan.psi_samples))
+            refined = (off.q, np.abs(np.sin(machine.theta6(off.q))))
+            paced = faster_route(on_cfg, machine, off.course, path, refined, guard)
+            assert paced is not refined
+            slower = planner.parameterize(on_cfg, machine, off.course, paced[0]).duration
+            assert slower > 1.001 * off.trajectory.duration
+            np.testing.assert_array_equal(on.q, off.q)
+        if "hoop" in case.name:
+            assert on.trajectory.duration < 0.95 * off.trajectory.duration

@@ -25,7 +25,9 @@ checks after it: every joint is recomputed from the closed form at every course
 sample (exact poses), and wherever a joint limit, the singularity floor or the
 column bodies' minimum clearance fails, the change is pulled back towards the
 input route until none does. The result replaces the input only when its
-estimate on every sample is lower.
+estimate on every sample is lower, and the planner keeps it only when the exact
+time parameterization lays it faster too (the estimate can rank two close paths
+wrongly; :func:`afpsim.planning.planner.plan_course`).
 """
 
 from __future__ import annotations

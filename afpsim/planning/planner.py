@@ -13,7 +13,8 @@ batch of courses can run on a process pool:
 4. refinement: a smooth psi(s) inside the corridor the route found, joints
    recomputed exactly from the closed form (so the planned tool pose is exact
    whatever psi(s) is), then psi(s) reshaped for a shorter lay-up under the
-   acceleration limits too (:mod:`afpsim.planning.pace`);
+   acceleration limits too (:mod:`afpsim.planning.pace`; kept only where the
+   time parameterization confirms it);
 5. time parameterization under the joint limits with the lay-up speed as the
    cap on ds/dt (:mod:`afpsim.planning.timing`).
 """
@@ -207,6 +208,8 @@ def plan_course(
     timings["clearance_s"] = time.perf_counter() - t0
     C = problem.ik.coefficients(T)  # the closed form's per-pose coefficients: the search's and the refinement's
 
+    timed: list[tuple[Trajectory, float]] = []  # the pace check's time parameterization of the kept path
+
     def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], tuple[FloatArray, FloatArray] | None]:
         t0 = time.perf_counter()
         route, stages = search_route(cfg, machine, course, problem, T, every_sample, guard, C)
@@ -223,8 +226,10 @@ def plan_course(
         timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t0
         if refined is not None and p.pace_iterations > 0 and p.time_weight > 0.0:
             t0 = time.perf_counter()
-            refined = faster_route(cfg, machine, course, path, refined, guard)
+            paced = faster_route(cfg, machine, course, path, refined, guard)
             timings["pace_s"] = timings.get("pace_s", 0.0) + time.perf_counter() - t0
+            if paced is not refined:
+                refined = _faster(cfg, machine, course, refined, paced, timings, timed)
         return route, stages, refined
 
     # Spaced stages keep the mandrel's speed quantum small; should the joints between
@@ -240,9 +245,12 @@ def plan_course(
         raise diagnose(cfg, machine, course, sol, feasible, node, dt, problem.continuous)
     q, sin6 = refined
 
-    t0 = time.perf_counter()
-    traj = parameterize(cfg, machine, course, q)
-    timings["timing_s"] = time.perf_counter() - t0
+    if timed:  # the pace check parameterized the kept path already
+        traj, timings["timing_s"] = timed[-1]
+    else:
+        t0 = time.perf_counter()
+        traj = parameterize(cfg, machine, course, q)
+        timings["timing_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
 
     t0 = time.perf_counter()
@@ -253,6 +261,31 @@ def plan_course(
         metrics = dataclasses.replace(metrics, clearance=clearance.report())
     plan = Plan(course, q, sin6, route, stages, grid, traj, metrics, clearance=clearance)
     return with_analysis(cfg, machine, plan) if analysis else plan
+
+
+def _faster(
+    cfg: Config,
+    machine: Machine,
+    course: Course,
+    refined: tuple[FloatArray, FloatArray],
+    paced: tuple[FloatArray, FloatArray],
+    timings: dict[str, float],
+    timed: list[tuple[Trajectory, float]],
+) -> tuple[FloatArray, FloatArray]:
+    """The paced path if its exact lay-up (:func:`parameterize`) is shorter than the refined one's, else the refined.
+
+    The pace refinement accepts a change on its estimate, which can rank two close paths wrongly; the time
+    parameterization decides. The kept path's trajectory and its time go to ``timed`` (the plan's one shared
+    time parameterization, ``timing_s``); the other's time is the check's, counted in ``pace_s``.
+    """
+    out = []
+    for q, _ in (refined, paced):
+        t0 = time.perf_counter()
+        out.append((parameterize(cfg, machine, course, q), time.perf_counter() - t0))
+    keep = 1 if out[1][0].duration < out[0][0].duration else 0
+    timings["pace_s"] = timings.get("pace_s", 0.0) + out[1 - keep][1]
+    timed.append(out[keep])
+    return (refined, paced)[keep]
 
 
 def with_analysis(cfg: Config, machine: Machine, plan: Plan) -> Plan:
