@@ -120,7 +120,7 @@ def machine_info() -> dict[str, Any]:
     except OSError:
         pass
     versions = {}
-    for pkg in ("numpy", "scipy", "mujoco", "mink", "daqp", "qpsolvers", "toppra"):
+    for pkg in ("numpy", "scipy", "numba", "mujoco", "mink", "daqp", "qpsolvers", "toppra"):
         try:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
