@@ -10,8 +10,8 @@ operation the vectorised ones, so the two agree bit for bit where numpy's sine
 and cosine are the C library's (``tests/test_clearance_bounds.py`` holds them
 within 1e-15 m).
 
-``cache=True``: the machine code is kept beside the module (or in numba's user
-cache), so only the first process compiles it.
+Compiled by :func:`afpsim._jit.compiled`: the machine code is cached, so only the
+first process on a machine compiles it (where no cache can be written, each process does).
 
 The shape arrays the kernels read:
 
@@ -25,10 +25,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from afpsim._jit import compiled
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _radius(shape: np.ndarray, s: float) -> float:  # pragma: no cover - compiled
     """:func:`afpsim.clearance._radius` at one station."""
     L, rf, rt = shape[0], shape[2], shape[3]
@@ -44,7 +45,7 @@ def _radius(shape: np.ndarray, s: float) -> float:  # pragma: no cover - compile
     return r
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _gap(
     shape: np.ndarray, x: float, y2: float, pz: float, s: float, c: float, sn: float, signed: bool
 ) -> float:  # pragma: no cover - compiled
@@ -74,7 +75,7 @@ def _gap(
     return math.copysign(a2 + gap * gap, gap)
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _foot(shape: np.ndarray, x: float, pz: float, steps: int) -> float:  # pragma: no cover - compiled
     """:func:`afpsim.clearance._centreline_foot` of one point."""
     L, h2 = shape[0], shape[1]
@@ -99,7 +100,7 @@ def _foot(shape: np.ndarray, x: float, pz: float, steps: int) -> float:  # pragm
     return s
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _parabola(
     shape: np.ndarray, x: float, y2: float, pz: float, s: float, step: float, cd: float, sd: float
 ) -> float:  # pragma: no cover - compiled
@@ -125,7 +126,7 @@ def _parabola(
     return min(max(move, 0.0), L)
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _axle(axle: np.ndarray, px: float, py: float, pz: float) -> float:  # pragma: no cover - compiled
     """:func:`afpsim.proxies._axle_distance` of one point."""
     ax = abs(px)
@@ -134,7 +135,7 @@ def _axle(axle: np.ndarray, px: float, py: float, pz: float) -> float:  # pragma
     return math.sqrt(along * along + py * py + dz * dz) - axle[2]
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def solid_distance(
     shape: np.ndarray, axle: np.ndarray, p: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled
@@ -166,7 +167,7 @@ def solid_distance(
         out[i] = min(d, _axle(axle, px, py, pz))
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def solid_distance_bound(
     shape: np.ndarray, axle: np.ndarray, p: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled

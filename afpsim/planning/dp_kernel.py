@@ -12,8 +12,8 @@ operation (the same sums in the same order, ``argmin``'s first-minimum and
 NaN rule), so the two give the same costs and back-pointers bit for bit
 (``tests/test_search.py``).
 
-``cache=True``: the machine code is kept beside the module (or in numba's
-user cache where that is not writable), so only the first process compiles it.
+Compiled by :func:`afpsim._jit.compiled`: the machine code is cached, so only the
+first process on a machine compiles it (where no cache can be written, each process does).
 """
 
 from __future__ import annotations
@@ -21,12 +21,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from afpsim._jit import compiled
 
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _max(a: float, b: float) -> float:  # pragma: no cover - compiled
     """``np.maximum``: NaN if either is."""
     if a > b or a != a:
@@ -34,7 +35,7 @@ def _max(a: float, b: float) -> float:  # pragma: no cover - compiled
     return b
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def advance(
     psi: np.ndarray,
     gantry: np.ndarray,

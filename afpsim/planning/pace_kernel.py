@@ -12,8 +12,8 @@ the spline coefficients. Its sums run in a fixed order where numpy's use BLAS
 and pairwise summation, so the two agree to rounding (``tests/test_pace.py``:
 1e-12 relative), not bit for bit.
 
-``cache=True``: the machine code is kept beside the module (or in numba's user
-cache), so only the first process compiles it.
+Compiled by :func:`afpsim._jit.compiled`: the machine code is cached, so only the
+first process on a machine compiles it (where no cache can be written, each process does).
 """
 
 from __future__ import annotations
@@ -21,25 +21,26 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from afpsim._jit import compiled
 
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _wrap(a: float) -> float:  # pragma: no cover - compiled
     """:func:`afpsim.intervals.wrap_angle` of one angle."""
     return (a + math.pi) % TWO_PI - math.pi
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def _hinge(x: float, soft: float) -> tuple[float, float]:  # pragma: no cover - compiled
     """:func:`afpsim.planning.pace._hinge` of one number: the rounded max(x, 0) and its derivative."""
     y = min(max(x, 0.0), soft)
     return max(x - soft, 0.0) + y * y * (0.5 / soft), y * (1.0 / soft)
 
 
-@njit(cache=True, nogil=True)
+@compiled
 def objective(
     x: np.ndarray,
     psi0: np.ndarray,
