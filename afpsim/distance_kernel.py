@@ -1,14 +1,12 @@
 """The distance from what turns with the mandrel (the part and its axle stubs), compiled, point by point.
 
 :func:`afpsim.clearance.part_distance` and :func:`afpsim.clearance.part_distance_bound`
-are vectorised: a few dozen numpy passes over the points, each with its own
-temporary, and ~0.15 ms of call overhead per distance call. The clearance
-checks make a dozen such calls per course on a few hundred to a few thousand
-points each. Here the same formulas run as one loop over the points, compiled
-by numba (:func:`afpsim.proxies.solid_distance` uses them): operation for
-operation the vectorised ones, so the two agree bit for bit where numpy's sine
-and cosine are the C library's (``tests/test_clearance_bounds.py`` holds them
-within 1e-15 m).
+(the method is theirs to document) run here as one loop over the points: the
+clearance checks make a dozen distance calls per course on a few hundred to a
+few thousand points each, where a vectorised version (a few dozen numpy passes,
+~0.15 ms of call overhead a call) spent most of its time. That vectorised
+version is the tests' reference (``tests/distance_reference.py``), held to
+1e-15 m; the arithmetic is the same operation for operation.
 
 Compiled by :func:`afpsim._jit.compiled`: the machine code is cached, so only the
 first process on a machine compiles it (where no cache can be written, each process does).
@@ -31,7 +29,7 @@ from afpsim._jit import compiled
 
 @compiled
 def _radius(shape: np.ndarray, s: float) -> float:  # pragma: no cover - compiled
-    """:func:`afpsim.clearance._radius` at one station."""
+    """Section radius at station ``s`` [m]: ``R_t + (R_f - R_t) (1 + v^3 (3 v - 4))``, ``v = 1 - s / L``."""
     L, rf, rt = shape[0], shape[2], shape[3]
     v = s * (-1.0 / L)
     v += 1.0
@@ -49,7 +47,10 @@ def _radius(shape: np.ndarray, s: float) -> float:  # pragma: no cover - compile
 def _gap(
     shape: np.ndarray, x: float, y2: float, pz: float, s: float, c: float, sn: float, signed: bool
 ) -> float:  # pragma: no cover - compiled
-    """:func:`afpsim.clearance._section_gap` of one point at one station (its cosine ``c`` and sine ``sn``)."""
+    """Squared distance of a point from the section circle at station ``s``, with the sign of its in-plane gap
+    (``signed``; else the magnitude): ``x`` its axial station ``p_x + L/2``, ``y2 = p_y^2``, ``pz``; ``c``, ``sn``
+    the cosine and sine of ``pi s / L``. The axial offset ``a`` and the in-plane distance ``rho`` from c(s) give
+    ``a^2 + (rho - R)^2``."""
     L, h2 = shape[0], shape[1]
     w = math.pi / L
     z1 = sn * (-h2 * w)
@@ -77,7 +78,7 @@ def _gap(
 
 @compiled
 def _foot(shape: np.ndarray, x: float, pz: float, steps: int) -> float:  # pragma: no cover - compiled
-    """:func:`afpsim.clearance._centreline_foot` of one point."""
+    """Station of the point's foot on the centreline in ``[0, L]``: ``steps`` Newton steps from ``x``."""
     L, h2 = shape[0], shape[1]
     w = math.pi / L
     s = min(max(x, 0.0), L)
@@ -104,7 +105,9 @@ def _foot(shape: np.ndarray, x: float, pz: float, steps: int) -> float:  # pragm
 def _parabola(
     shape: np.ndarray, x: float, y2: float, pz: float, s: float, step: float, cd: float, sd: float
 ) -> float:  # pragma: no cover - compiled
-    """:func:`afpsim.clearance._parabola_step` of one point (``cd``, ``sd``: cos and sin of ``pi step / L``)."""
+    """Station ``s`` moved to the vertex of the parabola through the section gaps at ``s - step, s, s + step``
+    (clipped to ``[0, L]``; 0 where it opens downwards, at most 0.05 m): the outer stations' cosines by the
+    angle sum (``cd``, ``sd``: cos and sin of ``pi step / L``), the clipped ones' exactly."""
     L = shape[0]
     w = math.pi / L
     c1, s1 = math.cos(w * s), math.sin(w * s)
@@ -128,7 +131,7 @@ def _parabola(
 
 @compiled
 def _axle(axle: np.ndarray, px: float, py: float, pz: float) -> float:  # pragma: no cover - compiled
-    """:func:`afpsim.proxies._axle_distance` of one point."""
+    """Distance of one point from the axle stubs [m]."""
     ax = abs(px)
     along = max(max(axle[0] - ax, ax - axle[1]), 0.0)
     dz = pz - axle[3]
@@ -136,10 +139,10 @@ def _axle(axle: np.ndarray, px: float, py: float, pz: float) -> float:  # pragma
 
 
 @compiled
-def solid_distance(
+def distance(
     shape: np.ndarray, axle: np.ndarray, p: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled
-    """:func:`afpsim.proxies.solid_distance` of points ``p (m, 3)`` [m] into ``out (m,)``."""
+    """:func:`afpsim.clearance.part_distance` (with the axle stubs) of points ``p (m, 3)`` [m] into ``out (m,)``."""
     L = shape[0]
     w = math.pi / L
     cd1, sd1 = math.cos(w * 1e-3), math.sin(w * 1e-3)
@@ -168,10 +171,10 @@ def solid_distance(
 
 
 @compiled
-def solid_distance_bound(
+def distance_bound(
     shape: np.ndarray, axle: np.ndarray, p: np.ndarray, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled
-    """:func:`afpsim.proxies.solid_distance_bound` of points ``p (m, 3)`` [m] into ``out (m,)``."""
+    """:func:`afpsim.clearance.part_distance_bound` (with the axle stubs) of ``p (m, 3)`` [m] into ``out (m,)``."""
     L, h2, rf, rt = shape[0], shape[1], shape[2], shape[3]
     w = math.pi / L
     r_face = max(rf, rt)

@@ -19,20 +19,18 @@ stubs (:func:`solid_distance`).
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable, Hashable
+from collections.abc import Hashable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from afpsim import distance_kernel
 from afpsim.cell import nose_rotation
 from afpsim.clearance import (
+    AxleStubs,
     ClearanceBody,
     box_surface_points,
-    end_discs,
     part_distance,
     part_distance_bound,
     segment_points,
@@ -56,11 +54,9 @@ class ClearanceModel:
         tool_bodies: Bodies rigid to T (points in T).
         column_bodies: The wrist1 housing and the ram (points as (0, 0, t) up the column).
         r_bound: Largest distance of the part from the rotation axis [m].
-        axle_x: The axle stubs on the rotation axis (M's x axis) span
-            ``|x|`` in ``axle_x`` [m], ``(2,)``: from the part's ends to the stocks.
-        axle_radius: Their radius [m].
-        axis_z: Where the rotation axis crosses M's z axis [m]: Table 1's a0
-            (0 unless the part is mounted off-axis).
+        axle: The axle stubs on the rotation axis, from the part's ends to the stocks; their
+            ``axis_z`` is where the rotation axis crosses M's z axis [m], Table 1's a0 (0 unless
+            the part is mounted off-axis).
         patches: The tool bodies' patches (:func:`tool_patches`; built when None).
     """
 
@@ -68,59 +64,23 @@ class ClearanceModel:
     tool_bodies: tuple[ClearanceBody, ...]
     column_bodies: tuple[ClearanceBody, ...]
     r_bound: float
-    axle_x: tuple[float, float]
-    axle_radius: float
-    axis_z: float = 0.0
+    axle: AxleStubs
     patches: ToolPatches | None = None
 
-
-COMPILED = True
-"""The distances compiled (:mod:`afpsim.distance_kernel`); False: the vectorised reference
-(:func:`afpsim.clearance.part_distance`, :func:`afpsim.clearance.part_distance_bound`)."""
+    @property
+    def axis_z(self) -> float:
+        """Where the rotation axis crosses M's z axis [m] (Table 1's a0)."""
+        return self.axle.axis_z
 
 
 def solid_distance(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     """Signed distance from what turns with the mandrel: the part and its axle stubs [m], ``(...)``."""
-    p = np.asarray(p_mandrel, dtype=float)
-    if COMPILED:
-        return _compiled(distance_kernel.solid_distance, model, p)
-    out: FloatArray = np.minimum(part_distance(model.duct, p), _axle_distance(model, p))
-    return out
+    return part_distance(model.duct, p_mandrel, model.axle)
 
 
 def solid_distance_bound(model: ClearanceModel, p_mandrel: FloatArray) -> FloatArray:
     """A lower bound of :func:`solid_distance` for a third of its work [m], ``(...)`` (:func:`part_distance_bound`)."""
-    p = np.asarray(p_mandrel, dtype=float)
-    if COMPILED:
-        return _compiled(distance_kernel.solid_distance_bound, model, p)
-    out: FloatArray = np.minimum(part_distance_bound(model.duct, p), _axle_distance(model, p))
-    return out
-
-
-def _compiled(kernel: Callable[..., None], model: ClearanceModel, p: FloatArray) -> FloatArray:
-    """A :mod:`afpsim.distance_kernel` function of points ``p (..., 3)`` [m], ``(...)``."""
-    flat = np.require(p.reshape(-1, 3), np.float64, ["C", "W"])
-    out = np.empty(flat.shape[0])
-    axle = np.array((*model.axle_x, model.axle_radius, model.axis_z))
-    kernel(np.array(_duct_shape(model.duct)), axle, flat, out)
-    result: FloatArray = out.reshape(p.shape[:-1])
-    return result
-
-
-@functools.lru_cache(maxsize=16)
-def _duct_shape(duct: SDuct) -> tuple[float, ...]:
-    """What :mod:`afpsim.distance_kernel` reads of a mandrel: L, H / 2, the radii and the end discs."""
-    (y0, z0, r0), (y1, z1, r1) = end_discs(duct)
-    return (duct.length_m, 0.5 * duct.offset_m, duct.face_radius_m, duct.throat_radius_m, y0, z0, r0, y1, z1, r1)
-
-
-def _axle_distance(model: ClearanceModel, p: FloatArray) -> FloatArray:
-    """Distance from the axle stubs [m], ``(...)``."""
-    lo, hi = model.axle_x
-    ax = np.abs(p[..., 0])
-    along = np.maximum(np.maximum(lo - ax, ax - hi), 0.0)
-    out: FloatArray = np.sqrt(along**2 + p[..., 1] ** 2 + (p[..., 2] - model.axis_z) ** 2) - model.axle_radius
-    return out
+    return part_distance_bound(model.duct, p_mandrel, model.axle)
 
 
 _MODELS: dict[Hashable, tuple[Machine, ClearanceModel]] = {}
@@ -199,8 +159,8 @@ def _build_model(machine: Machine, duct: SDuct) -> ClearanceModel:
     a0 = machine.joints[0].a_prev
     r_bound = float(np.max(np.hypot(duct.centreline(s)[:, 1], duct.centreline(s)[:, 2] - a0) + duct.radius(s)))
     half = 0.5 * duct.length_m
-    axle_x = (half + cell.axle_gap, half + cell.stock_offset - cell.stock_half_size[0])
-    return ClearanceModel(duct, tool, column, r_bound, axle_x, cell.axle_radius, a0, tool_patches(tool))
+    axle = AxleStubs(half + cell.axle_gap, half + cell.stock_offset - cell.stock_half_size[0], cell.axle_radius, a0)
+    return ClearanceModel(duct, tool, column, r_bound, axle, tool_patches(tool))
 
 
 def tool_clearance(

@@ -153,10 +153,11 @@ def test_clearance_blind_route_drives_the_ram_into_the_part_and_the_aware_one_do
 
 
 def test_parabola_stations_cosines_match_numpy_and_clip_at_the_ends() -> None:
-    """The head check's stations s -+ step: their cosines and sines by the angle sum are np.cos/np.sin's."""
+    """The reference distance's stations s -+ step (the compiled one takes its cosines and sines the same way):
+    by the angle sum they are np.cos/np.sin's."""
     import math
 
-    from afpsim.clearance import _stations
+    from distance_reference import _stations
 
     L, step = 1.3, 1e-3
     w = math.pi / L

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pytest
 
 from afpsim.clearance import part_distance, part_distance_bound, points_near_part
 from afpsim.config import Config
@@ -24,17 +23,16 @@ from afpsim.proxies import (
 from afpsim.proxies import column_clearance as fast_column_clearance
 
 
-def test_the_compiled_distances_are_the_vectorised_ones(
-    machine: Machine, duct: SDuct, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """distance_kernel against part_distance / part_distance_bound and the axle stubs: points near the part,
-    beyond both end caps, round the stubs and far off, on the default duct and one with a wider face."""
-    from afpsim import proxies
+def test_the_compiled_distances_are_the_vectorised_ones(machine: Machine, duct: SDuct) -> None:
+    """part_distance / part_distance_bound (compiled) against the vectorised reference, with and without the
+    axle stubs: points near the part, beyond both end caps, round the stubs and far off, on the default duct
+    and one with a wider face."""
+    import distance_reference as ref
 
     rng = np.random.default_rng(11)
     L = duct.length_m
+    axle = clearance_model(machine, duct).axle
     for d in (duct, dataclasses.replace(duct, face_radius_m=1.6 * duct.face_radius_m)):
-        model = dataclasses.replace(clearance_model(machine, duct), duct=d)
         p = np.concatenate(
             [
                 points_near_part(d, 20_000, rng, reach=0.05),
@@ -45,14 +43,15 @@ def test_the_compiled_distances_are_the_vectorised_ones(
                 rng.uniform(-2.0, 2.0, size=(3_000, 3)),
             ]
         ).reshape(-1, 100, 3)  # (..., 3) in, (...) out
-        for f in (proxies.solid_distance, proxies.solid_distance_bound):
-            monkeypatch.setattr(proxies, "COMPILED", True)
-            fast = f(model, p)
-            monkeypatch.setattr(proxies, "COMPILED", False)
-            slow = f(model, p)
-            assert fast.shape == slow.shape == p.shape[:-1]
-            np.testing.assert_allclose(fast, slow, rtol=0.0, atol=1e-15)
-            assert (slow < 0.0).any() and (slow > 0.5).any()
+        for fast_f, slow_f in ((part_distance, ref.part_distance), (part_distance_bound, ref.part_distance_bound)):
+            for with_axle in (False, True):
+                fast = fast_f(d, p, axle) if with_axle else fast_f(d, p)
+                slow = slow_f(d, p)
+                if with_axle:
+                    slow = np.minimum(slow, ref.axle_distance(axle, p))
+                assert fast.shape == slow.shape == p.shape[:-1]
+                np.testing.assert_allclose(fast, slow, rtol=0.0, atol=1e-15)
+                assert (slow < 0.0).any() and (slow > 0.5).any()
 
 
 def test_distance_bound_is_below_the_distance_and_within_a_millimetre_near_the_part(duct: SDuct) -> None:

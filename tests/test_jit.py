@@ -20,10 +20,10 @@ import numpy as np
 import numba.core.caching as caching
 from afpsim import distance_kernel
 from afpsim.planning import dp_kernel, pace_kernel
-assert distance_kernel.solid_distance._cache.__class__ is caching.NullCache  # not cached
+assert distance_kernel.distance._cache.__class__ is caching.NullCache  # not cached
 shape = np.array([1.0, 0.1, 0.2, 0.15, 0.0, 0.05, 0.15, 0.0, -0.05, 0.2])
 out, axle = np.empty(2), np.array([0.6, 0.7, 0.05, 0.0])
-distance_kernel.solid_distance(shape, axle, np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 0.0]]), out)
+distance_kernel.distance(shape, axle, np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 0.0]]), out)
 print(out[0] > 0.0 > out[1])
 """
 
