@@ -208,14 +208,13 @@ def plan_course(
     timings["clearance_s"] = time.perf_counter() - t0
     C = problem.ik.coefficients(T)  # the closed form's per-pose coefficients: the search's and the refinement's
 
-    timed: list[tuple[Trajectory, float]] = []  # the pace check's time parameterization of the kept path
-
-    def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], tuple[FloatArray, FloatArray] | None]:
+    def route_on(every_sample: bool) -> tuple[Route | None, NDArray[np.int64], Refined | None, Timed | None]:
+        """The route, its stages, the refined path and, where the pace check made it, the path's trajectory."""
         t0 = time.perf_counter()
         route, stages = search_route(cfg, machine, course, problem, T, every_sample, guard, C)
         timings["dp_s"] = timings.get("dp_s", 0.0) + time.perf_counter() - t0
         if route is None:
-            return None, stages, None
+            return None, stages, None, None
         t0 = time.perf_counter()
         q_route = route_q(problem.ik, T[stages], route.psi(grid), route.slot)
         path = BranchPath.of(problem.ik, machine, T, sample_branch(route, stages, len(T)), np.zeros(len(T)), C)
@@ -229,13 +228,14 @@ def plan_course(
             paced = faster_route(cfg, machine, course, path, refined, guard)
             timings["pace_s"] = timings.get("pace_s", 0.0) + time.perf_counter() - t0
             if paced is not refined:
-                refined = _faster(cfg, machine, course, refined, paced, timings, timed)
-        return route, stages, refined
+                refined, timed = _faster(cfg, machine, course, refined, paced, timings)
+                return route, stages, refined, timed
+        return route, stages, refined, None
 
     # Spaced stages keep the mandrel's speed quantum small; should the joints between
     # them leave the limits, every sample becomes a stage (feasible wherever the DP is).
     for every_sample in (False, True):
-        route, stages, refined = route_on(every_sample)
+        route, stages, refined, timed = route_on(every_sample)
         if route is None or refined is not None:
             break
     if route is None or refined is None:
@@ -245,12 +245,8 @@ def plan_course(
         raise diagnose(cfg, machine, course, sol, feasible, node, dt, problem.continuous)
     q, sin6 = refined
 
-    if timed:  # the pace check parameterized the kept path already
-        traj, timings["timing_s"] = timed[-1]
-    else:
-        t0 = time.perf_counter()
-        traj = parameterize(cfg, machine, course, q)
-        timings["timing_s"] = time.perf_counter() - t0
+    # the one shared time parameterization (the pace check's of the kept path, where it made one)
+    traj, timings["timing_s"] = timed if timed is not None else _timed(cfg, machine, course, q)
     timings["total_s"] = time.perf_counter() - t_start
 
     t0 = time.perf_counter()
@@ -263,29 +259,32 @@ def plan_course(
     return with_analysis(cfg, machine, plan) if analysis else plan
 
 
+Refined = tuple[FloatArray, FloatArray]
+"""A refined path: joints ``(N, 7)`` and ``|sin theta6|`` ``(N,)``."""
+Timed = tuple[Trajectory, float]
+"""A trajectory and the seconds its time parameterization took."""
+
+
+def _timed(cfg: Config, machine: Machine, course: Course, q: FloatArray) -> Timed:
+    t0 = time.perf_counter()
+    traj = parameterize(cfg, machine, course, q)
+    return traj, time.perf_counter() - t0
+
+
 def _faster(
-    cfg: Config,
-    machine: Machine,
-    course: Course,
-    refined: tuple[FloatArray, FloatArray],
-    paced: tuple[FloatArray, FloatArray],
-    timings: dict[str, float],
-    timed: list[tuple[Trajectory, float]],
-) -> tuple[FloatArray, FloatArray]:
-    """The paced path if its exact lay-up (:func:`parameterize`) is shorter than the refined one's, else the refined.
+    cfg: Config, machine: Machine, course: Course, refined: Refined, paced: Refined, timings: dict[str, float]
+) -> tuple[Refined, Timed]:
+    """The paced path if its exact lay-up (:func:`parameterize`) is shorter than the refined one's, else the
+    refined, and its trajectory.
 
     The pace refinement accepts a change on its estimate, which can rank two close paths wrongly; the time
-    parameterization decides. The kept path's trajectory and its time go to ``timed`` (the plan's one shared
-    time parameterization, ``timing_s``); the other's time is the check's, counted in ``pace_s``.
+    parameterization decides. The kept path's trajectory is the plan's (its time the shared ``timing_s``);
+    the other's time is the check's, counted in ``pace_s``.
     """
-    out = []
-    for q, _ in (refined, paced):
-        t0 = time.perf_counter()
-        out.append((parameterize(cfg, machine, course, q), time.perf_counter() - t0))
-    keep = 1 if out[1][0].duration < out[0][0].duration else 0
-    timings["pace_s"] = timings.get("pace_s", 0.0) + out[1 - keep][1]
-    timed.append(out[keep])
-    return (refined, paced)[keep]
+    both = [_timed(cfg, machine, course, path[0]) for path in (refined, paced)]
+    keep = 1 if both[1][0].duration < both[0][0].duration else 0
+    timings["pace_s"] = timings.get("pace_s", 0.0) + both[1 - keep][1]
+    return (refined, paced)[keep], both[keep]
 
 
 def with_analysis(cfg: Config, machine: Machine, plan: Plan) -> Plan:
