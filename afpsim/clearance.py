@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from afpsim import distance_kernel
+from afpsim._jit import plain
 from afpsim.mandrel import SDuct
 
 FloatArray = NDArray[np.float64]
@@ -120,7 +121,7 @@ def part_distance_bound(duct: SDuct, p_mandrel: FloatArray, axle: AxleStubs | No
 def _distance(kernel: Callable[..., None], duct: SDuct, p_mandrel: FloatArray, axle: AxleStubs | None) -> FloatArray:
     """A :mod:`afpsim.distance_kernel` function of points ``(..., 3)`` [m], ``(...)``."""
     p = np.asarray(p_mandrel, dtype=float)
-    flat = np.require(p.reshape(-1, 3), np.float64, ["C", "W"])
+    flat = plain(p.reshape(-1, 3), np.float64)
     out = np.empty(flat.shape[0])
     a = _NO_AXLE if axle is None else axle
     kernel(np.array(_duct_shape(duct)), np.array((a.x_lo, a.x_hi, a.radius, a.axis_z)), flat, out)

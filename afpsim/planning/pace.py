@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.ndimage import gaussian_filter1d
 
+from afpsim._jit import plain
 from afpsim.config import Config
 from afpsim.machine import Machine
 from afpsim.paths import Course
@@ -227,10 +228,7 @@ def pace_objective(
     else vectorised, the reference.
     """
     if COMPILED if compiled is None else compiled:
-
-        def f(a: NDArray[np.generic], dtype: type | None = None) -> NDArray[np.generic]:
-            return np.require(a, dtype, ["C", "W"])  # one compiled specialization: C-contiguous and writable
-
+        f = plain
         args = (
             f(psi0, dtype=float),
             f(B, dtype=float),

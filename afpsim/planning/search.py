@@ -39,6 +39,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim._jit import plain
 from afpsim.planning.dp_kernel import advance
 from afpsim.planning.manifold import N_SLOTS, TWO_PI, WRAPS, ClosedFormIK
 from afpsim.planning.selection import CostWeights, band_width, node_costs
@@ -312,12 +313,6 @@ def advance_numpy(
         codes[r].take(flat_at, out=backs[r])
 
 
-def _plain(a: NDArray[np.generic], dtype: type | None = None) -> NDArray[np.generic]:
-    """``a`` C-contiguous and writable (a copy only where it is not): the compiled step's one specialization
-    (numba types read-only arrays apart)."""
-    return np.require(a, dtype, ["C", "W"])
-
-
 def layer_table(
     layers: Callable[[int, int], Layer],
     n_stages: int,
@@ -362,7 +357,7 @@ def layer_table(
             break
         live = live_branches(L)
         if COMPILED:
-            c = _plain
+            c = plain
             advance(
                 c(L.psi),
                 c(L.gantry),
