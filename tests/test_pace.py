@@ -84,6 +84,37 @@ def test_time_estimate_gradient_matches_finite_differences(
     assert J > 0.0
 
 
+def _vectorised_objective(
+    part: BranchPath,
+    pace: Pace,
+    s: np.ndarray,
+    psi0: np.ndarray,
+    B: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    theta: float,
+    floor: float,
+):
+    """The reference of pace_objective: the time estimate (Pace.at) of the closed-form joints
+    (BranchPath.joints_and_slope) plus the limit and singularity penalties, and the chain rule, in numpy."""
+    from afpsim.planning.pace import PENALTY
+
+    estimate = pace.at(s)
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        qq, dq = part.joints_and_slope(psi0 + B @ x)
+        J, gq = estimate(qq)
+        sn = np.sin(qq[:, 5] + theta)
+        over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
+        under = np.maximum(floor - np.abs(sn), 0.0)
+        J += PENALTY * float(np.vdot(over, over) + under @ under)
+        gq += (2.0 * PENALTY) * over
+        gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
+        return J, B.T @ np.einsum("ij,ij->i", gq, dq)
+
+    return fun
+
+
 @pytest.mark.parametrize("branch", [0, 1])
 @pytest.mark.parametrize("push", [0.0, 0.6])
 def test_the_compiled_objective_is_the_vectorised_one(
@@ -107,7 +138,7 @@ def test_the_compiled_objective_is_the_vectorised_one(
     lo[4:6], hi[4:6] = -1.0, 1.0  # tight wrist limits: the penalties are not all zero
     pace = _pace(bench_cfg, machine)
     args = (path, pace, s, route_plan.q[sub, 0], B, lo, hi, machine.joints[5].theta, 0.3)
-    fast, slow = pace_mod.pace_objective(*args, compiled=True), pace_mod.pace_objective(*args, compiled=False)
+    fast, slow = pace_mod.pace_objective(*args), _vectorised_objective(*args)
     rng = np.random.default_rng(branch)
     for _ in range(4):
         x = push * rng.uniform(-1.0, 1.0, B.shape[1])
@@ -115,8 +146,8 @@ def test_the_compiled_objective_is_the_vectorised_one(
         assert J == pytest.approx(J0, rel=1e-12)
         np.testing.assert_allclose(g, g0, rtol=1e-9, atol=1e-9 * np.abs(g0).max())
         assert J > 0.0 and np.abs(g0).max() > 0.0
-    free = pace_mod.pace_objective(
-        path, pace, s, route_plan.q[sub, 0], B, np.full(7, -np.inf), np.full(7, np.inf), 0.0, 0.0, compiled=False
+    free = _vectorised_objective(
+        path, pace, s, route_plan.q[sub, 0], B, np.full(7, -np.inf), np.full(7, np.inf), 0.0, 0.0
     )
     assert fast(x)[0] > free(x)[0] + 1.0 or push == 0.0  # with the push the penalties bite
 

@@ -115,9 +115,9 @@ def test_a_wrist_branch_that_dies_and_revives_between_blocks_keeps_the_banded_dp
 def test_the_compiled_dp_step_is_the_vectorised_one_bit_for_bit(
     cfg: Config, machine: Machine, course, monkeypatch: pytest.MonkeyPatch, case: str
 ) -> None:
-    """dp_kernel.advance against advance_numpy: the same final costs and back-pointers, bit for bit, on
-    two drifting windows of a limited mandrel (columns off the grid), the whole grid with and without wrap,
-    and a wrist branch dead over whole blocks; time weight on, blocks of a few stages."""
+    """dp_kernel.advance against the vectorised step (dp_reference): the same final costs and back-pointers,
+    bit for bit, on two drifting windows of a limited mandrel (columns off the grid), the whole grid with and
+    without wrap, and a wrist branch dead over whole blocks; time weight on, blocks of a few stages."""
     continuous = case.endswith("continuous")
     problem = dataclasses.replace(_problem(cfg, machine, 2.0), continuous=continuous)
     M, n = 90, 40
@@ -150,11 +150,11 @@ def test_the_compiled_dp_step_is_the_vectorised_one_bit_for_bit(
 
     k = search._band(search.Grid(M), dt, float(machine.velocity_limits[0]))
     monkeypatch.setattr(search, "BLOCK_EDGES", 6 * (2 * k + 1) * width * 5)  # 5 stages per block
-    tables = []
-    for compiled in (True, False):
-        monkeypatch.setattr(search, "COMPILED", compiled)
-        tables.append(search.layer_table(layers, n, width, dt, problem, k, wrap))
-    fast, slow = tables
+    import dp_reference
+
+    fast = search.layer_table(layers, n, width, dt, problem, k, wrap)
+    monkeypatch.setattr(search, "advance", dp_reference.advance)
+    slow = search.layer_table(layers, n, width, dt, problem, k, wrap)
     assert fast is not None and slow is not None
     assert np.isfinite(slow.cost).any() and np.isinf(slow.cost).any()  # reached and unreachable end nodes
     assert np.array_equal(fast.cost, slow.cost)

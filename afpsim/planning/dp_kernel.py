@@ -1,6 +1,6 @@
 """The banded DP's step, compiled: one block of stages of :func:`afpsim.planning.search.layer_table`.
 
-The vectorised step (:func:`afpsim.planning.search.advance_numpy`) builds
+The vectorised step (the tests' reference, ``tests/dp_reference.py``) builds
 every edge of a block as numpy arrays, ~35 passes over ``steps x 2 branches x
 C x D`` elements plus seven numpy calls per stage, so on the window levels
 (a few thousand edges a stage) its time is mostly numpy's per-call overhead

@@ -200,10 +200,6 @@ def pace_refine(
     return _pull_back(full, s, q, delta, machine, min_sin_theta6, pace, ok)
 
 
-COMPILED = True
-"""The objective compiled (:func:`afpsim.planning.pace_kernel.objective`); False: the vectorised reference
-(:func:`pace_objective` with ``compiled=False``), the same to rounding."""
-
 Objective = Callable[[FloatArray], tuple[float, FloatArray]]
 
 
@@ -217,58 +213,40 @@ def pace_objective(
     hi: FloatArray,
     theta: float,
     floor: float,
-    compiled: bool | None = None,
 ) -> Objective:
     """The pace objective of points at arc lengths ``s (m,)`` [m] as a function of the change's coefficients.
 
     The estimate of the joints ``part.joints_and_slope(psi0 + B @ x)`` (``psi0 (m,)`` [rad], ``B (m, K)``)
     plus :data:`PENALTY` times the squared excursions past the joint limits ``lo``, ``hi`` ``(7,)`` and below
-    the singularity ``floor`` of ``|sin(q6 + theta)|``; returns ``fun(x) -> (J, dJ/dx (K,))``. ``compiled``
-    (default :data:`COMPILED`): by :func:`afpsim.planning.pace_kernel.objective`, one call an evaluation;
-    else vectorised, the reference.
+    the singularity ``floor`` of ``|sin(q6 + theta)|``; returns ``fun(x) -> (J, dJ/dx (K,))``, one call of
+    :func:`afpsim.planning.pace_kernel.objective` an evaluation (the vectorised reference is the tests').
     """
-    if COMPILED if compiled is None else compiled:
-        f = plain
-        args = (
-            f(psi0, dtype=float),
-            f(B, dtype=float),
-            f(part.C0),
-            f(part.C1),
-            f(part.C2),
-            f(part.flip),
-            f(part.offset, dtype=float),
-            f(part.q7_near, dtype=float),
-            f(np.diff(s)),
-            1.0 / pace.v,
-            1.0 / pace.a,
-            float(pace.v_cap),
-            f(lo, dtype=float),
-            f(hi, dtype=float),
-            float(theta),
-            float(floor),
-            PENALTY,
-            SOFT,
-            TINY,
-        )
-
-        def compiled_fun(x: FloatArray) -> tuple[float, FloatArray]:
-            J, g = objective(f(x, dtype=float), *args)
-            return float(J), g
-
-        return compiled_fun
-
-    estimate = pace.at(s)
+    f = plain
+    args = (
+        f(psi0, dtype=float),
+        f(B, dtype=float),
+        f(part.C0),
+        f(part.C1),
+        f(part.C2),
+        f(part.flip),
+        f(part.offset, dtype=float),
+        f(part.q7_near, dtype=float),
+        f(np.diff(s)),
+        1.0 / pace.v,
+        1.0 / pace.a,
+        float(pace.v_cap),
+        f(lo, dtype=float),
+        f(hi, dtype=float),
+        float(theta),
+        float(floor),
+        PENALTY,
+        SOFT,
+        TINY,
+    )
 
     def fun(x: FloatArray) -> tuple[float, FloatArray]:
-        qq, dq = part.joints_and_slope(psi0 + B @ x)
-        J, gq = estimate(qq)
-        sn = np.sin(qq[:, 5] + theta)
-        over = np.maximum(qq - hi, 0.0) - np.maximum(lo - qq, 0.0)
-        under = np.maximum(floor - np.abs(sn), 0.0)
-        J += PENALTY * float(np.vdot(over, over) + under @ under)
-        gq += (2.0 * PENALTY) * over
-        gq[:, 5] -= (2.0 * PENALTY) * under * np.sign(sn) * np.cos(qq[:, 5] + theta)
-        return J, B.T @ np.einsum("ij,ij->i", gq, dq)
+        J, g = objective(f(x, dtype=float), *args)
+        return float(J), g
 
     return fun
 

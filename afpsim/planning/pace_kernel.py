@@ -3,14 +3,14 @@
 :func:`afpsim.planning.pace.pace_refine` minimises, by a few dozen evaluations,
 the time estimate of :class:`afpsim.planning.pace.Pace` plus the limit and
 singularity penalties, as a function of the change of psi(s) on ~100 points.
-Vectorised (:func:`afpsim.planning.pace.pace_objective`, the reference), an
+Vectorised (the tests' reference, ``tests/test_pace.py``), an
 evaluation is some sixty numpy calls on arrays of a few hundred numbers, so it
 is all call overhead. :func:`objective` is the same arithmetic in one loop nest
 compiled by numba: the closed form of :class:`afpsim.planning.refine.BranchPath`
 (joints and dq/dpsi), the estimate, the penalties and the chain rule back to
 the spline coefficients. Its sums run in a fixed order where numpy's use BLAS
-and pairwise summation, so the two agree to rounding (``tests/test_pace.py``:
-1e-12 relative), not bit for bit.
+and pairwise summation, so the two agree to rounding (1e-12 relative), not bit
+for bit.
 
 Compiled by :func:`afpsim._jit.compiled`: the machine code is cached, so only the
 first process on a machine compiles it (where no cache can be written, each process does).
