@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from afpsim.config import Config
@@ -58,3 +59,25 @@ def test_a_numerical_plan_has_no_manifold_map(plan: Plan, machine: Machine, tmp_
     numeric = dataclasses.replace(plan, route=None, manifold_map=None)
     with pytest.raises(ValueError, match="manifold plan"):
         figures.plot_manifold_map(machine, numeric, tmp_path / "x.png")
+
+
+def test_the_collision_overlay_is_drawn_on_at_most_overlay_cells_a_side() -> None:
+    """A 100000-angle plan's blocked mask (957 stages x M) is pooled to at most OVERLAY_CELLS cells a side before
+    pcolormesh (drawn node by node it took 90 s and 12 GB): a cell is blocked iff a node in it is, at the
+    nodes' mean position; a mask already small enough is left as it is."""
+    from afpsim.output.figures import OVERLAY_CELLS, _blocked_cells
+
+    rng = np.random.default_rng(5)
+    x, y = np.linspace(0.0, 1.9, 957), np.linspace(-180.0, 180.0, 20_000, endpoint=False)
+    mask = rng.random((957, 20_000)) < 2e-5
+    px, py, pm = _blocked_cells(x, y, mask)
+    assert pm.shape == (px.size, py.size) and max(pm.shape) <= OVERLAY_CELLS and pm.shape[1] > OVERLAY_CELLS // 2
+    bx, by = -(-957 // OVERLAY_CELLS), -(-20_000 // OVERLAY_CELLS)
+    for i, j in zip(*np.nonzero(mask), strict=True):
+        assert pm[i // bx, j // by]
+    assert pm.sum() <= mask.sum()
+    np.testing.assert_allclose(py[0], y[:by].mean())
+    np.testing.assert_allclose(px[-1], x[(957 // bx) * bx :].mean())
+    small = mask[:50, :300]
+    sx, sy, sm = _blocked_cells(x[:50], y[:300], small)
+    assert sm is small and sx.size == 50 and sy.size == 300

@@ -301,9 +301,28 @@ def _clearance_overlay(ax: Any, plan: Plan, s: np.ndarray, deg: np.ndarray, bloc
         return ""
     from matplotlib.colors import ListedColormap
 
+    x, y, mask = _blocked_cells(x, y, mask)
     shown = np.ma.masked_where(~mask, np.ones(mask.shape)).T
     ax.pcolormesh(x, y, shown, shading="auto", cmap=ListedColormap(["tab:red"]), vmin=0.0, vmax=1.0, alpha=0.6)
     return note + (" - none" if not mask.any() else "")
+
+
+OVERLAY_CELLS = 720
+"""Most cells of the collision overlay along either axis: about the plot's width in pixels."""
+
+
+def _blocked_cells(x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A blocked mask ``(len(x), len(y))`` with at most :data:`OVERLAY_CELLS` cells a side: a cell is blocked
+    where any node in it is (a 100000-angle grid would otherwise be drawn cell by cell, in minutes and GBs)."""
+    for axis in (0, 1):
+        n = mask.shape[axis]
+        b = -(-n // OVERLAY_CELLS)  # nodes per cell
+        if b > 1:
+            starts = np.arange(0, n, b)
+            mask = np.logical_or.reduceat(mask, starts, axis=axis)
+            centre = np.add.reduceat(x if axis == 0 else y, starts) / np.diff(np.append(starts, n))
+            x, y = (centre, y) if axis == 0 else (x, centre)
+    return x, y, mask
 
 
 def _topology_strip(ax: Any, s: np.ndarray, topology: CourseTopology) -> None:
