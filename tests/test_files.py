@@ -87,7 +87,9 @@ def test_an_input_is_never_removed_or_replaced(tmp_path: Path) -> None:
     assert (target / "joint_trajectory.csv").read_text() == "the user's plan"
     assert (target / "scene.xml").read_text() == "read as input"
     manifest = json.loads((target / "report.json").read_text())["manifest"]
-    assert manifest["kept_inputs"] == ["joint_trajectory.csv"] and manifest["files"] == ["report.json"]
+    # kept: the input at a name the command writes, and the one at an earlier run's name it would remove
+    assert manifest["kept_inputs"] == ["joint_trajectory.csv", "scene.xml"] and manifest["files"] == ["report.json"]
+    assert manifest["removed"] == []
 
 
 @pytest.mark.parametrize("case", ["file", "under a file", "cannot write"])

@@ -8,12 +8,11 @@ or any other executor by passing its ``map``.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
+from afpsim.app.executors import executor
 from afpsim.config import Config
 from afpsim.errors import AfpsimError, InfeasiblePathError
 from afpsim.planning.registry import get_planner, plan_with
@@ -61,16 +60,20 @@ def plan_batch(
     Args:
         configs: One configuration per course.
         method: A planner name of :data:`afpsim.planning.registry.METHODS`.
-        workers: Pool size (default: the CPU count).
+        workers: Pool size (default: the CPU count, at most what memory holds;
+            :func:`afpsim.app.executors.check_workers`).
         map_fn: Another executor's map, e.g. a Ray pool's; the function it
             receives is picklable.
+
+    The pool is :func:`afpsim.app.executors.executor`'s: its workers ignore
+    SIGINT and SIGTERM, and it ends them when the batch stops early.
     """
     get_planner(method)  # an unknown name fails here, once, not once per course
     job = _Job(method)
     if map_fn is not None:
         return list(map_fn(job, configs))
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(job, configs))
+    with executor("pool", workers or 0) as run:
+        return run(job, configs, None)
 
 
 @dataclass(frozen=True)

@@ -3,10 +3,17 @@
 Exit codes: 0 success, 2 bad input (one line on stderr naming the key and the
 allowed values, or the path and the reason for a file or folder that cannot
 be read or written), 3 infeasible plan, 130 / 143 interrupted by SIGINT /
-SIGTERM. Output files are staged and published only when a command succeeds
-(:class:`afpsim.files.OutputDir`). The signal handlers go in before any heavy
-import, and the heavy modules are imported with the signals deferred: some
-third-party imports swallow a KeyboardInterrupt and break later.
+SIGTERM, whenever the signal lands (one line saying whether ``--out`` holds
+the finished output). Output files are staged and published only when a
+command succeeds (:class:`afpsim.files.OutputDir`); one command at a time
+writes into an ``--out`` (a second is refused with exit 2 naming the holder's
+pid, :func:`afpsim.files.output_lock`, held from the start of the command).
+Every file or folder a command reads is registered as an input, so no publish
+removes or replaces it. The signal handlers go in before any heavy import, and
+the heavy modules are imported with the signals deferred: some third-party
+imports swallow a KeyboardInterrupt and break later. A stdout that fails (a
+full disk, a closed pipe) after the output was published is a warning, not a
+failure: the exit code tells whether the command's output was published.
 Warnings print as one line ``afpsim: warning: ...``, also under ``--quiet``.
 """
 
@@ -15,11 +22,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import os
 import re
 import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -27,7 +36,17 @@ from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
 from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE, SELFMOTION_FIGURE
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
-from afpsim.files import Interrupted, install_signal_handlers, restore_signal_handlers, signals_deferred
+from afpsim.files import (
+    Interrupted,
+    check_interrupted,
+    install_signal_handlers,
+    output_lock,
+    published_outputs,
+    received_signal,
+    register_input,
+    restore_signal_handlers,
+    signals_deferred,
+)
 from afpsim.planning.registry import METHODS
 
 EXIT_BAD_INPUT = 2
@@ -60,16 +79,40 @@ class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error message and exit code 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_BAD_INPUT, f"afpsim: error: {message} (see afpsim {self.prog.split()[-1]} --help)\n")
+        self.exit(EXIT_BAD_INPUT, f"afpsim: error: {message} (see {self.prog} --help)\n")
+
+
+_STDOUT_LOST: list[str] = []
+"""Why stdout failed during this command (empty while it works)."""
+
+
+def _write_stdout(text: str) -> bool:
+    """Write and flush ``text`` on stdout; False (and stdout silenced) when that fails."""
+    if _STDOUT_LOST:
+        return False
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return True
+    except OSError as exc:
+        _STDOUT_LOST.append(exc.strerror or type(exc).__name__)
+        try:  # the interpreter's last flush must not fail again (exit 120 and a traceback)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):
+            pass
+        return False
 
 
 def _say(args: argparse.Namespace, text: str) -> None:
     if not args.quiet:
-        print(text)
+        _write_stdout(text + "\n")
 
 
 def _cmd_config(args: argparse.Namespace, cfg: Config) -> int:
-    sys.stdout.write(config_to_toml(cfg))
+    if not _write_stdout(config_to_toml(cfg)):
+        return _fail(f"stdout: cannot write the configuration ({_STDOUT_LOST[0]})", EXIT_BAD_INPUT)
     return 0
 
 
@@ -184,8 +227,11 @@ def _cmd_bench(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_part(args: argparse.Namespace, cfg: Config) -> int:
+    from afpsim.app.executors import check_workers
     from afpsim.app.part import part_summary, run_part
 
+    if args.workers is not None:
+        check_workers(args.workers, "--workers")
     changes = {k: v for k, v in (("workers", args.workers), ("executor", args.executor)) if v is not None}
     if changes:
         cfg = dataclasses.replace(cfg, part=dataclasses.replace(cfg.part, **changes))
@@ -319,32 +365,51 @@ def main(argv: Sequence[str] | None = None) -> int:
             warnings.simplefilter("always", UserWarning)  # every run says it, also when called twice in-process
             return _main(argv)
     except Interrupted as exc:
-        where = "--out holds the finished output" if exc.published else "no output was changed"
-        print(f"afpsim: interrupted by {exc.args[0]}; {where}", file=sys.stderr)
-        return exc.exit_code
+        return _interrupted(exc.args[0], exc.exit_code, exc.published)
     except KeyboardInterrupt:
-        print("afpsim: interrupted by SIGINT; no output was changed", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted("SIGINT", EXIT_INTERRUPTED, False)
     finally:
         warnings.showwarning = old_showwarning
         restore_signal_handlers(previous)
 
 
+def _interrupted(name: str, code: int, published: bool) -> int:
+    """The one line of an interrupted command; its exit code (130 or 143)."""
+    where = "--out holds the finished output" if published or published_outputs() else "no output was changed"
+    print(f"afpsim: interrupted by {name}; {where}", file=sys.stderr)
+    return code
+
+
 def _main(argv: Sequence[str] | None) -> int:
+    _STDOUT_LOST.clear()
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
         parser.print_help()
+        print(
+            f"afpsim: error: a command is required; allowed: {', '.join(_COMMANDS)} (see afpsim --help)",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     handler = _COMMANDS[args.command][0]
     try:
         cfg = load_config(args.config)
-        if args.command != "config":
-            _import_heavy_modules()
-        start = time.perf_counter()
-        code = handler(args, cfg)
+        for name in ("plan", "program", "part"):  # the inputs no reader of this module registers
+            if getattr(args, name, None):
+                register_input(getattr(args, name))
+        with ExitStack() as held:
+            if getattr(args, "out", None) is not None:
+                held.enter_context(output_lock(args.out))  # a second command into --out is refused now
+            if args.command != "config":
+                _import_heavy_modules()
+            start = time.perf_counter()
+            code = handler(args, cfg)
+            check_interrupted()  # a signal that a callback swallowed: the exit code says it
         if args.command != "config":
             _say(args, f"done in {time.perf_counter() - start:.2f} s")
+        if _STDOUT_LOST and args.command != "config":
+            where = "--out holds the finished output" if published_outputs() else "nothing was published"
+            print(f"afpsim: warning: stdout: {_STDOUT_LOST[0]}; the summary was not printed ({where})", file=sys.stderr)
         return code
     except ConfigError as exc:
         return _fail(exc, EXIT_BAD_INPUT)
@@ -369,6 +434,9 @@ def _plain(text: str) -> str:
 
 
 def _fail(exc: Exception | str, code: int) -> int:
+    signum = received_signal()
+    if signum is not None:  # the error came of a signal whose exception was swallowed: the signal is the news
+        raise Interrupted(signum)
     text = str(exc)
     message: Any = text.splitlines()[0] if text else type(exc).__name__
     print(f"afpsim: error: {_plain(message)}", file=sys.stderr)

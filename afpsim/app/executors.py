@@ -10,6 +10,13 @@ results.
 Ray is an optional extra (``pip install -e ".[ray]"``): it connects to
 ``address`` (``part.ray_address``), else to ``RAY_ADDRESS``, else starts a
 local Ray for the run and shuts it down afterwards.
+
+Signals are the parent's: pool workers ignore SIGINT and SIGTERM (a Ctrl-C
+reaches the whole process group), the parent checks for a signal after every
+finished job (:func:`afpsim.files.check_interrupted`, also one whose exception
+Python swallowed) and, when it stops for any reason, ends its workers at once
+instead of waiting for their jobs. The pool is at most :func:`max_workers`
+processes: each holds about :data:`WORKER_RSS_BYTES`.
 """
 
 from __future__ import annotations
@@ -23,18 +30,50 @@ from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from afpsim.errors import ConfigError
+from afpsim.files import check_interrupted, signals_deferred, worker_ignores_signals
 
 T = TypeVar("T")
 R = TypeVar("R")
 Progress = Callable[[int, int], None]
 Runner = Callable[[Callable[[T], R], Sequence[T], Progress | None], list[R]]
 KINDS = ("serial", "pool", "ray")
+WORKER_RSS_BYTES = 320 * 2**20
+"""Memory one pool worker holds [bytes]: measured 286 MiB peak RSS (a spawned worker planning six
+courses of the default part, Python 3.11), rounded up."""
+MEMORY_SHARE = 0.75
+"""The share of the machine's physical memory the workers may hold together."""
+
+
+def max_workers() -> int:
+    """The most worker processes this machine's memory holds: ``MEMORY_SHARE`` of its physical
+    memory over :data:`WORKER_RSS_BYTES` (at least 1)."""
+    try:
+        physical = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 1024
+    return max(1, int(MEMORY_SHARE * physical // WORKER_RSS_BYTES))
+
+
+def check_workers(workers: object, key: str = "part.workers") -> int:
+    """``workers`` if it is a worker count this machine can run, else :class:`ConfigError` naming ``key``.
+
+    Allowed: 0 (one per CPU, at most :func:`max_workers`) or 1 to :func:`max_workers`.
+    """
+    top = max_workers()
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= top:
+        raise ConfigError(
+            key=key,
+            value=workers,
+            allowed=f"0 (one per CPU) or 1..{top} (this machine's memory at {WORKER_RSS_BYTES >> 20} MiB a worker)",
+        )
+    return workers
 
 
 def _serial(fn: Callable[[T], R], items: Sequence[T], progress: Progress | None) -> list[R]:
     out = []
     for i, item in enumerate(items):
         out.append(fn(item))
+        check_interrupted()
         if progress is not None:
             progress(i + 1, len(items))
     return out
@@ -47,6 +86,7 @@ def _pool_runner(pool: ProcessPoolExecutor) -> Runner[Any, Any]:
         pending = set(futures)
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            check_interrupted()
             for f in done:
                 out[futures[f]] = f.result()
             if progress is not None:
@@ -66,6 +106,7 @@ def _ray_runner(ray: Any) -> Runner[Any, Any]:
         pending = list(refs)
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
+            check_interrupted()
             for r in done:
                 out[index[r.hex()]] = ray.get(r)
             if progress is not None:
@@ -86,19 +127,29 @@ def executor(kind: str, workers: int = 0, address: str = "") -> Iterator[Runner[
         address: Ray cluster address; empty: ``RAY_ADDRESS``, else a local Ray.
 
     Raises:
-        ConfigError: an unknown kind, or Ray asked for but not installed.
+        ConfigError: an unknown kind, a worker count outside :func:`check_workers`,
+            or Ray asked for but not installed.
     """
     if kind not in KINDS:
         raise ConfigError(
             key="part.executor", value=kind, problem="is not allowed", allowed=", ".join(map(repr, KINDS))
         )
+    check_workers(workers)
     if kind == "serial":
         yield _serial
         return
-    n = workers or os.cpu_count() or 1
+    n = workers or min(os.cpu_count() or 1, max_workers())
     if kind == "pool":
-        with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn")) as pool:
+        pool = ProcessPoolExecutor(
+            n, mp_context=multiprocessing.get_context("spawn"), initializer=worker_ignores_signals
+        )
+        try:
             yield _pool_runner(pool)
+        except BaseException:
+            with signals_deferred():
+                _end_workers(pool)
+            raise
+        pool.shutdown(wait=True)
         return
     try:
         import ray
@@ -111,13 +162,27 @@ def executor(kind: str, workers: int = 0, address: str = "") -> Iterator[Runner[
         ) from None
     target = address or os.environ.get("RAY_ADDRESS", "")
     started = not ray.is_initialized()
-    if started:
-        if target:
-            ray.init(address=target, logging_level=logging.ERROR, log_to_driver=False)
-        else:
-            ray.init(num_cpus=n, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
     try:
+        if started:
+            if target:
+                ray.init(address=target, logging_level=logging.ERROR, log_to_driver=False)
+            else:
+                ray.init(num_cpus=n, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
         yield _ray_runner(ray)
     finally:
-        if started:
-            ray.shutdown()
+        if started and ray.is_initialized():
+            with signals_deferred():  # a second Ctrl-C does not leave Ray's workers behind
+                ray.shutdown()
+
+
+def _end_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool now: cancel what has not started, terminate the running workers (kill the stubborn)."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # concurrent.futures has no public list
+    pool.shutdown(wait=False, cancel_futures=True)
+    for w in workers:
+        w.terminate()
+    for w in workers:
+        w.join(timeout=5.0)
+        if w.is_alive():
+            w.kill()
+            w.join(timeout=5.0)
