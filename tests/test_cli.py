@@ -91,3 +91,76 @@ def test_bad_arguments_exit_2_with_one_line() -> None:
 
 def test_default_config_text_is_what_afpsim_config_prints() -> None:
     assert afpsim("config").stdout == config_to_toml(Config())
+
+
+SHORT = "[course]\nalpha_deg = 45.0\ns0_m = 0.6\nphi0_deg = -30.0\ntrim_end_m = 0.6216\n"
+
+
+@pytest.mark.parametrize(
+    ("args", "see"),
+    [(["--bogus"], "(see afpsim --help)"), (["manifold", "--pose", "x"], "(see afpsim manifold --help)")],
+)
+def test_a_parser_error_names_the_program_once(args: list[str], see: str) -> None:
+    res = afpsim(*args)
+    assert res.returncode == 2
+    line = res.stderr.strip()
+    assert "\n" not in line and line.endswith(see) and "afpsim afpsim" not in line, res.stderr
+
+
+def test_no_command_exits_2_with_one_line_on_stderr() -> None:
+    res = afpsim()
+    assert res.returncode == 2
+    line = res.stderr.strip()
+    assert "\n" not in line and line.startswith("afpsim: error: a command is required; allowed: config, scene,")
+
+
+def test_workers_out_of_range_are_refused_naming_the_key_and_the_range(tmp_path: Path) -> None:
+    from afpsim.app.executors import max_workers
+
+    for value in ("-1", str(max_workers() + 1)):
+        res = afpsim("part", "--workers", value, "--no-sim", "--out", str(tmp_path / "o"))
+        assert res.returncode == 2, res.stderr
+        line = res.stderr.strip()
+        assert "\n" not in line and f"--workers = {value} is out of range" in line, line
+        assert f"allowed: 0 (one per CPU) or 1..{max_workers()} (this machine's memory at 320 MiB a worker)" in line
+        assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_failing_stdout_after_the_publish_is_a_warning_not_a_failure(tmp_path: Path) -> None:
+    (tmp_path / "c.toml").write_text(SHORT)
+    with open("/dev/full", "w") as full:
+        res = subprocess.run(
+            [sys.executable, "-m", "afpsim", "path", "--config", str(tmp_path / "c.toml"), "--out",
+             str(tmp_path / "o")],
+            stdout=full, stderr=subprocess.PIPE, text=True, timeout=300,
+        )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.strip() == (
+        "afpsim: warning: stdout: No space left on device; the summary was not printed "
+        "(--out holds the finished output)"
+    )
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["course.png", "desired_path.csv"]
+    with open("/dev/full", "w") as full:
+        res = subprocess.run(
+            [sys.executable, "-m", "afpsim", "config"], stdout=full, stderr=subprocess.PIPE, text=True, timeout=300
+        )
+    assert res.returncode == 2  # the configuration is the output of `afpsim config`
+    assert res.stderr.strip() == "afpsim: error: stdout: cannot write the configuration (No space left on device)"
+
+
+def test_a_closed_stdout_pipe_after_the_publish_is_a_warning_not_a_failure(tmp_path: Path) -> None:
+    (tmp_path / "c.toml").write_text(SHORT)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "afpsim", "path", "--config", str(tmp_path / "c.toml"), "--out", str(tmp_path / "o")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader went away (`| head -0`)
+    err = proc.stderr.read()
+    assert proc.wait(timeout=300) == 0, err
+    assert (
+        err.strip()
+        == "afpsim: warning: stdout: Broken pipe; the summary was not printed (--out holds the finished output)"
+    )
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["course.png", "desired_path.csv"]

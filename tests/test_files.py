@@ -171,3 +171,118 @@ def test_signals_deferred_delivers_the_first_signal_at_the_end() -> None:
     finally:
         restore_signal_handlers(previous)
     assert reached and info.value.exit_code == 130 and not info.value.published
+
+
+@pytest.mark.parametrize("kind", ["fifo", "link to a fifo", "link to /dev/zero", "link to a folder"])
+def test_read_text_file_refuses_special_files_without_opening_them(tmp_path: Path, kind: str) -> None:
+    path = tmp_path / "input"
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "link to a fifo":
+        os.mkfifo(tmp_path / "f")
+        os.symlink(tmp_path / "f", path)
+    else:
+        os.symlink("/dev/zero" if "zero" in kind else tmp_path, path)
+    with pytest.raises(InputPathError) as info:  # a FIFO opened for reading would block here
+        read_text_file(path, "plan file", 1000)
+    expected = {"fifo": "a FIFO", "link to a fifo": "a FIFO", "link to /dev/zero": "a device"}.get(kind, "folder")
+    assert expected in info.value.reason and "\n" not in str(info.value)
+    assert not files._is_input(path)
+
+
+def test_a_file_that_grows_past_the_limit_while_read_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "input"
+    path.write_bytes(b"x" * 10)
+    real_stat = os.stat
+
+    def shrunk(p: object, *args: object, **kwargs: object) -> os.stat_result:  # stat saw it small
+        st = real_stat(p, *args, **kwargs)  # type: ignore[arg-type]
+        return os.stat_result((st.st_mode, *st[1:6], 5, *st[7:]))
+
+    monkeypatch.setattr(files.os, "stat", shrunk)
+    with pytest.raises(InputPathError, match="more than 8 bytes"):
+        read_text_file(path, "plan file", 8)
+
+
+def test_a_folder_input_protects_everything_under_it_from_removal(tmp_path: Path) -> None:
+    """``post --part DIR --out DIR``: the part's files stay, the command's own names are replaced."""
+    part = tmp_path / "part"
+    part.mkdir()
+    for name in ("part_program.csv", "events.csv", "scene.xml", "recording.rrd"):
+        (part / name).write_text("the part's")
+    (part / "part.nc").write_text("an earlier post")
+    (part / "report.json").write_text(json.dumps({"manifest": {"files": ["part_program.csv", "events.csv"]}}))
+    files.register_input(part)
+    with OutputDir(part) as out:
+        write_text(out.path("part.nc"), "new")
+        write_text(out.path("post.json"), "{}")
+    assert (part / "part.nc").read_text() == "new" and (part / "post.json").read_text() == "{}"
+    for name in ("part_program.csv", "events.csv", "scene.xml", "recording.rrd"):
+        assert (part / name).read_text() == "the part's"
+    assert json.loads((part / "report.json").read_text())["manifest"]["files"] == ["part_program.csv", "events.csv"]
+
+
+def test_a_publish_that_fails_part_way_puts_everything_back(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    target = tmp_path / "out"
+    target.mkdir()
+    for name in ("desired_path.csv", "joint_trajectory.csv", "scene.xml"):
+        (target / name).write_text(f"old {name}")
+    (target / "report.json").write_text(json.dumps({"manifest": {"files": ["report.json"]}}))
+    before = {p.name: p.read_bytes() for p in target.iterdir()}
+    real_replace = os.replace
+
+    failed: list[bool] = []
+
+    def fail_second(src: str | Path, dst: str | Path) -> None:  # the second rename into --out fails, once
+        if Path(dst).parent == target and Path(dst).name == "joint_trajectory.csv" and not failed:
+            failed.append(True)
+            raise OSError(5, "Input/output error")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(files.os, "replace", fail_second)
+    with pytest.raises(OutputPathError, match=r"cannot publish \(Input/output error\); --out is as it was"):
+        with OutputDir(target) as out:
+            for name in ("desired_path.csv", "joint_trajectory.csv"):
+                write_text(out.path(name), "new")
+            write_json(out.path("report.json"), {"new": True})
+    monkeypatch.undo()
+    assert {p.name: p.read_bytes() for p in target.iterdir()} == before
+
+
+def test_the_lock_is_reentrant_in_a_process_and_leaves_nothing(tmp_path: Path) -> None:
+    target = tmp_path / "new" / "out"
+    with files.output_lock(target):
+        assert [p.name for p in tmp_path.iterdir()] == [".afpsim-lock.new%out"]
+        assert (tmp_path / ".afpsim-lock.new%out").read_text() == f"{os.getpid()}\n"
+        with OutputDir(target) as out:  # the same process: not refused
+            write_text(out.path("a.csv"), "x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new"]
+    assert [p.name for p in target.iterdir()] == ["a.csv"]
+    with files.output_lock(target):
+        assert sorted(p.name for p in target.iterdir()) == [".afpsim.lock", "a.csv"]
+    assert [p.name for p in target.iterdir()] == ["a.csv"]
+
+
+def test_a_symlink_at_the_lock_file_is_refused(tmp_path: Path) -> None:
+    target = tmp_path / "out"
+    target.mkdir()
+    os.symlink(tmp_path / "elsewhere", target / ".afpsim.lock")
+    with pytest.raises(OutputPathError, match="it is a symlink"):
+        with files.output_lock(target):
+            pass
+    assert not (tmp_path / "elsewhere").exists()
+
+
+def test_an_earlier_report_too_large_or_special_is_not_read(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "future.csv").write_text("listed")
+    (target / "report.json").write_text(json.dumps({"manifest": {"files": ["future.csv"]}}))
+    assert files._earlier_manifest(target) == {"future.csv"}
+    monkeypatch.setattr(files, "MAX_MANIFEST_BYTES", 10)
+    assert files._earlier_manifest(target) == set()
+    (target / "report.json").unlink()
+    os.mkfifo(target / "report.json")
+    assert files._earlier_manifest(target) == set()  # returns: a FIFO is never opened

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import signal
+import time
+
 import numpy as np
 import pytest
 
@@ -56,3 +61,39 @@ def test_an_unknown_executor_is_refused() -> None:
     with pytest.raises(ConfigError, match="part.executor = 'dask'"):
         with executor("dask"):
             pass
+
+
+def test_worker_counts_are_checked_against_memory() -> None:
+    from afpsim.app.executors import WORKER_RSS_BYTES, check_workers, max_workers
+
+    top = max_workers()
+    physical = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    assert top == max(1, int(0.75 * physical // WORKER_RSS_BYTES))
+    assert check_workers(0) == 0 and check_workers(top) == top
+    for bad in (-1, top + 1, 1.5, True):
+        with pytest.raises(
+            ConfigError, match=rf"part.workers = .* is out of range; allowed: 0 \(one per CPU\) or 1..{top}"
+        ):
+            check_workers(bad)
+    with pytest.raises(ConfigError, match="part.workers = -1"):
+        with executor("pool", workers=-1):
+            pass
+
+
+def test_pool_workers_ignore_the_signals_of_a_ctrl_c() -> None:
+    with executor("pool", workers=1) as run:
+        handlers = run(signal.getsignal, [signal.SIGINT, signal.SIGTERM], None)
+    assert handlers == [signal.SIG_IGN, signal.SIG_IGN]
+
+
+def test_a_pool_that_stops_early_ends_its_workers_at_once() -> None:
+    def stop(done: int, total: int) -> None:
+        raise RuntimeError("stopped")
+
+    start = time.monotonic()
+    with pytest.raises(RuntimeError, match="stopped"):
+        with executor("pool", workers=2) as run:
+            run(time.sleep, [0.0, 60.0, 60.0, 60.0], stop)
+    elapsed = time.monotonic() - start
+    assert elapsed < 30.0, elapsed  # not the 60 s the running jobs would take
+    assert not [p for p in multiprocessing.active_children() if p.is_alive()]
