@@ -373,6 +373,33 @@ def _nearest_existing(path: Path) -> Path:
     return probe
 
 
+def _check_target(target: Path) -> tuple[bool, Path]:
+    """Whether ``target`` is new, and the folder its stage goes in; :class:`OutputPathError` if it cannot be one."""
+    if target.exists() and not target.is_dir():
+        raise OutputPathError(str(target), "exists and is not a folder; allowed: a folder or a new path")
+    fresh = not target.exists()
+    home = target if not fresh else _nearest_existing(target.parent)
+    if not home.is_dir():
+        raise OutputPathError(str(target), f"{home} is a file, not a folder; allowed: a path under a folder")
+    return fresh, home
+
+
+def check_output_dir(target: str | Path) -> None:
+    """Refuse at once an ``--out`` no publish could use, before any work.
+
+    A file, a path under a file, or a FIFO, device or socket at one of
+    afpsim's names in it; what only the publish can know (a folder at the
+    name of a file the command writes) is checked there.
+
+    Raises:
+        OutputPathError: one line naming ``--out`` and the reason.
+    """
+    t = Path(target)
+    fresh, _home = _check_target(t)
+    if not fresh:
+        _check_destinations(t, [], set(AFPSIM_FILES) | _earlier_manifest(t))
+
+
 def _make_stage(target: Path) -> tuple[Path, bool]:
     """Create the staging folder for ``target``; returns it and whether ``target`` is new.
 
@@ -380,12 +407,7 @@ def _make_stage(target: Path) -> tuple[Path, bool]:
     new one beside its nearest existing ancestor, so nothing appears at the
     target until the publish renames the whole stage there.
     """
-    if target.exists() and not target.is_dir():
-        raise OutputPathError(str(target), "exists and is not a folder; allowed: a folder or a new path")
-    fresh = not target.exists()
-    home = target if not fresh else _nearest_existing(target.parent)
-    if not home.is_dir():
-        raise OutputPathError(str(target), f"{home} is a file, not a folder; allowed: a path under a folder")
+    fresh, home = _check_target(target)
     try:
         return Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=home)), fresh
     except OSError as exc:

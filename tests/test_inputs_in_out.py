@@ -15,6 +15,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from test_part_nc import TINY
 
 from afpsim.app.cli import main
 from afpsim.app.part import run_part
@@ -23,18 +24,6 @@ from afpsim.config import load_config
 from afpsim.layup import build_plies
 
 SHORT = "[course]\nalpha_deg = 45.0\ns0_m = 0.6\nphi0_deg = -30.0\ntrim_end_m = 0.6216\n"
-TINY = """
-[course]
-s0_m = 0.5
-trim_start_m = 0.5
-trim_end_m = 0.6
-
-[part]
-plies_deg = [90.0]
-executor = "serial"
-self_motion_offsets_deg = [0.0]
-bidirectional = false
-"""
 
 
 def _files(folder: Path) -> dict[str, bytes]:
@@ -68,19 +57,23 @@ def test_post_part_into_the_part_folder_keeps_the_part(
     assert capsys.readouterr().err == ""
 
 
+def _replay_keeps_its_program(out: Path, program: str, replay: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    """Replay ``out/program`` into ``out`` (an earlier manifest lists it): kept, listed, post.json removed."""
+    (out / "report.json").write_text(json.dumps({"manifest": {"files": [program, "post.json", "report.json"]}}))
+    before = (out / program).read_bytes()
+    code = main([*replay, "--program", str(out / program), "--out", str(out), "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    assert (out / program).read_bytes() == before
+    manifest = json.loads((out / "report.json").read_text())["manifest"]
+    assert manifest["kept_inputs"] == [program] and manifest["removed"] == ["post.json"]
+
+
 @pytest.mark.slow
 def test_run_program_from_its_out_keeps_the_program(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "c.toml").write_text(SHORT)
     out = tmp_path / "out"
     assert main(["post", "--config", str(tmp_path / "c.toml"), "--out", str(out), "--quiet"]) == 0
-    (out / "report.json").write_text(json.dumps({"manifest": {"files": ["course.nc", "post.json", "report.json"]}}))
-    program = (out / "course.nc").read_bytes()
-    code = main(["run", "--config", str(tmp_path / "c.toml"), "--program", str(out / "course.nc"), "--out", str(out),
-                 "--quiet"])  # fmt: skip
-    assert code == 0, capsys.readouterr().err
-    assert (out / "course.nc").read_bytes() == program
-    manifest = json.loads((out / "report.json").read_text())["manifest"]
-    assert manifest["kept_inputs"] == ["course.nc"] and manifest["removed"] == ["post.json"]
+    _replay_keeps_its_program(out, "course.nc", ["run", "--config", str(tmp_path / "c.toml")], capsys)
 
 
 @pytest.mark.slow
@@ -90,10 +83,4 @@ def test_part_program_from_its_out_keeps_the_program(
     config, source = tiny_part
     out = tmp_path / "out"
     assert main(["post", "--config", str(config), "--part", str(source), "--out", str(out), "--quiet"]) == 0
-    (out / "report.json").write_text(json.dumps({"manifest": {"files": ["part.nc", "post.json", "report.json"]}}))
-    program = (out / "part.nc").read_bytes()
-    code = main(["part", "--config", str(config), "--program", str(out / "part.nc"), "--out", str(out), "--quiet"])
-    assert code == 0, capsys.readouterr().err
-    assert (out / "part.nc").read_bytes() == program
-    manifest = json.loads((out / "report.json").read_text())["manifest"]
-    assert manifest["kept_inputs"] == ["part.nc"] and manifest["removed"] == ["post.json"]
+    _replay_keeps_its_program(out, "part.nc", ["part", "--config", str(config)], capsys)

@@ -23,23 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from test_part_nc import TINY as TINY_PART  # its part.executor = "serial" gives way to --executor pool
 
 from afpsim import files
 from afpsim.app import commands
 from afpsim.app.cli import main
 
 SHORT = "[course]\nalpha_deg = 45.0\ns0_m = 0.6\nphi0_deg = -30.0\ntrim_end_m = 0.6216\n"
-TINY_PART = """
-[course]
-s0_m = 0.5
-trim_start_m = 0.5
-trim_end_m = 0.6
-
-[part]
-plies_deg = [90.0]
-self_motion_offsets_deg = [0.0]
-bidirectional = false
-"""
 
 
 def _kill_self(signum: int) -> None:

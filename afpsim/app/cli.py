@@ -39,6 +39,7 @@ from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 from afpsim.files import (
     Interrupted,
     check_interrupted,
+    check_output_dir,
     install_signal_handlers,
     output_lock,
     published_outputs,
@@ -400,6 +401,7 @@ def _main(argv: Sequence[str] | None) -> int:
         with ExitStack() as held:
             if getattr(args, "out", None) is not None:
                 held.enter_context(output_lock(args.out))  # a second command into --out is refused now
+                check_output_dir(args.out)  # and an --out no publish could use, before the work
             if args.command != "config":
                 _import_heavy_modules()
             start = time.perf_counter()

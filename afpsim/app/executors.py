@@ -42,6 +42,8 @@ WORKER_RSS_BYTES = 320 * 2**20
 courses of the default part, Python 3.11), rounded up."""
 MEMORY_SHARE = 0.75
 """The share of the machine's physical memory the workers may hold together."""
+POLL_S = 0.5
+"""How often a runner waiting for its jobs looks for a signal [s] (:func:`afpsim.files.check_interrupted`)."""
 
 
 def max_workers() -> int:
@@ -85,11 +87,11 @@ def _pool_runner(pool: ProcessPoolExecutor) -> Runner[Any, Any]:
         out: list[Any] = [None] * len(items)
         pending = set(futures)
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
             check_interrupted()
             for f in done:
                 out[futures[f]] = f.result()
-            if progress is not None:
+            if progress is not None and done:
                 progress(len(items) - len(pending), len(items))
         return out
 
@@ -105,11 +107,11 @@ def _ray_runner(ray: Any) -> Runner[Any, Any]:
         out: list[Any] = [None] * len(items)
         pending = list(refs)
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
+            done, pending = ray.wait(pending, num_returns=1, timeout=POLL_S)
             check_interrupted()
             for r in done:
                 out[index[r.hex()]] = ray.get(r)
-            if progress is not None:
+            if progress is not None and done:
                 progress(len(items) - len(pending), len(items))
         return out
 
@@ -145,11 +147,11 @@ def executor(kind: str, workers: int = 0, address: str = "") -> Iterator[Runner[
         )
         try:
             yield _pool_runner(pool)
+            pool.shutdown(wait=True)
         except BaseException:
             with signals_deferred():
                 _end_workers(pool)
             raise
-        pool.shutdown(wait=True)
         return
     try:
         import ray
