@@ -62,8 +62,9 @@ MAX_MANIFEST_BYTES = 64 * 2**20
 """Largest earlier ``report.json`` a publish reads for its manifest; a larger one lists no files."""
 LOCK_FILE = ".afpsim.lock"
 """The lock file inside an existing ``--out`` (:func:`output_lock`)."""
-LOCK_PREFIX = ".afpsim-lock."
-"""Prefix of the lock file beside a new ``--out``, in its nearest existing ancestor."""
+LOCK_PREFIX = ".afpsim.lock."
+"""Prefix of the lock file beside a new ``--out``, in its nearest existing ancestor (not :data:`STAGE_PREFIX`:
+what looks for a staging folder must not find a lock file)."""
 
 
 # ------------------------------------------------------------------ signals
@@ -523,7 +524,7 @@ def output_lock(target: str | Path) -> Iterator[None]:
     A second command is refused at once (:class:`OutputPathError` naming the
     holder's pid); it does not wait. The lock is a ``flock`` on
     ``target/.afpsim.lock`` when ``target`` is a folder, else on
-    ``.afpsim-lock.<name>`` in its nearest existing ancestor; the file is
+    ``.afpsim.lock.<name>`` in its nearest existing ancestor; the file is
     removed when the lock is let go (the kernel lets go of a killed process's
     lock). Re-entrant within a process (the command line holds it for the
     whole command, :class:`OutputDir` again for its publish).

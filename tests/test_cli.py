@@ -114,13 +114,15 @@ def test_no_command_exits_2_with_one_line_on_stderr() -> None:
     assert "\n" not in line and line.startswith("afpsim: error: a command is required; allowed: config, scene,")
 
 
-def test_workers_out_of_range_are_refused_naming_the_key_and_the_range(tmp_path: Path) -> None:
+def test_workers_out_of_range_are_refused_naming_the_key_and_the_range(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from afpsim.app.cli import main
     from afpsim.app.executors import max_workers
 
     for value in ("-1", str(max_workers() + 1)):
-        res = afpsim("part", "--workers", value, "--no-sim", "--out", str(tmp_path / "o"))
-        assert res.returncode == 2, res.stderr
-        line = res.stderr.strip()
+        assert main(["part", "--workers", value, "--no-sim", "--out", str(tmp_path / "o")]) == 2
+        line = capsys.readouterr().err.strip()
         assert "\n" not in line and f"--workers = {value} is out of range" in line, line
         assert f"allowed: 0 (one per CPU) or 1..{max_workers()} (this machine's memory at 320 MiB a worker)" in line
         assert not (tmp_path / "o").exists()

@@ -254,8 +254,8 @@ def test_a_publish_that_fails_part_way_puts_everything_back(tmp_path: Path, monk
 def test_the_lock_is_reentrant_in_a_process_and_leaves_nothing(tmp_path: Path) -> None:
     target = tmp_path / "new" / "out"
     with files.output_lock(target):
-        assert [p.name for p in tmp_path.iterdir()] == [".afpsim-lock.new%out"]
-        assert (tmp_path / ".afpsim-lock.new%out").read_text() == f"{os.getpid()}\n"
+        assert [p.name for p in tmp_path.iterdir()] == [".afpsim.lock.new%out"]
+        assert (tmp_path / ".afpsim.lock.new%out").read_text() == f"{os.getpid()}\n"
         with OutputDir(target) as out:  # the same process: not refused
             write_text(out.path("a.csv"), "x")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new"]
