@@ -17,12 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from afpsim._toml import tomllib
 from afpsim.errors import ConfigError
-from afpsim.files import read_text_file
-
-MAX_INPUT_BYTES = 1_000_000
-"""Largest configuration or machine file read [bytes]; a TOML input is a few kB."""
+from afpsim.reading import MAX_TOML_INT, read_toml
 
 
 def _bounds(
@@ -348,6 +344,10 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(key=key, value=value, problem="must be an integer")
         return value
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_TOML_INT:
+        raise ConfigError(
+            key=key, value=f"<an integer of {len(str(abs(value)))} digits>", allowed=f"|value| <= {MAX_TOML_INT}"
+        )
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(key=key, value=value, problem="must be a number")
@@ -426,13 +426,7 @@ def load_config(path: str | Path | None) -> Config:
     """Read and validate a TOML configuration file; ``None`` gives the default."""
     if path is None:
         return Config()
-    p = Path(path)
-    text = read_text_file(p, "--config", MAX_INPUT_BYTES)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"--config {p}: not valid TOML ({exc})") from None
-    return config_from_dict(data)
+    return config_from_dict(read_toml(Path(path), "--config"))
 
 
 def _toml_value(value: Any) -> str:

@@ -157,3 +157,45 @@ class OutputPathError(AfpsimError):
     def __init__(self, path: str, reason: str) -> None:
         self.path, self.reason = path, reason
         super().__init__(f"--out {path}: {reason}")
+
+
+class InputFileError(ConfigError):
+    """An input file that breaks the reading rules (:mod:`afpsim.reading`) or its own format.
+
+    Attributes:
+        what: Which input (``--config``, ``machine file``, ``plan file``, ``part_program.csv``).
+        path: The file.
+        reason: What is wrong, with the allowed values.
+        line: The 1-based line (0: not one line).
+        column: The 1-based column of a table cell (0: not one cell).
+        column_name: The header's name of that column.
+        (and the :class:`ConfigError` fields: ``key`` is ``what``.)
+    """
+
+    def __init__(
+        self, what: str, path: str, reason: str, *, line: int = 0, column: int = 0, column_name: str = ""
+    ) -> None:
+        self.what, self.path, self.reason = what, path, reason
+        self.line, self.column, self.column_name = line, column, column_name
+        where = f"{what} {path}"
+        if line:
+            where += f": line {line}"
+        if column:
+            where += f", column {column}" + (f" ({column_name})" if column_name else "")
+        super().__init__(f"{where}: {reason}", key=what)
+
+
+class BudgetError(ConfigError):
+    """A key whose estimated memory or time exceeds its budget, or the machine's memory; refused before any work.
+
+    Attributes:
+        key: The key that scales the work (``plan.psi_samples``, ``course.turns``).
+        value: Its value.
+        estimate: What it would need, in words (``about 12 GB and 340 s``).
+        budget: The budget it exceeds, in words, naming the budget's keys.
+        largest: The largest (or smallest, for a cell size) value allowed, as shown.
+    """
+
+    def __init__(self, key: str, value: Any, estimate: str, budget: str, largest: str) -> None:
+        self.estimate, self.budget, self.largest = estimate, budget, largest
+        super().__init__(key=key, value=value, problem=f"needs {estimate}, beyond {budget}", allowed=largest)

@@ -8,7 +8,8 @@ from the :class:`Machine` this module returns.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -17,19 +18,15 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from afpsim._toml import tomllib
 from afpsim.cell import Cell, Head, parse_cell, parse_head
 from afpsim.cell import check_keys as _check_keys
 from afpsim.cell import number as _number
 from afpsim.contracts import JOINT_NAMES
-from afpsim.errors import ConfigError, InputPathError, MachineFileError
-from afpsim.files import read_text_file
+from afpsim.errors import ConfigError, MachineFileError
+from afpsim.reading import read_toml as read_toml_file
 
 if TYPE_CHECKING:
     from afpsim.config import Config
-
-MAX_INPUT_BYTES = 1_000_000
-"""Largest machine file read [bytes]."""
 
 """Joint names in chain order: MJCF joint names, CSV columns and report keys."""
 
@@ -232,13 +229,26 @@ def default_machine_path() -> Path:
 
 
 def read_toml(path: Path, what: str) -> dict[str, Any]:
-    """A TOML file under ``models/`` (or a user's copy) as a dict; one-line :class:`MachineFileError` otherwise."""
+    """A TOML file under ``models/`` (or a user's copy) as a dict (:func:`afpsim.reading.read_toml`).
+
+    Raises:
+        MachineFileError: one line, for every refusal of the reading rules.
+    """
     try:
-        return tomllib.loads(read_text_file(path, what, MAX_INPUT_BYTES))
-    except InputPathError as exc:
+        return read_toml_file(path, what)
+    except ConfigError as exc:
         raise MachineFileError(str(exc)) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise MachineFileError(f"{what} {path}: not valid TOML ({exc})") from None
+
+
+@contextmanager
+def naming_file(what: str, path: Path) -> Iterator[None]:
+    """A :class:`MachineFileError` raised while a file's content is validated names the file too (one line)."""
+    try:
+        yield
+    except MachineFileError as exc:
+        if str(path) in str(exc):
+            raise
+        raise MachineFileError(f"{what} {path}: {exc}") from None
 
 
 def _joint(i: int, t: dict[str, Any]) -> Joint:
@@ -296,6 +306,11 @@ def load_machine(path: str | Path | None = None, *, continuous_mandrel: bool = F
     """
     p = Path(path) if path else default_machine_path()
     data = read_toml(p, "machine file")
+    with naming_file("machine file", p):
+        return _machine(p, data, continuous_mandrel)
+
+
+def _machine(p: Path, data: dict[str, Any], continuous_mandrel: bool) -> Machine:
     _check_keys("machine", data, _TOP_KEYS)
     joints_t = data.get("joint")
     if not isinstance(joints_t, list) or len(joints_t) != len(JOINT_NAMES):

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import MachineFileError
-from afpsim.machine import Machine, models_dir, read_toml
+from afpsim.machine import Machine, models_dir, naming_file, read_toml
 
 PROFILE_FILE = "nc_profile.toml"
 FEED_MODES = ("G93",)
@@ -207,6 +207,11 @@ def load_nc_profile(path: str | Path | None = None) -> NCProfile:
     """
     p = Path(path) if path else default_profile_path()
     data = read_toml(p, "nc profile")
+    with naming_file("nc profile", p):
+        return _profile(p, data)
+
+
+def _profile(p: Path, data: dict[str, Any]) -> NCProfile:
     _unknown("profile", data, _TOP_KEYS)
     for key in ("name", "version"):
         v = data.get(key)

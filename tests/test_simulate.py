@@ -222,11 +222,11 @@ def _corrupt(text: str, case: str) -> str:
 
 BAD_PLAN_FILES = {
     "wrong columns": "header",
-    "missing column": "line 6 has 7 columns",
+    "missing column": "line 6: 7 columns",
     "nan": "line 6: column 'y' = nan",
     "joint out of range": "joint 'wrist1'",
     "time not increasing": "line 7: t after",
-    "not a number": "line 6 is not all numbers",
+    "not a number": "line 6, column 3 (x): 'abc' is not a number",
     "too short": "at least 4",
 }
 

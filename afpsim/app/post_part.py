@@ -32,7 +32,6 @@ whole program within the machine's limits.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import math
 import time
@@ -47,7 +46,6 @@ from scipy.interpolate import CubicSpline
 from afpsim.config import Config
 from afpsim.contracts import (
     EVENTS_FILE,
-    EVENTS_HEADER,
     JOINT_NAMES,
     PART_NC_FILE,
     PART_PROGRAM_FILE,
@@ -64,6 +62,7 @@ from afpsim.output.controller import BlendedMotion
 from afpsim.output.nc import Function, Move, Section, feed_resolution, format_program, inverse_time
 from afpsim.output.nc_blocks import Tolerance, motion_deviation, place_blocks, shrink_until_clear, written_motion
 from afpsim.output.nc_read import NCProgram, parse_program
+from afpsim.reading import Column, read_table
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -88,42 +87,53 @@ class PartRows:
     ev_add: NDArray[np.bool_]
 
 
+PART_PROGRAM_COLUMNS = (
+    *(Column(name) for name in PART_PROGRAM_HEADER[:8]),
+    Column("ply", kind="int"),
+    Column("course", kind="int"),
+    Column("phase", kind="choice", choices=PHASE_NAMES),
+    Column("s", empty=True),
+)
+"""How ``part_program.csv`` is read (:func:`afpsim.reading.read_table`): numbers, ply and course indices, phases."""
+
+EVENTS_COLUMNS = (
+    Column("t"),
+    Column("ply", kind="int"),
+    Column("course", kind="int"),
+    Column("tow", kind="int", hi=63),
+    Column("event", kind="choice", choices=("add", "cut")),
+)
+"""How ``events.csv`` is read: 0-based tows (at most 64 per course), ``add`` or ``cut``."""
+
+
 def read_part_dir(path: str | Path) -> PartRows:
-    """Read a directory written by ``afpsim part``."""
+    """Read a directory written by ``afpsim part`` by the rules of :mod:`afpsim.reading`.
+
+    Both tables are afpsim's own, so a last row without its line end (a file
+    cut short) is refused too.
+
+    Raises:
+        ConfigError: one line naming the file, the line and the column.
+    """
     d = Path(path)
-    try:
-        with open(d / PART_PROGRAM_FILE, newline="") as f:
-            rows = list(csv.reader(f))
-        with open(d / EVENTS_FILE, newline="") as f:
-            events = list(csv.reader(f))
-    except OSError as exc:
-        raise ConfigError(
-            f"--part {d}: cannot read ({exc.strerror or exc}); allowed: a folder from afpsim part"
-        ) from None
-    if not rows or tuple(rows[0]) != PART_PROGRAM_HEADER or not events or tuple(events[0]) != EVENTS_HEADER:
-        raise ConfigError(f"--part {d}: not a part program (headers); allowed: a folder from afpsim part")
-    body = rows[1:]
-    if len(body) < 2:
+    if not d.is_dir():
+        raise ConfigError(f"--part {d}: not a folder; allowed: a folder from afpsim part")
+    rows = read_table(d / PART_PROGRAM_FILE, PART_PROGRAM_FILE, PART_PROGRAM_COLUMNS, final_newline=True)
+    events = read_table(d / EVENTS_FILE, EVENTS_FILE, EVENTS_COLUMNS, final_newline=True)
+    if len(rows) < 2:
         raise ConfigError(f"--part {d}: {PART_PROGRAM_FILE} has no rows; allowed: a folder from afpsim part")
-    num = np.array([[float(x) for x in r[:10]] for r in body])
-    phase = tuple(r[10] for r in body)
-    bad = sorted(set(phase) - set(PHASE_NAMES))
-    if bad:
-        raise ConfigError(f"--part {d}: unknown phase {bad[0]!r}; allowed: {', '.join(PHASE_NAMES)}")
-    s = np.array([float(r[11]) if r[11] else np.nan for r in body])
-    ev = events[1:]
     return PartRows(
-        t=num[:, 0],
-        q=num[:, 1:8],
-        ply=num[:, 8].astype(np.int64),
-        course=num[:, 9].astype(np.int64),
-        phase=phase,
-        s=s,
-        ev_t=np.array([float(e[0]) for e in ev]),
-        ev_ply=np.array([int(e[1]) for e in ev], dtype=np.int64),
-        ev_course=np.array([int(e[2]) for e in ev], dtype=np.int64),
-        ev_tow=np.array([int(e[3]) for e in ev], dtype=np.int64),
-        ev_add=np.array([e[4] == "add" for e in ev], dtype=bool),
+        t=rows["t"],
+        q=np.column_stack([rows[name] for name in JOINT_NAMES]),
+        ply=rows["ply"],
+        course=rows["course"],
+        phase=tuple(str(p) for p in rows["phase"]),
+        s=rows["s"],
+        ev_t=events["t"],
+        ev_ply=events["ply"],
+        ev_course=events["course"],
+        ev_tow=events["tow"],
+        ev_add=events["event"] == "add",
     )
 
 

@@ -13,14 +13,13 @@ from scipy.interpolate import CubicSpline
 from afpsim.contracts import (
     TRAJECTORY_HEADER,
 )
-from afpsim.errors import ConfigError
-from afpsim.files import read_text_file
 from afpsim.machine import Machine
+from afpsim.reading import MAX_TABLE_BYTES, Column, read_table
 
 FloatArray = NDArray[np.float64]
 
-MAX_PLAN_FILE_BYTES = 256_000_000
-"""Largest plan file read [bytes]: about 2 million rows, over half an hour of lay-up at 1 kHz."""
+PLAN_COLUMNS = tuple(Column(name, finite=False) for name in TRAJECTORY_HEADER)
+"""The plan file's columns: numbers; a non-finite one is refused by the trajectory check, which names its joint."""
 
 
 class JointTrajectory(Protocol):
@@ -75,9 +74,9 @@ def read_plan_file(path: str | Path, machine: Machine) -> PlanFile:
 
     Raises:
         ConfigError: one line naming the file and what is wrong with it (header,
-            row, column, value and the allowed range): unreadable or not UTF-8,
-            larger than :data:`MAX_PLAN_FILE_BYTES`, wrong columns, a
-            non-number (:class:`afpsim.errors.PlanFileError` for the rest:
+            row, column, value and the allowed range): the reading rules of
+            :mod:`afpsim.reading` (at most :data:`afpsim.reading.MAX_TABLE_BYTES`,
+            the header, whole rows, numbers) (:class:`afpsim.errors.PlanFileError` for the rest:
             a non-finite value, fewer than 4 rows, time not strictly
             increasing, a joint outside its range, a velocity or acceleration
             over the machine's limits).
@@ -85,26 +84,7 @@ def read_plan_file(path: str | Path, machine: Machine) -> PlanFile:
     from afpsim.sim.verify import check_trajectory_values
 
     p = Path(path)
-    where = f"plan file {p}"
-    lines = read_text_file(p, "plan file", MAX_PLAN_FILE_BYTES).splitlines()
-    expected = ",".join(TRAJECTORY_HEADER)
-    header = lines[0].strip() if lines else ""
-    if header != expected:
-        raise ConfigError(f"{where}: header {header[:80]!r} is not allowed; allowed: {expected!r}")
-    body = lines[1:]
-    while body and not body[-1].strip():
-        body.pop()
-    rows: list[list[float]] = []
-    for i, line in enumerate(body, start=2):
-        cells = line.split(",")
-        if not line.strip():
-            raise ConfigError(f"{where}: line {i} is empty; allowed: one row per line")
-        if len(cells) != len(TRAJECTORY_HEADER):
-            raise ConfigError(f"{where}: line {i} has {len(cells)} columns; allowed: {len(TRAJECTORY_HEADER)}")
-        try:
-            rows.append([float(c) for c in cells])
-        except ValueError:
-            raise ConfigError(f"{where}: line {i} is not all numbers ({line[:80]!r})") from None
-    data = np.array(rows).reshape(-1, len(TRAJECTORY_HEADER))
+    table = read_table(p, "plan file", PLAN_COLUMNS, max_bytes=MAX_TABLE_BYTES)
+    data = np.column_stack([table[name] for name in TRAJECTORY_HEADER]).reshape(-1, len(TRAJECTORY_HEADER))
     check_trajectory_values(data[:, 0], data[:, 1:], machine, source=str(p))
     return PlanFile(data[:, 0] - data[0, 0], data[:, 1:], str(p))
