@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -229,7 +230,10 @@ def test_adaptive_blocks_beat_a_fixed_interval_post(posted: PostResult) -> None:
         ("N40 G1", "N40 Q5 G1", ("unknown word 'Q5'",)),
         ("N40 G1", "N40 G2", ("unknown word 'G2'", "allowed G codes")),
         ("F120.", "", ("without a feed",)),
-        ("N150 G1 A", "N150 G1 A-200.5 A", ("axis 'A-200.5' (mandrel) is beyond its range", "-180 <= value <= 180")),
+        (r"N150 G1 A[-\d.]+", "N150 G1 A-200.5", ("axis 'A-200.5' (mandrel) is beyond", "-180 <= value <= 180")),
+        ("N150 G1 A", "N150 G1 A-100.5 A", ("address A twice in one block", "allowed: once per block")),
+        ("F120.", "F1. F120.", ("address F twice in one block ('F1.', 'F120.')",)),
+        ("N150 G1 A", "N150 G1 A1" + "0" * 400 + " A", ("too many digits",)),
         ("M110 P3", "M110", ("needs the tow number",)),
         ("AFPSIM-CELL-ISO 1.0.0", "AFPSIM-CELL-ISO 0.9.0", ("allowed: profile afpsim-cell-iso 1.0.0",)),
     ],
@@ -238,8 +242,8 @@ def test_bad_programs_name_the_line(
     posted: PostResult, profile: NCProfile, machine: Machine, old: str, new: str, words: tuple[str, ...]
 ) -> None:
     lines = posted.text.splitlines()
-    number = next(i for i, line in enumerate(lines, start=1) if old in line)
-    lines[number - 1] = lines[number - 1].replace(old, new, 1)
+    number = next(i for i, line in enumerate(lines, start=1) if re.search(old, line))
+    lines[number - 1] = re.sub(old, new, lines[number - 1], count=1)
     with pytest.raises(NCProgramError) as exc:
         parse_program("\n".join(lines), profile, machine, "bad.nc")
     msg = str(exc.value)

@@ -139,6 +139,7 @@ def replay_part(cfg: Config, program_file: str | Path, out_dir: str | Path, quie
     """``afpsim part --program FILE.nc``: check, rebuild, simulate; write the simulated path and report.json."""
     from afpsim.app.part_plan import part_machine, with_part_machine
     from afpsim.app.run import Progress, versions
+    from afpsim.budgets import check_duration
     from afpsim.files import OutputDir, write_json
     from afpsim.layup import build_plies
     from afpsim.mandrel import SDuct
@@ -150,7 +151,8 @@ def replay_part(cfg: Config, program_file: str | Path, out_dir: str | Path, quie
     cfg = with_part_machine(cfg)
     machine = part_machine(cfg)
     profile = load_nc_profile(cfg.post.profile or None)
-    program = read_program(program_file, profile, machine, max_tows=cfg.process.tow_count)
+    program = read_program(program_file, profile, machine, max_tows=cfg.process.tow_count, expect="part")
+    check_duration(cfg, f"program {program.source}: duration [s]", float(program.T[-1]))
     plies = build_plies(cfg)
     check = check_part_program(program, cfg, machine, plies)
     part = rebuild_part_program(program, cfg, machine, plies)

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.budgets import check_plies
 from afpsim.config import Config
 from afpsim.contracts import COURSES_FILE, COURSES_HEADER, COVERAGE_FIGURE, REPORT_FILE, TOWS_FILE, TOWS_HEADER
 from afpsim.errors import ConfigError
@@ -78,6 +79,7 @@ def write_ply_outputs(cfg: Config, out_dir: str | Path, ply: int | None = None) 
     if ply is not None and not 0 <= ply < count:
         raise ConfigError(key="--ply", value=ply, allowed=f"0 <= value <= {count - 1}")
     indices = list(range(count)) if ply is None else [ply]
+    check_plies(cfg, len(indices))
     t0 = time.perf_counter()
     layouts = [build_ply(cfg, i) for i in indices]
     t1 = time.perf_counter()

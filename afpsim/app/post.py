@@ -173,8 +173,10 @@ def _round_trip(
 
 def write_post_outputs(cfg: Config, out_dir: str | Path, plan_file: str | None = None) -> dict[str, Any]:
     """``afpsim post``: plan (or read ``plan_file``) and write ``course.nc`` and ``post.json``."""
+    from afpsim.budgets import check_duration
     from afpsim.planning.planner import plan_course
     from afpsim.sim.plan_file import read_plan_file
+    from afpsim.sim.verify import plan_tolerance, verify_trajectory
 
     machine = machine_for(cfg)
     profile = load_nc_profile(cfg.post.profile or None)
@@ -182,8 +184,10 @@ def write_post_outputs(cfg: Config, out_dir: str | Path, plan_file: str | None =
     t0 = time.perf_counter()
     trajectory: JointTrajectory
     if plan_file:
-        trajectory = read_plan_file(plan_file, machine)
-        source = str(plan_file)
+        plan = read_plan_file(plan_file, machine)
+        check_duration(cfg, f"plan file {plan.source}: duration [s]", plan.duration)
+        verify_trajectory(plan.t, plan.q, course, machine, plan_tolerance(cfg), source=plan.source)
+        trajectory, source = plan, str(plan_file)
     else:
         trajectory = plan_course(cfg, machine, course).trajectory
         source = "manifold planner"

@@ -16,7 +16,6 @@ simulated errors are measured against the course's desired poses
 from __future__ import annotations
 
 import dataclasses
-import math
 import platform
 import sys
 import time
@@ -49,7 +48,7 @@ from afpsim.paths import Course, generate_course
 from afpsim.planning.planner import Plan
 from afpsim.planning.registry import METHODS as IK_METHODS
 from afpsim.planning.registry import plan_with
-from afpsim.sim.verify import PlanTolerance
+from afpsim.sim.verify import plan_tolerance
 
 
 def versions() -> dict[str, str]:
@@ -92,16 +91,6 @@ class Progress:
         if self.enabled:
             self.stream.write("\n")
             self.stream.flush()
-
-
-def plan_tolerance(cfg: Config) -> PlanTolerance:
-    """The tolerances a plan file is verified with (``sim.plan_*_tolerance*``, the control rate)."""
-    return PlanTolerance(
-        position_m=cfg.sim.plan_position_tolerance_m,
-        angle_rad=math.radians(cfg.sim.plan_angle_tolerance_deg),
-        limit_share=cfg.sim.plan_limit_tolerance,
-        rate_hz=cfg.plan.control_rate_hz,
-    )
 
 
 def _check_mink_inputs(cfg: Config, machine: Machine) -> None:
@@ -224,6 +213,7 @@ def _inputs(cfg: Config, machine: Machine, ik: str, program: str | None) -> tupl
     Returns ``(config, course, plan file or None, replayed program or None)``; a
     program brings its own configuration (its approach and settle times).
     """
+    from afpsim.budgets import check_duration
     from afpsim.sim.plan_file import read_plan_file
     from afpsim.sim.verify import verify_trajectory
 
@@ -234,6 +224,7 @@ def _inputs(cfg: Config, machine: Machine, ik: str, program: str | None) -> tupl
     course = generate_course(SDuct.from_config(cfg.mandrel), cfg.course, cfg.process)
     plan_file = read_plan_file(cfg.sim.plan_file, machine) if cfg.sim.plan_file else None
     if plan_file is not None:
+        check_duration(cfg, f"plan file {plan_file.source}: duration [s]", plan_file.duration)
         verify_trajectory(plan_file.t, plan_file.q, course, machine, plan_tolerance(cfg), source=plan_file.source)
     replay = _replay(cfg, machine, program, course) if program else None
     return (replay.config if replay is not None else cfg), course, plan_file, replay

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+from afpsim.budgets import check_seeds
 from afpsim.config import Config
 from afpsim.contracts import SELFMOTION_FIGURE, SELFMOTION_JSON
 from afpsim.errors import ConfigError
@@ -34,6 +35,7 @@ def write_selfmotion(cfg: Config, out_dir: str | Path, pose: int, seeds: int | N
 
     Raises:
         ConfigError: ``pose`` is not a sample of the course, or ``seeds`` < 1.
+        BudgetError: ``seeds`` beyond ``plan.time_budget_s`` (:func:`afpsim.budgets.check_seeds`).
     """
     machine = machine_for(cfg)
     course = course_for(cfg)
@@ -44,6 +46,7 @@ def write_selfmotion(cfg: Config, out_dir: str | Path, pose: int, seeds: int | N
         if seeds < 1:
             raise ConfigError(f"--seeds {seeds} is out of range; allowed: value >= 1")
         settings = dataclasses.replace(settings, seeds=seeds)
+    check_seeds(cfg, settings.seeds)
     T = course_poses(course)[pose]
     grid = psi_grid(cfg.plan.psi_samples)
     _, feasible = pose_manifold(cfg, machine, T[None])

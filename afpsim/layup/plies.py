@@ -8,6 +8,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from afpsim.budgets import check_plies, check_raster
 from afpsim.config import Config
 from afpsim.errors import ConfigError
 from afpsim.layup.raster import PlyGrid, ply_grid, tow_cells, tow_geometries
@@ -115,6 +116,7 @@ def build_ply(cfg: Config, index: int) -> PlyLayout:
     plies = cfg.part.plies_deg
     if not 0 <= index < len(plies):
         raise ConfigError(key="--ply", value=index, allowed=f"0 <= value <= {len(plies) - 1}")
+    check_raster(cfg)
     strategy, courses = ply_courses(SDuct.from_config(cfg.mandrel), cfg, plies[index])
     return lay_courses(cfg, index, strategy, courses)
 
@@ -145,5 +147,6 @@ def lay_courses(cfg: Config, index: int, strategy: str, courses: tuple[Course, .
 
 
 def build_plies(cfg: Config) -> tuple[PlyLayout, ...]:
-    """Every ply of the book, in lay-up order."""
+    """Every ply of the book, in lay-up order; first refused beyond the memory budget (:mod:`afpsim.budgets`)."""
+    check_plies(cfg)
     return tuple(build_ply(cfg, i) for i in range(len(cfg.part.plies_deg)))

@@ -54,6 +54,12 @@ class CourseReference:
         self.R = _orthonormal(R)
         self._tree = cKDTree(self.p)
 
+    def arc_at(self, p: FloatArray) -> FloatArray:
+        """Arc length [m] ``(n,)`` of the polyline vertex nearest to each TCP position ``(n, 3)`` [m]."""
+        _, i = self._tree.query(p)
+        out: FloatArray = self.arc[i]
+        return out
+
     def measure(self, p: FloatArray, R: FloatArray) -> Deviation:
         """Deviation of TCP positions ``(n, 3)`` [m] with tool frames ``(n, 3, 3)`` from the course."""
         _, i = self._tree.query(p)

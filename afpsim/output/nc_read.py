@@ -13,8 +13,13 @@ The dialect (what :mod:`afpsim.output.nc` writes, and nothing else):
 - a header comment ``AFPSIM <version> PROFILE <name> <version>`` naming this
   profile, and ``SECTION <phase> <label>`` comments that label the blocks.
 
-Anything else is a :class:`NCProgramError` (exit 2) naming the file, the line
-and the word. The result is the program's block points on its own clock
+Each word at most once in a block, except G and M (``G21 G90 G64``); every
+number finite. Anything else is a :class:`NCProgramError` (exit 2) naming the
+file, the line and the word. The file is read by the rules of
+:mod:`afpsim.reading` (at most :data:`afpsim.reading.MAX_PROGRAM_BYTES`, UTF-8,
+no NUL byte). The program's name comment (``O0001 (AFPSIM COURSE)``) says
+what wrote it: a reader that expects a course program refuses a part program
+on that line, pointing to the command that replays it. The result is the program's block points on its own clock
 (t = 0 at the end of the first positioning): the joint vector at the end of
 every G1 block and dwell, the block's line, its section, and the machine
 functions with their times.
@@ -35,6 +40,7 @@ from afpsim.errors import ConfigError
 from afpsim.machine import Machine
 from afpsim.nc_profile import NCProfile
 from afpsim.output.controller import BlendedMotion
+from afpsim.reading import MAX_PROGRAM_BYTES, read_text
 
 FloatArray = NDArray[np.float64]
 
@@ -42,6 +48,10 @@ G_CODES = (0, 1, 4, 21, 64, 90, 93, 94)
 END_CODES = ("M30", "M2")
 _WORD = re.compile(r"\s*([A-Z])\s*([+-]?(?:\d+\.?\d*|\.\d+))")
 _PROFILE = re.compile(r"\bPROFILE\s+(\S+)\s+(\S+)")
+REPEATABLE = ("G", "M")
+"""Words a block may hold more than once; every other letter (N, F, an axis, a parameter) once."""
+KINDS = {"course": ("AFPSIM COURSE", "afpsim run --program"), "part": ("AFPSIM PART", "afpsim part --program")}
+"""What wrote a program (its ``O`` line's comment) and the command that replays it."""
 
 
 class NCProgramError(ConfigError):
@@ -101,6 +111,7 @@ class NCProgram:
 
 def _words(where: str, n: int, text: str) -> list[tuple[str, float, str]]:
     pos, out = 0, []
+    seen: dict[str, str] = {}
     while pos < len(text):
         if text[pos:].strip() == "":
             break
@@ -108,7 +119,16 @@ def _words(where: str, n: int, text: str) -> list[tuple[str, float, str]]:
         if m is None:
             bad = text[pos:].strip().split()[0]
             raise NCProgramError(where, n, f"unknown word {bad!r}; allowed: a letter and a number, e.g. 'X12.5'")
-        out.append((m.group(1), float(m.group(2)), m.group(1) + m.group(2)))
+        letter, word = m.group(1), m.group(1) + m.group(2)
+        value = float(m.group(2))
+        if not math.isfinite(value) or abs(value) >= 1e15:
+            raise NCProgramError(where, n, f"word {word[:24]!r} has too many digits; allowed: |value| < 1e15")
+        if letter in seen and letter not in REPEATABLE:
+            raise NCProgramError(
+                where, n, f"address {letter} twice in one block ({seen[letter]!r}, {word!r}); allowed: once per block"
+            )
+        seen[letter] = word
+        out.append((letter, value, word))
         pos = m.end()
     return out
 
@@ -244,12 +264,35 @@ class _Reader:
         self.events.append(ProgramEvent(self.t, n, kind, tow, self.section[0]))
 
 
-def parse_program(text: str, profile: NCProfile, machine: Machine, source: str = "-", max_tows: int = 64) -> NCProgram:
+def _check_kind(source: str, n: int, title: str, expect: str | None) -> None:
+    """Refuse a program whose name comment says another command wrote it than the one ``expect`` replays."""
+    if expect is None:
+        return
+    for kind, (tag, command) in KINDS.items():
+        if kind != expect and title.startswith(tag):
+            raise NCProgramError(
+                source, n, f"a {kind} program ({title!r}); replay it with {command}, not {KINDS[expect][1]}"
+            )
+
+
+def parse_program(
+    text: str,
+    profile: NCProfile,
+    machine: Machine,
+    source: str = "-",
+    max_tows: int = 64,
+    expect: str | None = None,
+) -> NCProgram:
     """Parse program text in the profile's dialect.
+
+    Args:
+        expect: ``course`` or ``part``: refuse, on its ``O`` line, a program
+            the other command wrote (None: either).
 
     Raises:
         NCProgramError: the first line the dialect does not allow (unknown word,
-            axis beyond its joint's range, G1 without feed, other profile, ...).
+            a word twice in a block, axis beyond its joint's range, G1 without
+            feed, other profile, another kind of program, ...).
     """
     r = _Reader(profile, machine, source, max_tows)
     n = 0
@@ -259,6 +302,7 @@ def parse_program(text: str, profile: NCProfile, machine: Machine, source: str =
             continue
         body = ""
         rest = line
+        titles: list[str] = []
         while rest:
             open_ = rest.find("(")
             if open_ < 0:
@@ -268,12 +312,14 @@ def parse_program(text: str, profile: NCProfile, machine: Machine, source: str =
             if close < 0:
                 raise r.fail(n, "comment without ')'; allowed: comments in parentheses on one line")
             body += rest[:open_] + " "
-            r.comment(rest[open_ + 1 : close].strip())
+            titles.append(rest[open_ + 1 : close].strip())
+            r.comment(titles[-1])
             rest = rest[close + 1 :]
         words = _words(source, n, body)
         if words and words[0][0] == "O":
             if len(words) > 1:
                 raise r.fail(n, f"unknown word {words[1][2]!r} after the program number; allowed: O alone")
+            _check_kind(source, n, titles[0] if titles else "", expect)
             continue
         if words:
             r.block(n, words)
@@ -297,11 +343,10 @@ def parse_program(text: str, profile: NCProfile, machine: Machine, source: str =
     )
 
 
-def read_program(path: str | Path, profile: NCProfile, machine: Machine, max_tows: int = 64) -> NCProgram:
-    """Read and parse a program file (see :func:`parse_program`)."""
+def read_program(
+    path: str | Path, profile: NCProfile, machine: Machine, max_tows: int = 64, expect: str | None = None
+) -> NCProgram:
+    """Read and parse a program file (see :func:`parse_program`) by the rules of :mod:`afpsim.reading`."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"program {p}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    return parse_program(text, profile, machine, str(p), max_tows)
+    text = read_text(p, "program", MAX_PROGRAM_BYTES)
+    return parse_program(text, profile, machine, str(p), max_tows, expect)

@@ -4,13 +4,14 @@ The program is parsed in the profile's dialect (:mod:`afpsim.output.nc_read`)
 and run through the controller model (:mod:`afpsim.output.controller`). Before
 anything is simulated:
 
+- the lay-up must be the configured course's, first: within
+  ``post.chord_tolerance_m`` and ``post.angle_tolerance_deg`` of it, from its
+  start to its end and never back (else :class:`NCProgramError`, exit 2,
+  naming the line): a program of another course, reversed, or laying part of
+  it is refused, not simulated;
 - the controller's velocities and accelerations over the whole program must
   be inside the machine's limits (else :class:`InfeasiblePathError`, exit 3,
-  naming the line);
-- the lay-up motion must stay within ``post.chord_tolerance_m`` and
-  ``post.angle_tolerance_deg`` of the configured course (else
-  :class:`NCProgramError`, exit 2, naming the line): a program for another
-  course is refused, not simulated.
+  naming the line).
 
 The simulation gets the lay-up section (rest to rest) as its course phase and
 the program's approach stand-off and time and its settle dwell as its
@@ -29,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from afpsim.budgets import check_duration
 from afpsim.config import Config, PostConfig
 from afpsim.contracts import JOINT_NAMES
 from afpsim.errors import InfeasiblePathError
@@ -111,12 +113,13 @@ def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Cour
         InfeasiblePathError: the controller would exceed a machine limit.
     """
     profile = load_nc_profile(cfg.post.profile or None)
-    program = read_program(path, profile, machine, max_tows=cfg.process.tow_count)
-    limits = controller_limits(program, machine, profile)
+    program = read_program(path, profile, machine, max_tows=cfg.process.tow_count, expect="course")
+    check_duration(cfg, f"program {program.source}: duration [s]", float(program.T[-1]))
     first, last = _layup_span(program)
-    motion, d_max, a_max = check_layup(
-        program, machine, profile, cfg.post, CourseReference(course), first, last, "the course"
-    )
+    ref = CourseReference(course)
+    motion, d_max, a_max = check_layup(program, machine, profile, cfg.post, ref, first, last, "the course")
+    check_course_order(program, machine, ref, first, last, cfg.post.chord_tolerance_m)
+    limits = controller_limits(program, machine, profile)
     standoff, approach_time, settle = _approach(program, machine, first)
     sim = dataclasses.replace(cfg.sim, approach_m=standoff, approach_time_s=approach_time, settle_time_s=settle)
     tows = {e.tow for e in program.events if e.kind == "tow_add" and e.t <= program.T[first]}
@@ -136,6 +139,43 @@ def replay_program(path: str | Path, cfg: Config, machine: Machine, course: Cour
         **limits,
     }
     return Replay(program, motion, dataclasses.replace(cfg, sim=sim), report)
+
+
+def check_course_order(
+    program: NCProgram, machine: Machine, ref: CourseReference, first: int, last: int, tolerance_m: float
+) -> None:
+    """The lay-up's block points ``first..last`` start at the course's start, end at its end and never run back.
+
+    Distance from the course alone (:func:`check_layup`) passes a program
+    that lays the course backwards or only part of it; this names its first
+    offending line. Arc lengths are those of the nearest course point, good
+    to ``tolerance_m`` plus the reference's spacing.
+
+    Raises:
+        NCProgramError: the first block point out of order, or the lay-up's first or last one off the course's ends.
+    """
+    p = T_mandrel_tcp(machine, program.Q[first : last + 1])[:, :3, 3]
+    s = ref.arc_at(p)
+    tol = tolerance_m + float(ref.arc[1] - ref.arc[0])
+    s0, s1 = float(ref.arc[0]), float(ref.arc[-1])
+    backwards = abs(s[0] - s1) <= tol and abs(s[-1] - s0) <= tol
+    why = "the program lays the course backwards" if backwards else "the program lays another course, or part of it"
+    for k, want, verb in ((0, s0, "starts"), (len(s) - 1, s1, "ends")):
+        if abs(s[k] - want) > tol:
+            raise NCProgramError(
+                program.source,
+                int(program.lines[first + k]),
+                f"the lay-up {verb} at s = {s[k]:.4f} m of the course; allowed: its {verb[:-1]} s = {want:.4f} m "
+                f"({why})",
+            )
+    back = np.flatnonzero(np.diff(s) < -tol)
+    if back.size:
+        k = int(back[0]) + 1
+        raise NCProgramError(
+            program.source,
+            int(program.lines[first + k]),
+            f"the lay-up runs back along the course (s = {s[k - 1]:.4f} -> {s[k]:.4f} m); allowed: from start to end",
+        )
 
 
 def check_layup(

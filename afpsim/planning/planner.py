@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.budgets import Budget, check_scaling
 from afpsim.config import Config
 from afpsim.contracts import TRAJECTORY_HEADER
-from afpsim.errors import ConfigError
 from afpsim.files import jsonable, write_csv
 from afpsim.machine import Machine, machine_for
 from afpsim.paths import Course, course_for
@@ -239,6 +239,7 @@ def plan_course(
         if route is None or refined is not None:
             break
     if route is None or refined is None:
+        check_diagnosis_budget(cfg, course)
         sol, feasible = pose_manifold(cfg, machine, T)
         node = node_costs(sol, feasible, problem.cost)
         dt = step_times(course, cfg.process.layup_speed_m_s)
@@ -401,6 +402,8 @@ def _search(
         sizes = levels(M, cfg.plan.coarse_psi_samples)
         grid, stages, found = coarse_to_fine(problem, T, s, speed, sizes, stages_of, cfg.plan.search_window, C)
     if found is None:
+        if cfg.plan.search != "full":
+            check_budget(cfg, machine, course, "full")
         grid = Grid(M)
         stages = stages_of(grid)
         found = full_search(problem, T[stages], grid, np.diff(s[stages]) / speed, stages)
@@ -410,40 +413,76 @@ def _search(
     return Route(j, found.slot, turns, found.cost)
 
 
-def check_budget(cfg: Config, machine: Machine, course: Course) -> None:
+DIAGNOSIS_BYTES_PER_NODE = 600.0
+"""Peak memory of the diagnosis of an infeasible course per node of the whole grid (poses x ``plan.psi_samples``)
+[bytes]: the manifold's 8 slots x 7 joints of float64 (448), the feasibility and node costs, and temporaries."""
+
+
+def _refuse_over(cfg: Config, course: Course, cost: Callable[[float], tuple[float, float]], what: str) -> None:
+    """Refuse the work ``cost(psi_samples)`` beyond the budgets (:mod:`afpsim.budgets`), naming the key that scales it.
+
+    A course of ``course.turns`` turns is named by that key where fewer turns
+    fit at the configured grid (the work grows with the course's samples), else
+    ``plan.psi_samples``.
+    """
+    p = cfg.plan
+    budget = Budget.of(cfg)
+    detail = f"{what} on {course.n_samples} course samples"
+    turns = cfg.course.turns
+    if turns > 0.0 and not budget.fits(cost(p.psi_samples)):
+
+        def per_turns(n: float) -> tuple[float, float]:
+            m, t = cost(p.psi_samples)
+            return m * n / turns, t * n / turns
+
+        if budget.fits(per_turns(min(1.0, turns))):
+            check_scaling("course.turns", turns, per_turns, budget, 0.0, integer=False, detail=detail)
+    check_scaling("plan.psi_samples", p.psi_samples, cost, budget, 8, detail=detail)
+
+
+def check_budget(cfg: Config, machine: Machine, course: Course, search: str | None = None) -> None:
     """Refuse, before any work, a search whose estimated memory or time exceeds the budgets.
 
+    The budgets are :class:`afpsim.budgets.Budget`'s: ``plan.memory_budget_gb``
+    (never beyond the machine's memory) and ``plan.time_budget_s``.
+
+    Args:
+        search: The search estimated (default ``plan.search``); ``full`` for the
+            fallback when a coarse-to-fine search finds no route.
+
     Raises:
-        ConfigError: naming ``plan.psi_samples``, the estimates, the budget and
-            the largest grid that fits.
+        BudgetError: naming ``plan.psi_samples`` (or ``course.turns``), the
+            estimates, the budget and the largest value that fits.
     """
     p = cfg.plan
 
-    def cost(samples: int) -> tuple[float, float]:
-        grid = psi_grid(samples)
+    def cost(samples: float) -> tuple[float, float]:
+        grid = psi_grid(int(samples))
         v0, speed = float(machine.velocity_limits[0]), cfg.process.layup_speed_m_s
         stages = dp_stages(course, grid, v0, speed, p.min_band)
         dt = np.diff(course.arc_length[stages]) / speed
-        band = min(band_width(float(grid[1] - grid[0]), dt, v0), samples // 2) if len(stages) > 1 else 0
-        return estimate(course.n_samples, len(stages), samples, band, p.search, p.search_window)
+        band = min(band_width(float(grid[1] - grid[0]), dt, v0), int(samples) // 2) if len(stages) > 1 else 0
+        return estimate(course.n_samples, len(stages), int(samples), band, search or p.search, p.search_window)
 
-    memory, seconds = cost(p.psi_samples)
-    if memory <= p.memory_budget_gb * 1e9 and seconds <= p.time_budget_s:
-        return
-    lo, hi = 8, p.psi_samples
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        m, t = cost(mid)
-        lo, hi = (mid, hi) if m <= p.memory_budget_gb * 1e9 and t <= p.time_budget_s else (lo, mid)
-    raise ConfigError(
-        key="plan.psi_samples",
-        value=p.psi_samples,
-        problem=(
-            f"needs about {memory / 1e9:.3g} GB and {seconds:.3g} s on {course.n_samples} course samples "
-            f"(plan.search = {p.search!r}), beyond plan.memory_budget_gb = {p.memory_budget_gb:g} / "
-            f"plan.time_budget_s = {p.time_budget_s:g}"
-        ),
-        allowed=f"<= {lo} (or raise the budgets)",
+    what = (
+        "for the search"
+        if search in (None, p.search)
+        else f"for the {search} search after the coarse one found no route"
+    )
+    _refuse_over(cfg, course, cost, what)
+
+
+def check_diagnosis_budget(cfg: Config, course: Course) -> None:
+    """Refuse the diagnosis of an infeasible course (the manifold on the whole grid) beyond the memory budget.
+
+    Raises:
+        BudgetError: as :func:`check_budget`, with the diagnosis's estimate.
+    """
+    _refuse_over(
+        cfg,
+        course,
+        lambda samples: (course.n_samples * samples * DIAGNOSIS_BYTES_PER_NODE, 0.0),
+        "for the diagnosis of the infeasible course (no route)",
     )
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,6 +40,9 @@ from afpsim.errors import PlanFileError
 from afpsim.kinematics import T_mandrel_tcp, rotation_angle
 from afpsim.machine import Machine
 from afpsim.paths import Course
+
+if TYPE_CHECKING:
+    from afpsim.config import Config
 
 FloatArray = NDArray[np.float64]
 
@@ -62,6 +66,16 @@ class PlanTolerance:
     angle_rad: float = math.radians(0.01)
     limit_share: float = 0.05
     rate_hz: float = 1000.0
+
+
+def plan_tolerance(cfg: Config) -> PlanTolerance:
+    """The tolerances a plan file is verified with (``sim.plan_*_tolerance*``, the control rate)."""
+    return PlanTolerance(
+        position_m=cfg.sim.plan_position_tolerance_m,
+        angle_rad=math.radians(cfg.sim.plan_angle_tolerance_deg),
+        limit_share=cfg.sim.plan_limit_tolerance,
+        rate_hz=cfg.plan.control_rate_hz,
+    )
 
 
 def _refuse(source: str, row: int | None, quantity: str, value: float | None, allowed: str) -> PlanFileError:
