@@ -148,33 +148,48 @@ def check_course_order(
 
     Distance from the course alone (:func:`check_layup`) passes a program
     that lays the course backwards or only part of it; this names its first
-    offending line. Arc lengths are those of the nearest course point, good
-    to ``tolerance_m`` plus the reference's spacing.
+    offending line. The points are followed along the course: each must lie
+    within ``tolerance_m`` (plus the reference's spacing) of the course
+    between the point before it, less that margin, and twice the chord
+    between them ahead, so a course that returns to its start (a hoop) or
+    winds over itself is followed, not matched to its nearest turn.
 
     Raises:
         NCProgramError: the first block point out of order, or the lay-up's first or last one off the course's ends.
     """
     p = T_mandrel_tcp(machine, program.Q[first : last + 1])[:, :3, 3]
-    s = ref.arc_at(p)
     tol = tolerance_m + float(ref.arc[1] - ref.arc[0])
     s0, s1 = float(ref.arc[0]), float(ref.arc[-1])
-    backwards = abs(s[0] - s1) <= tol and abs(s[-1] - s0) <= tol
-    why = "the program lays the course backwards" if backwards else "the program lays another course, or part of it"
-    for k, want, verb in ((0, s0, "starts"), (len(s) - 1, s1, "ends")):
-        if abs(s[k] - want) > tol:
-            raise NCProgramError(
-                program.source,
-                int(program.lines[first + k]),
-                f"the lay-up {verb} at s = {s[k]:.4f} m of the course; allowed: its {verb[:-1]} s = {want:.4f} m "
-                f"({why})",
+
+    def refuse(k: int, problem: str) -> NCProgramError:
+        return NCProgramError(program.source, int(program.lines[first + k]), problem)
+
+    if np.linalg.norm(p[0] - ref.p[0]) > tol:
+        s_first = float(ref.arc_at(p[:1])[0])
+        backwards = np.linalg.norm(p[0] - ref.p[-1]) <= tol
+        why = "the program lays the course backwards" if backwards else "the program lays another course, or part of it"
+        raise refuse(
+            0, f"the lay-up starts at s = {s_first:.4f} m of the course; allowed: its start s = {s0:.4f} m ({why})"
+        )
+    i = 0
+    for k in range(1, len(p)):
+        ahead = ref.arc[i] + 2.0 * float(np.linalg.norm(p[k] - p[k - 1])) + tol
+        lo, hi = np.searchsorted(ref.arc, ref.arc[i] - tol), np.searchsorted(ref.arc, ahead, side="right")
+        d = np.linalg.norm(ref.p[lo:hi] - p[k], axis=1)
+        j = int(np.argmin(d))
+        if d[j] > tol:
+            s_k = float(ref.arc_at(p[k : k + 1])[0])
+            raise refuse(
+                k,
+                f"the lay-up runs back or jumps along the course (s = {ref.arc[i]:.4f} -> {s_k:.4f} m); "
+                "allowed: from start to end",
             )
-    back = np.flatnonzero(np.diff(s) < -tol)
-    if back.size:
-        k = int(back[0]) + 1
-        raise NCProgramError(
-            program.source,
-            int(program.lines[first + k]),
-            f"the lay-up runs back along the course (s = {s[k - 1]:.4f} -> {s[k]:.4f} m); allowed: from start to end",
+        i = max(i, lo + j)
+    if s1 - ref.arc[i] > tol:
+        raise refuse(
+            len(p) - 1,
+            f"the lay-up ends at s = {ref.arc[i]:.4f} m of the course; allowed: its end s = {s1:.4f} m "
+            "(the program lays part of it)",
         )
 
 
