@@ -336,6 +336,10 @@ class Config:
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_TOML_INT:
+        raise ConfigError(
+            key=key, value=f"<an integer of {len(str(abs(value)))} digits>", allowed=f"|value| <= {MAX_TOML_INT}"
+        )
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(key=key, value=value, problem="must be true or false")
@@ -344,10 +348,6 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(key=key, value=value, problem="must be an integer")
         return value
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_TOML_INT:
-        raise ConfigError(
-            key=key, value=f"<an integer of {len(str(abs(value)))} digits>", allowed=f"|value| <= {MAX_TOML_INT}"
-        )
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(key=key, value=value, problem="must be a number")

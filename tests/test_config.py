@@ -43,6 +43,8 @@ def test_unknown_key_names_the_key_and_the_valid_keys() -> None:
         ({"process": {"tow_count": 8.5}}, r"process\.tow_count = 8\.5 must be an integer"),
         ({"machine": {"continuous_mandrel": 1}}, r"must be true or false"),
         ({"mandrel": 3}, r"'mandrel' must be a table"),
+        ({"plan": {"memory_budget_gb": 10**400}}, r"plan\.memory_budget_gb = '<an integer of 401 digits>' is out"),
+        ({"plan": {"psi_samples": -(10**400)}}, r"plan\.psi_samples = '<an integer of 401 digits>' is out"),
     ],
 )
 def test_bad_values_name_the_key_and_the_allowed_range(data: dict, pattern: str) -> None:
@@ -57,3 +59,10 @@ def test_unreadable_and_malformed_files(tmp_path: Path) -> None:
     bad.write_text("[mandrel\nscale = 3")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
+
+
+def test_a_400_digit_integer_in_a_file_names_its_key(tmp_path: Path) -> None:
+    path = tmp_path / "big.toml"
+    path.write_text("[plan]\nmemory_budget_gb = 1" + "0" * 400 + "\n")
+    with pytest.raises(ConfigError, match=r"plan\.memory_budget_gb is an integer of 401 digits; allowed: -9223"):
+        load_config(path)
