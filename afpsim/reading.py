@@ -32,6 +32,7 @@ anything its own format forbids.
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -182,29 +183,33 @@ def read_table(
 
     source = str(path)
     text = read_text(path, what, max_bytes)
-    lines = text.split("\n")
     header = ",".join(c.name for c in columns)
 
     def refuse(problem: str, line: int, column: int = 0) -> InputFileError:
         name = columns[column - 1].name if 0 < column <= len(columns) else ""
         return InputFileError(what, source, problem, line=line, column=column, column_name=name)
 
-    if lines[0].rstrip("\r") != header:
-        raise refuse(f"header {lines[0][:80]!r}; allowed: {header!r}", 1)
-    ended = len(lines) > 1 and lines[-1] == ""
-    while len(lines) > 1 and not lines[-1].rstrip("\r"):
-        lines.pop()
-    if final_newline and len(lines) > 1 and not ended:
-        raise refuse("the last row has no line end (the file was cut); allowed: whole rows", len(lines))
+    # lines are taken one at a time and counted before they are split, so a file of
+    # nothing but line ends or commas never becomes a list of millions of strings
+    body = text.rstrip("\r\n")
+    ended = len(body) < len(text)
+    lines = io.StringIO(body)
+    first = lines.readline().rstrip("\r\n")
+    if first != header:
+        raise refuse(f"header {first[:80]!r}; allowed: {header!r}", 1)
     cells: list[list[str]] = []
     width = len(columns)
-    for n, line in enumerate(lines[1:], start=2):
-        row = line.rstrip("\r").split(",")
-        if len(row) != width:
+    n = 1
+    for n, raw in enumerate(lines, start=2):
+        line = raw.rstrip("\r\n")
+        commas = line.count(",")
+        if commas != width - 1:
             if not line.strip():
                 raise refuse("an empty line; allowed: one row per line", n)
-            raise refuse(f"{len(row)} columns; allowed: {width} ({header})", n)
-        cells.append(row)
+            raise refuse(f"{commas + 1} columns; allowed: {width} ({header})", n)
+        cells.append(line.split(","))
+    if final_newline and n > 1 and not ended:
+        raise refuse("the last row has no line end (the file was cut); allowed: whole rows", n)
     line_numbers = np.arange(2, 2 + len(cells), dtype=np.int64)
     out: dict[str, NDArray[Any]] = {}
     for j, col in enumerate(columns):

@@ -27,6 +27,7 @@ functions with their times.
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from dataclasses import dataclass
@@ -296,7 +297,7 @@ def parse_program(
     """
     r = _Reader(profile, machine, source, max_tows)
     n = 0
-    for n, raw in enumerate(text.splitlines(), start=1):
+    for n, raw in enumerate(io.StringIO(text), start=1):  # one line at a time: no list of millions of lines
         line = raw.strip().upper()
         if not line or line == "%":
             continue
