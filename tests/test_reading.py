@@ -86,5 +86,5 @@ def test_paths_and_special_files_are_refused_before_reading(tmp_path: Path) -> N
         f.truncate(11)
     with pytest.raises(InputPathError, match="11 bytes; allowed: at most 10 bytes"):
         read_text(big, "plan file", 10)
-    with pytest.raises(InputPathError, match="not a regular file"):
+    with pytest.raises(InputPathError, match="a device, not a file"):
         read_text("/dev/zero", "plan file", 10)
