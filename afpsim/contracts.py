@@ -95,9 +95,21 @@ AFPSIM_FILES: tuple[str, ...] = (
     *RUN_FILES,
     COURSE_FIGURE,
     MANIFOLD_JSON,
+    SELFMOTION_FIGURE,
+    SELFMOTION_JSON,
     BENCH_JSON,
     BENCH_MARKDOWN,
     BENCH_FIGURE,
+    PROGRAM_FILE,
+    PART_NC_FILE,
+    POST_REPORT_FILE,
+    COURSES_FILE,
+    TOWS_FILE,
+    COVERAGE_FIGURE,
+    PART_PROGRAM_FILE,
+    EVENTS_FILE,
+    PART_FIGURE,
 )
-"""Every name an afpsim command writes into ``--out``: a publish removes these when they are
-left from an earlier run and the command does not write them (add new output names here)."""
+"""Every name an afpsim command writes into ``--out``: a publish removes these when they are left from
+an earlier run and the command does not write them. A new output name goes here (a test holds every
+file-name constant of this module to this list)."""

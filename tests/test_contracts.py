@@ -28,3 +28,14 @@ def test_no_module_repeats_a_contract_string() -> None:
             if isinstance(node, ast.Constant) and node.value in names:
                 offenders.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {node.value!r}")
     assert offenders == []
+
+
+def test_every_output_name_is_known_to_the_publish() -> None:
+    """Each file name contracts.py defines is in AFPSIM_FILES, so a publish removes a stale copy of any of them."""
+    names = {
+        v
+        for k, v in vars(contracts).items()
+        if k.endswith(("_FILE", "_FIGURE", "_JSON", "_MARKDOWN")) and isinstance(v, str)
+    }
+    assert names - set(contracts.AFPSIM_FILES) == set()
+
