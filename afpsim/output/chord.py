@@ -22,6 +22,10 @@ from afpsim.sim.verify import segment_distance
 
 FloatArray = NDArray[np.float64]
 
+#: Polyline vertices whose neighbouring segments a deviation query searches (two passes of a course, each
+#: with its two vertices nearer than the spacing, fit).
+NEAREST_VERTICES = 4
+
 
 @dataclass(frozen=True)
 class Deviation:
@@ -55,16 +59,26 @@ class CourseReference:
         self._tree = cKDTree(self.p)
 
     def measure(self, p: FloatArray, R: FloatArray) -> Deviation:
-        """Deviation of TCP positions ``(n, 3)`` [m] with tool frames ``(n, 3, 3)`` from the course."""
-        _, i = self._tree.query(p)
+        """Deviation of TCP positions ``(n, 3)`` [m] with tool frames ``(n, 3, 3)`` from the course.
+
+        The nearest point is sought on the segments next to the
+        :data:`NEAREST_VERTICES` nearest polyline vertices, not only the
+        nearest one: where a course comes back close to itself (a hoop whose
+        end overlaps its start, a few um across), the nearest vertex can lie
+        on the other pass while the nearest point is on this one.
+        """
+        k = min(NEAREST_VERTICES, len(self.arc))
+        _, near = self._tree.query(p, k=k)
+        near = np.asarray(near).reshape(len(p), k)
         best_d = np.full(len(p), np.inf)
         best_u = np.zeros(len(p))
-        best_a = i.copy()
-        for a in (np.maximum(i - 1, 0), np.minimum(i, len(self.arc) - 2)):
-            d, u = segment_distance(p, self.p[a], self.p[a + 1])
-            better = d < best_d
-            best_d, best_u = np.where(better, d, best_d), np.where(better, u, best_u)
-            best_a = np.where(better, a, best_a)
+        best_a = np.zeros(len(p), dtype=np.int64)
+        for i in near.T:
+            for a in (np.maximum(i - 1, 0), np.minimum(i, len(self.arc) - 2)):
+                d, u = segment_distance(p, self.p[a], self.p[a + 1])
+                better = d < best_d
+                best_d, best_u = np.where(better, d, best_d), np.where(better, u, best_u)
+                best_a = np.where(better, a, best_a)
         w = best_u[:, None, None]
         z_c = _orthonormal((1.0 - w) * self.R[best_a] + w * self.R[best_a + 1])[:, :, 2]
         z = R[:, :, 2]
