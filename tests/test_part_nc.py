@@ -81,14 +81,15 @@ def test_round_trip_equals_the_part_program_at_the_block_points(
 ) -> None:
     """Every block point (program clock) is the part program there, to the written resolution.
 
-    Block points fall anywhere between rows: off lay-up they are compared with
-    the rows interpolated linearly in time (the post's rule there), on lay-up
-    with a cubic spline through the lay-up's rows (the post's rule there; its
-    error between 1 kHz rows on the course is below 1e-3 of the written
-    resolution). The written values must be those, rounded to the decimals,
-    on the program's clock: that runs on the written feed words, within
-    ``drift`` (1 us) of the rows' clock over the whole part, which moves a
-    point by at most its joint speed times ``drift``.
+    Block points fall anywhere between rows: they are compared with a cubic
+    spline through the rows of their section (the post's rule; on the course
+    its error between 1 kHz rows is below 1e-3 of the written resolution, and
+    a linear interpolation would be off by up to ``a h^2 / 8``, which a blend
+    of a few milliseconds reads as a share of an acceleration limit). The
+    written values must be those, rounded to the decimals, on the program's
+    clock: that runs on the written feed words, within ``drift`` (1 us) of
+    the rows' clock over the whole part, which moves a point by at most its
+    joint speed times ``drift``.
     """
     cfg, part, _ = tiny
     machine = part_machine(cfg)
@@ -109,10 +110,7 @@ def test_round_trip_equals_the_part_program_at_the_block_points(
         lo = a if r and every[r - 1][0] == "settle" else max(a - 1, 0)
         hi = b if r + 1 < len(every) and every[r + 1][0] == "settle" else b - 1  # an approach ends on the settle
         k = np.flatnonzero((program.T > rows.t[lo] + 1e-9) & (program.T <= rows.t[hi] + 1e-6) & (phase == name))
-        if name == "layup":
-            want = CubicSpline(rows.t[lo : hi + 1], rows.q[lo : hi + 1], axis=0)(program.T[k])
-        else:
-            want = np.column_stack([np.interp(program.T[k], rows.t, rows.q[:, j]) for j in range(7)])
+        want = CubicSpline(rows.t[lo : hi + 1], rows.q[lo : hi + 1], axis=0)(program.T[k])
         v = np.column_stack([np.interp(program.T[k], rows.t, speed[:, j]) for j in range(7)])
         err = np.abs(program.Q[k] - want) * scale
         assert np.all(err <= half * (1 + 1e-6) + v * drift * scale + 1e-9), (name, a, (err / half).max())

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from afpsim.app.post_part import placement_error
 from afpsim.config import Config
 from afpsim.contracts import JOINT_NAMES, POST_REPORT_FILE, PROGRAM_FILE
 from afpsim.errors import AfpsimError, InfeasiblePathError
@@ -35,6 +36,7 @@ from afpsim.nc_profile import NCProfile, load_nc_profile
 from afpsim.output.chord import CourseReference
 from afpsim.output.nc import course_sections, feed_resolution, format_program, round_joints
 from afpsim.output.nc_blocks import (
+    BlockPlacementError,
     Tolerance,
     chord_deviation,
     motion_deviation,
@@ -86,7 +88,10 @@ def post_course(
     t = np.linspace(0.0, trajectory.duration, n)
     q = trajectory.sample(t)[0]
     t0 = time.perf_counter()
-    T, linear = place_blocks(ref, machine, profile, trajectory, t, q, tol)
+    try:
+        T, linear = place_blocks(ref, machine, profile, trajectory, t, q, tol)
+    except BlockPlacementError as exc:
+        raise placement_error(exc, "the lay-up", p) from None
     Q = trajectory.sample(T)[0]
     timings["place_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()

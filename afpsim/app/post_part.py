@@ -23,8 +23,12 @@ becomes one section of the program:
 - ``settle``: a dwell (G4) of the settle time; compaction goes on before it
   and off after the lay-up's last cuts.
 
-The written program is read back with the dialect's reader and checked before
-it is published: every block point equals the one placed to the written
+Where two sections meet, the controller blends the last block of one into the
+first of the next; where that blend would exceed a limit the longer block is
+capped and its section placed again (:func:`post_part`). Tow events laid within
+the chord tolerance of each other share one block point
+(:func:`afpsim.output.nc_blocks.merge_events`). The written program is read back
+with the dialect's reader and checked before it is published: every block point equals the one placed to the written
 resolution, block times to the feed resolution, every event at its instant
 (same bound), and the controller's velocities and accelerations over the
 whole program within the machine's limits.
@@ -62,13 +66,24 @@ from afpsim.nc_profile import NCProfile, load_nc_profile
 from afpsim.output.chord import CourseReference
 from afpsim.output.controller import BlendedMotion
 from afpsim.output.nc import Function, Move, Section, feed_resolution, format_program, inverse_time
-from afpsim.output.nc_blocks import Tolerance, motion_deviation, place_blocks, shrink_until_clear, written_motion
+from afpsim.output.nc_blocks import (
+    BlockPlacementError,
+    Tolerance,
+    motion_deviation,
+    place_blocks,
+    resolution_floor,
+    shrink_until_clear,
+    written_motion,
+)
 from afpsim.output.nc_read import NCProgram, parse_program
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 PHASE_NAMES = ("layup", "retract", "transit", "approach", "settle")
+
+#: Rounds of capping the end blocks where two sections meet (each round only shortens).
+BOUNDARY_ROUNDS = 12
 
 
 @dataclass(frozen=True)
@@ -167,6 +182,11 @@ def place_joint_blocks(t: FloatArray, q: FloatArray, tol: FloatArray) -> IntArra
                 lo = mid
             else:
                 hi = mid
+        if lo == n - 1 and len(out) > 1 and 2 * (lo - i) < i - out[-2]:
+            # a short last block beside a long one: two halves instead (the blend between them fits)
+            mid = (out[-2] + lo) // 2
+            if _within(t, q, out[-2], mid, tol) and _within(t, q, mid, lo, tol):
+                out[-1] = mid
         out.append(lo)
     return np.array(out, dtype=np.int64)
 
@@ -179,6 +199,7 @@ def place_joint_times(
     tol: FloatArray,
     slope: float = 0.05,
     max_rounds: int = 40,
+    end_caps: tuple[float, float] = (math.inf, math.inf),
 ) -> tuple[FloatArray, FloatArray]:
     """Block times and joints of a non-lay-up section, rest to rest (retract, transit, approach all are).
 
@@ -190,28 +211,36 @@ def place_joint_times(
     accelerating at ``limit_fraction`` of the limit that holds while
     neighbours differ by less than ``2 / limit_fraction - 1``). The written
     blocks (rounded, timed by their feed words) are checked at every row;
-    where a row leaves ``tol`` or a blend exceeds a limit the durations there
-    shrink by 15 %. A block point between rows is their linear interpolation
-    in time (1 kHz rows: below 1e-6 rad or m from the sampled move).
+    where a row leaves ``tol`` the durations there shrink by 15 %, where a
+    blend exceeds a limit the longer of its blocks does, never below the
+    written resolution's floor. A block point between rows is the rows'
+    cubic spline in time (a linear interpolation between 1 kHz rows
+    would be off by up to ``a h^2 / 8``, 1e-6 rad at 10 rad/s^2, which a blend
+    of a few milliseconds reads as a few per cent of the acceleration limit).
+
+    ``end_caps``: the longest first and last block [s] (where the section
+    meets its neighbours).
 
     Returns:
         Block times [s] (on the rows' clock) and joints ``(n, 7)``.
     """
     idx = place_joint_blocks(t, q, tol)
-    if len(idx) == 2:
+    if len(idx) == 2 and not np.isfinite(end_caps).any():
         return t[idx], q[idx]
     mids = 0.5 * (t[idx[:-1]] + t[idx[1:]])
+    rows = _RowTrajectory(t, q)
 
-    def joints_at(times: FloatArray) -> FloatArray:
-        return np.column_stack([np.interp(times, t, q[:, j]) for j in range(q.shape[1])])
-
-    def failures(times: FloatArray) -> tuple[FloatArray, BlendedMotion]:
-        motion = written_motion(profile, machine, times, joints_at(times))
+    def failures(times: FloatArray) -> tuple[FloatArray, BlendedMotion, float]:
+        motion = written_motion(profile, machine, times, rows.sample(times)[0])
         line = np.column_stack([np.interp(t, motion.T + times[0], motion.Q[:, j]) for j in range(q.shape[1])])
-        return t[(np.abs(line - q) > tol).any(axis=1)], motion
+        share = np.abs(line - q) / tol
+        return t[(share > 1.0).any(axis=1)], motion, float(share.max())
 
-    times = shrink_until_clear(t, mids, np.diff(t[idx]), machine, slope, max_rounds, failures)
-    return times, joints_at(times)
+    floor = resolution_floor(profile, machine, t, q)
+    times = shrink_until_clear(
+        t, mids, np.diff(t[idx]), machine, slope, max_rounds, failures, floor=floor, end_caps=end_caps
+    )
+    return times, rows.sample(times)[0]
 
 
 class _RowTrajectory:
@@ -250,8 +279,55 @@ def _event_functions(rows: PartRows, idx: IntArray) -> list[Function]:
     return out
 
 
+@dataclass(frozen=True)
+class _Run:
+    """One run of the part program and where it is placed: rows ``lo..hi`` (shared ends included)."""
+
+    phase: str
+    label: str
+    a: int  # the run's own rows a..b-1
+    b: int
+    lo: int
+    hi: int
+    events: IntArray  # rows of events.csv laid in this run (lay-up only)
+
+
+def _part_runs(rows: PartRows) -> list[_Run]:
+    """The runs with their row spans: a settle is a dwell up to the next run's first row, where that run starts."""
+    run_list = runs(rows.phase)
+    used = np.zeros(rows.ev_t.size, dtype=bool)
+    out = []
+    t = rows.t
+    for r, (phase, a, b) in enumerate(run_list):
+        nxt = run_list[r + 1][0] if r + 1 < len(run_list) else ""
+        prev = run_list[r - 1][0] if r else ""
+        lo = a if prev == "settle" or phase == "settle" else max(a - 1, 0)
+        hi = (b if b < len(t) else b - 1) if phase == "settle" or nxt == "settle" else b - 1
+        mine = np.zeros(0, dtype=np.int64)
+        if phase == "layup":
+            ply, course = int(rows.ply[a]), int(rows.course[a])
+            mine = np.flatnonzero(
+                (rows.ev_ply == ply) & (rows.ev_course == course)
+                & (rows.ev_t >= t[lo] - 1e-9) & (rows.ev_t <= t[hi] + 1e-9) & ~used
+            )  # fmt: skip
+            used[mine] = True
+        out.append(_Run(phase, f"ply {rows.ply[a]} course {rows.course[a]}", a, b, lo, hi, mine))
+    if not used.all():
+        k = int(np.flatnonzero(~used)[0])
+        raise ConfigError(f"--part: the tow event at t = {rows.ev_t[k]:g} s is on no lay-up; allowed: afpsim part's")
+    return out
+
+
 def post_part(cfg: Config, machine: Machine, rows: PartRows, profile: NCProfile, plies: Any) -> tuple[str, dict]:
-    """The part program text and the ``post.json`` facts (see the module docstring)."""
+    """The part program text and the ``post.json`` facts (see the module docstring).
+
+    Every run is placed on its own, from rest to rest; where two runs meet,
+    the controller blends the last block of one into the first of the next,
+    capped by the shorter of the two. Where that blend would exceed a limit
+    the longer block is capped to the shorter and its run placed again
+    (:data:`BOUNDARY_ROUNDS` rounds at most), so the whole program, not only
+    each run, is inside the limits.
+    """
     from afpsim.mandrel import SDuct
     from afpsim.planning.part_program import desired_poses
 
@@ -260,35 +336,12 @@ def post_part(cfg: Config, machine: Machine, rows: PartRows, profile: NCProfile,
     jtol = joint_tolerance(cfg, machine)
     duct = SDuct.from_config(cfg.mandrel)
     t, q = rows.t, rows.q
-    placed = _Placed()
-    # the program clock runs on the written feeds; block times are placed on the rows' clock
-    sections: list[Section] = []
-    used = np.zeros(rows.ev_t.size, dtype=bool)
-    worst = {"layup_chord_mm": 0.0, "layup_tool_axis_deg": 0.0, "joint_deviation_share_of_tolerance": 0.0}
-    counts = dict.fromkeys(PHASE_NAMES, 0)
-    run_list = runs(rows.phase)
+    the_runs = _part_runs(rows)
     timings = {"layup_place_s": 0.0, "joint_place_s": 0.0}
-    for r, (phase, a, b) in enumerate(run_list):
-        label = f"ply {rows.ply[a]} course {rows.course[a]}"
-        nxt = run_list[r + 1][0] if r + 1 < len(run_list) else ""
-        prev = run_list[r - 1][0] if r else ""
-        # a settle is a dwell up to the next run's first row; the run after it starts there
-        lo = a if prev == "settle" else max(a - 1, 0)
-        if phase == "settle":
-            if np.abs(q[a:b] - q[a]).max(initial=0.0) > 0.0:
-                raise ConfigError(f"--part: the settle rows {a}..{b - 1} move; allowed: a part program of afpsim part")
-            end = float(t[b]) if b < len(t) else float(t[b - 1])
-            items: list[Move | Function] = [
-                Function("compaction_on", comment="compaction on"),
-                Function("dwell", seconds=end - float(t[a]), comment="settle"),
-            ]
-            placed.T.append(end)
-            placed.Q.append(q[b - 1])
-            placed.kind.append("dwell")
-            sections.append(Section(phase, label, items))
-            continue
-        hi = b if nxt == "settle" else b - 1
-        if phase == "layup":
+    refs: dict[int, CourseReference] = {}
+    for k, run in enumerate(the_runs):
+        if run.phase == "layup":
+            a, b = run.a, run.b
             ply, course_i = int(rows.ply[a]), int(rows.course[a])
             course = plies[ply].courses[course_i]
             T_des = desired_poses(duct, course, rows.s[a:b])
@@ -299,68 +352,121 @@ def post_part(cfg: Config, machine: Machine, rows: PartRows, profile: NCProfile,
                     f"--part: the lay-up rows of ply {ply} course {course_i} are {off * 1e3:.4f} mm off that course "
                     "of the configured ply book; allowed: the configuration the part was written with"
                 )
-            t0 = time.perf_counter()
-            ref = CourseReference(course, spacing=min(1.0e-4, 0.5 * p.check_spacing_m))
+            refs[k] = CourseReference(course, spacing=min(1.0e-4, 0.5 * p.check_spacing_m))
+    cache: dict[tuple[int, float, float], tuple[FloatArray, FloatArray]] = {}
+
+    def place(k: int, caps: tuple[float, float]) -> tuple[FloatArray, FloatArray]:
+        """Block times (rows' clock) and joints of run k with its end blocks at most ``caps`` [s]."""
+        key = (k, *caps)
+        if key in cache:
+            return cache[key]
+        run = the_runs[k]
+        lo, hi = run.lo, run.hi
+        t0 = time.perf_counter()
+        if run.phase == "settle":
+            if np.abs(q[run.a : run.b] - q[run.a]).max(initial=0.0) > 0.0:
+                raise ConfigError(f"--part: the settle rows {run.a}..{run.b - 1} move; allowed: afpsim part's")
+            out = (t[[lo, hi]], q[[run.b - 1, run.b - 1]])
+        elif run.phase == "layup":
             tt, qq = t[lo : hi + 1] - t[lo], q[lo : hi + 1]
-            mine = np.flatnonzero(
-                (rows.ev_ply == ply) & (rows.ev_course == course_i)
-                & (rows.ev_t >= t[lo] - 1e-9) & (rows.ev_t <= t[hi] + 1e-9) & ~used
-            )  # fmt: skip
-            used[mine] = True
-            ev_local = rows.ev_t[mine] - t[lo]
-            T, _ = place_blocks(ref, machine, profile, _RowTrajectory(tt, qq), tt, qq, tol, forced=ev_local)
-            Q = _RowTrajectory(tt, qq).sample(T)[0]
-            motion = written_motion(profile, machine, T, Q)
-            _, dist, angle = motion_deviation(ref, machine, motion, 0.5 * p.check_spacing_m)
-            acc = (np.abs(motion.blend_acceleration) / machine.acceleration_limits).max()
+            traj = _RowTrajectory(tt, qq)
+            try:
+                T = place_blocks(refs[k], machine, profile, traj, tt, qq, tol, forced=rows.ev_t[run.events] - t[lo],
+                                 end_caps=caps)[0]  # fmt: skip
+            except BlockPlacementError as exc:
+                raise placement_error(exc, run.label, p) from None
+            out = (T + t[lo], traj.sample(T)[0])
             timings["layup_place_s"] += time.perf_counter() - t0
-            if dist.max() > tol.distance or angle.max() > tol.angle or acc > 1.0 + 1e-9:
-                raise InfeasiblePathError(
-                    f"afpsim post: {label}: no block placement within post.chord_tolerance_m = "
-                    f"{p.chord_tolerance_m:g} and the acceleration limits (worst {dist.max() * 1e3:.4f} mm, "
-                    f"{math.degrees(angle.max()):.4f} deg, {acc:.3f} x a joint's limit); allowed: a larger tolerance"
-                )
-            worst["layup_chord_mm"] = max(worst["layup_chord_mm"], float(dist.max() * 1e3))
-            worst["layup_tool_axis_deg"] = max(worst["layup_tool_axis_deg"], float(np.degrees(angle.max())))
-            items = []
-            at = np.abs(ev_local[:, None] - T[None, :])
-            nearest = np.argmin(at, axis=1) if T.size else np.zeros(0, dtype=np.int64)
-            if mine.size and at[np.arange(mine.size), nearest].max() > 1e-9:
-                raise AfpsimError("afpsim post: a tow event is not a block point (internal error)")
-            items += _event_functions(rows, mine[nearest == 0])
-            for k in range(1, len(T)):
-                items.append(Move(Q[k], float(T[k] - T[k - 1])))
-                placed.T.append(float(T[k] + t[lo]))
-                placed.Q.append(Q[k])
-                placed.kind.append(phase)
-                items += _event_functions(rows, mine[nearest == k])
-            items.append(Function("compaction_off", comment="compaction off"))
-            counts[phase] += len(T) - 1
+        else:
+            try:
+                out = place_joint_times(profile, machine, t[lo : hi + 1], q[lo : hi + 1], jtol, end_caps=caps)
+            except BlockPlacementError as exc:
+                raise placement_error(exc, f"{run.phase} {run.label}", p) from None
+            timings["joint_place_s"] += time.perf_counter() - t0
+        cache[key] = out
+        return out
+
+    caps = [[math.inf, math.inf] for _ in the_runs]
+    for _ in range(BOUNDARY_ROUNDS):
+        placed_runs = [place(k, (caps[k][0], caps[k][1])) for k in range(len(the_runs))]
+        failed = False
+        for k in range(len(the_runs) - 1):
+            (Ta, Qa), (Tb, Qb) = placed_runs[k], placed_runs[k + 1]
+            three = written_motion(profile, machine, np.array([Ta[-2], Ta[-1], Ta[-1] + Tb[1] - Tb[0]]),
+                                   np.vstack([Qa[-2], Qa[-1], Qb[1]]))  # fmt: skip
+            if np.all(np.abs(three.blend_acceleration[1]) <= machine.acceleration_limits * (1.0 + 1e-9)):
+                continue
+            failed = True
+            da, db = float(Ta[-1] - Ta[-2]), float(Tb[1] - Tb[0])
+            if da >= db:
+                caps[k][1] = min(caps[k][1], db if da > 1.02 * db else 0.85 * da)
+            else:
+                caps[k + 1][0] = min(caps[k + 1][0], da if db > 1.02 * da else 0.85 * db)
+        if not failed:
+            break
+    else:
+        raise InfeasiblePathError(
+            f"afpsim post: no block placement where two sections meet within the acceleration limits after "
+            f"{BOUNDARY_ROUNDS} rounds; allowed: a part program whose sections start and end at rest"
+        )
+
+    placed = _Placed()
+    # the program clock runs on the written feeds; block times are placed on the rows' clock
+    sections: list[Section] = []
+    worst = {"layup_chord_mm": 0.0, "layup_tool_axis_deg": 0.0, "joint_deviation_share_of_tolerance": 0.0,
+             "event_shift_mm": 0.0}  # fmt: skip
+    counts = dict.fromkeys(PHASE_NAMES, 0)
+    window = 0.0  # how far a tow event may sit from its block point (merged events)
+    for k, (run, (T, Q)) in enumerate(zip(the_runs, placed_runs, strict=True)):
+        phase, label, lo, hi = run.phase, run.label, run.lo, run.hi
+        if phase == "settle":
+            items: list[Move | Function] = [
+                Function("compaction_on", comment="compaction on"),
+                Function("dwell", seconds=float(T[1] - T[0]), comment="settle"),
+            ]
+            placed.T.append(float(T[1]))
+            placed.Q.append(Q[1])
+            placed.kind.append("dwell")
             sections.append(Section(phase, label, items))
             continue
-        t0 = time.perf_counter()
-        tt, qq = t[lo : hi + 1], q[lo : hi + 1]
-        T, Q = place_joint_times(profile, machine, tt, qq, jtol)
-        timings["joint_place_s"] += time.perf_counter() - t0
-        written = written_motion(profile, machine, T, Q)
-        line = np.column_stack([np.interp(tt, written.T + T[0], written.Q[:, j]) for j in range(7)])
-        dev = float((np.abs(line - qq) / jtol).max())
-        if dev > 1.0 + 1e-9:
-            raise InfeasiblePathError(
-                f"afpsim post: {phase} {label}: no block placement within the joint tolerance ({dev:.3f} x)"
-            )
-        worst["joint_deviation_share_of_tolerance"] = max(worst["joint_deviation_share_of_tolerance"], dev)
         items = []
-        for k in range(1, len(T)):
-            items.append(Move(Q[k], float(T[k] - T[k - 1])))
-            placed.T.append(float(T[k]))
-            placed.Q.append(Q[k])
+        motion = written_motion(profile, machine, T, Q)
+        if phase == "layup":
+            tt, qq = t[lo : hi + 1], q[lo : hi + 1]
+            _, dist, angle = motion_deviation(refs[k], machine, motion, 0.5 * p.check_spacing_m)
+            worst["layup_chord_mm"] = max(worst["layup_chord_mm"], float(dist.max() * 1e3))
+            worst["layup_tool_axis_deg"] = max(worst["layup_tool_axis_deg"], float(np.degrees(angle.max())))
+            mine = run.events
+            at = np.abs(rows.ev_t[mine][:, None] - T[None, :])
+            nearest = np.argmin(at, axis=1) if T.size else np.zeros(0, dtype=np.int64)
+            if mine.size:
+                # merged or snapped events (nc_blocks.place_blocks): how far each moved, in time and along the course
+                floor = resolution_floor(profile, machine, tt - tt[0], qq)
+                shift = at[np.arange(mine.size), nearest]
+                p_tcp = T_mandrel_tcp(machine, qq)[:, :3, 3]
+                travel = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_tcp, axis=0), axis=1))])
+                moved = np.abs(np.interp(rows.ev_t[mine], tt, travel) - np.interp(T[nearest], tt, travel))
+                if np.any((shift > floor + 1e-9) & (moved > tol.distance + 1e-9)):
+                    raise AfpsimError("afpsim post: a tow event is not at a block point (internal error)")
+                window = max(window, float(shift.max()))
+                worst["event_shift_mm"] = max(worst["event_shift_mm"], float(moved.max() * 1e3))
+            items += _event_functions(rows, mine[nearest == 0])
+        else:
+            line = np.column_stack([np.interp(t[lo : hi + 1], motion.T + T[0], motion.Q[:, j]) for j in range(7)])
+            dev = float((np.abs(line - q[lo : hi + 1]) / jtol).max())
+            worst["joint_deviation_share_of_tolerance"] = max(worst["joint_deviation_share_of_tolerance"], dev)
+        for i in range(1, len(T)):
+            items.append(Move(Q[i], float(T[i] - T[i - 1])))
+            placed.T.append(float(T[i]))
+            placed.Q.append(Q[i])
             placed.kind.append(phase)
+            if phase == "layup":
+                items += _event_functions(rows, run.events[nearest == i])
+        if phase == "layup":
+            items.append(Function("compaction_off", comment="compaction off"))
         counts[phase] += len(T) - 1
         sections.append(Section(phase, label, items))
-    if not used.all():
-        k = int(np.flatnonzero(~used)[0])
-        raise ConfigError(f"--part: the tow event at t = {rows.ev_t[k]:g} s is on no lay-up; allowed: afpsim part's")
+    run_list = runs(rows.phase)
     header = [
         f"PART {len({(int(a), int(b)) for a, b in zip(rows.ply, rows.course, strict=True)})} COURSES, "
         f"{sum(1 for ph, _, _ in run_list if ph == 'layup')} LAY-UP SEGMENTS, {rows.ev_t.size} TOW EVENTS",
@@ -371,7 +477,7 @@ def post_part(cfg: Config, machine: Machine, rows: PartRows, profile: NCProfile,
     text, motion_blocks = format_program(profile, machine, Move(q[0], rapid=True, comment="start"), sections, header,
                                          "afpsim part")  # fmt: skip
     program = parse_program(text, profile, machine, PART_NC_FILE, cfg.process.tow_count)
-    check = _round_trip(program, profile, machine, placed, rows)
+    check = _round_trip(program, profile, machine, placed, rows, window)
     from afpsim.output.replay import controller_limits
 
     limits = controller_limits(program, machine, profile)
@@ -403,7 +509,7 @@ def post_part(cfg: Config, machine: Machine, rows: PartRows, profile: NCProfile,
 
 
 def _round_trip(
-    program: NCProgram, profile: NCProfile, machine: Machine, placed: _Placed, rows: PartRows
+    program: NCProgram, profile: NCProfile, machine: Machine, placed: _Placed, rows: PartRows, window: float
 ) -> dict[str, float]:
     """The program read back: block points to the written resolution, times and events to the feed resolution."""
     Q_plan = np.array(placed.Q)
@@ -420,14 +526,18 @@ def _round_trip(
     ev = [e for e in program.events if e.kind in ("tow_add", "tow_cut")]
     if len(ev) != rows.ev_t.size:
         raise AfpsimError("afpsim post: the written part program has other tow events (internal error)")
-    order = np.lexsort((rows.ev_tow, ~rows.ev_add, rows.ev_t))
+    # per tow and kind, in time order (events merged into one block point share a time there)
     ev_err = 0.0
-    for e, k in zip(sorted(ev, key=lambda e: (e.t, e.kind != "tow_add", e.tow)), order, strict=True):
-        if e.tow != rows.ev_tow[k] + 1 or (e.kind == "tow_add") != bool(rows.ev_add[k]):
-            raise AfpsimError("afpsim post: the written tow events differ from events.csv (internal error)")
-        ev_err = max(ev_err, abs(e.t - float(rows.ev_t[k])))
+    for tow in np.unique(rows.ev_tow):
+        for add in (True, False):
+            want = np.sort(rows.ev_t[(rows.ev_tow == tow) & (rows.ev_add == add)])
+            kind = "tow_add" if add else "tow_cut"
+            got = np.sort([e.t for e in ev if e.tow == tow + 1 and e.kind == kind])
+            if got.size != want.size:
+                raise AfpsimError("afpsim post: the written tow events differ from events.csv (internal error)")
+            ev_err = max(ev_err, float(np.abs(got - want).max(initial=0.0)))
     ok = np.all(joint_err <= resolution * (1 + 1e-9) + 1e-9) and np.all(time_err <= bound + 1e-9)
-    if not ok or ev_err > float(bound[-1]) + 1e-9:
+    if not ok or ev_err > float(bound[-1]) + window + 1e-9:
         raise AfpsimError("afpsim post: the written part program does not read back as placed (internal error)")
     return {
         "max_axis_error_program_units": float(joint_err.max()),
@@ -435,6 +545,38 @@ def _round_trip(
         "block_time_error_bound_s": float(bound[-1]),
         "max_event_time_error_s": ev_err,
     }
+
+
+def placement_error(exc: BlockPlacementError, where: str, post: Any) -> AfpsimError:
+    """The one-line error of a section that no block placement passes.
+
+    Where every failing block is already at the written resolution's floor
+    and the motion still strays, the tolerance is below what the program can
+    write: a :class:`ConfigError` (exit 2) naming the key and the deviation
+    that the shortest blocks reach, the smallest tolerance that works there.
+    Otherwise the plan itself is beyond the controller: an
+    :class:`InfeasiblePathError` (exit 3).
+    """
+    if exc.at_floor and exc.share > 1.0:
+        need = _round_up(exc.share * post.chord_tolerance_m)
+        need_deg = _round_up(exc.share * post.angle_tolerance_deg)
+        return ConfigError(
+            f"post.chord_tolerance_m = {post.chord_tolerance_m:g} / post.angle_tolerance_deg = "
+            f"{post.angle_tolerance_deg:g}: {where}: below what the written resolution allows (the shortest blocks it "
+            f"allows stray {exc.share:.3g} x the tolerance); allowed: post.chord_tolerance_m >= {need:g} and "
+            f"post.angle_tolerance_deg >= {need_deg:g}"
+        )
+    return InfeasiblePathError(
+        f"afpsim post: {where}: no block placement within post.chord_tolerance_m = {post.chord_tolerance_m:g} and "
+        f"the acceleration limits (worst {exc.share:.3f} x the tolerance, {exc.acceleration:.3f} x a joint's limit); "
+        "allowed: a plan inside the limits"
+    )
+
+
+def _round_up(x: float) -> float:
+    """``x`` rounded up to two significant digits."""
+    e = math.floor(math.log10(x)) - 1 if x > 0 else 0
+    return math.ceil(x / 10.0**e) * 10.0**e
 
 
 def write_part_post(cfg: Config, part_dir: str | Path, out_dir: str | Path) -> dict[str, Any]:
