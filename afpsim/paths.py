@@ -141,6 +141,21 @@ class Course:
 
 
 # --------------------------------------------------------------- validation
+def trim_limits(duct: SDuct, course: CourseConfig) -> tuple[float, float]:
+    """The stations ``(s_lo, s_hi)`` [m] between the trims; trim_start_m from the entry, trim_end_m from the exit.
+
+    Raises:
+        ConfigError: the trims meet or overlap on the duct (one line naming both keys and the duct's length).
+    """
+    L = duct.length_m
+    if course.trim_start_m + course.trim_end_m >= L:
+        raise ConfigError(
+            f"course.trim_start_m = {course.trim_start_m:g} and course.trim_end_m = {course.trim_end_m:g} overlap "
+            f"on the {L:g} m duct; allowed: trim_start_m + trim_end_m < {L:g}"
+        )
+    return course.trim_start_m, L - course.trim_end_m
+
+
 def _check_inputs(duct: SDuct, course: CourseConfig, process: ProcessConfig) -> tuple[float, float]:
     """Check the inputs at the API boundary; return the trim limits ``(s_lo, s_hi)`` [m]."""
     if course.kind not in KINDS:
@@ -178,13 +193,7 @@ def _check_inputs(duct: SDuct, course: CourseConfig, process: ProcessConfig) -> 
         raise ConfigError(
             f"process.min_steering_radius_m = {process.min_steering_radius_m!r} is out of range; allowed: 0 < value"
         )
-    L = duct.length_m
-    if course.trim_start_m + course.trim_end_m >= L:
-        raise ConfigError(
-            f"course.trim_start_m = {course.trim_start_m:g} and course.trim_end_m = {course.trim_end_m:g} overlap "
-            f"on the {L:g} m duct; allowed: trim_start_m + trim_end_m < {L:g}"
-        )
-    s_lo, s_hi = course.trim_start_m, L - course.trim_end_m
+    s_lo, s_hi = trim_limits(duct, course)
     if not s_lo <= course.s0_m <= s_hi:
         raise ConfigError(
             f"course.s0_m = {course.s0_m!r} is outside the trim limits; allowed: {s_lo:g} <= value <= {s_hi:g}"

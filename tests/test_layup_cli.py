@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from afpsim.app.cli import main
 
@@ -58,3 +59,18 @@ def test_ply_strict_exits_3_on_a_steering_violation(tmp_path: Path, capsys: obje
 def test_ply_bad_index_exits_2(tmp_path: Path) -> None:
     assert main(["ply", "--out", str(tmp_path / "o"), "--ply", "9", "--quiet"]) == 2
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+@pytest.mark.parametrize(("angle", "start", "end"), [(45.0, 0.67, 0.72), (-45.0, 0.67, 0.77), (0.0, 0.66, 0.76)])
+def test_ply_with_overlapping_trims_exits_2_naming_both_keys(
+    angle: float, start: float, end: float, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Trims that meet on the duct leave no ply: refused before any course is integrated."""
+    cfg = _write(
+        tmp_path / "c.toml",
+        f"[course]\ns0_m = {start}\ntrim_start_m = {start}\ntrim_end_m = {end}\n[part]\nplies_deg = [{angle}]\n",
+    )
+    assert main(["ply", "--config", str(cfg), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "course.trim_start_m" in err and "course.trim_end_m" in err and "overlap" in err
+    assert not (tmp_path / "o").exists()

@@ -34,7 +34,7 @@ from afpsim.config import Config, CourseConfig
 from afpsim.errors import InfeasiblePathError
 from afpsim.layup.surface import arc_length, course_from_curve, geodesic_rate, quiet_course, rk4_step
 from afpsim.mandrel import SDuct
-from afpsim.paths import Course
+from afpsim.paths import Course, trim_limits
 
 FloatArray = NDArray[np.float64]
 
@@ -66,8 +66,8 @@ def trim_margin(cfg: Config, alpha_deg: float) -> float:
 
 
 def ply_limits(duct: SDuct, cfg: Config) -> tuple[float, float]:
-    """The ply's stations ``(s_lo, s_hi)`` [m]: between the trims."""
-    return cfg.course.trim_start_m, duct.length_m - cfg.course.trim_end_m
+    """The ply's stations ``(s_lo, s_hi)`` [m]: between the trims (:func:`afpsim.paths.trim_limits`)."""
+    return trim_limits(duct, cfg.course)
 
 
 def course_span(duct: SDuct, cfg: Config, alpha_deg: float) -> tuple[float, float]:
