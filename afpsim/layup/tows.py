@@ -208,7 +208,7 @@ def cut_course(
     tows = geom.tow_count
     # a hoop's turns split the bins exactly, so its seam is an exact butt joint
     turn_ends = turn_m * np.arange(1, math.ceil(length_m / turn_m)) if math.isfinite(turn_m) else np.zeros(0)
-    edges = np.unique(np.concatenate([np.arange(0.0, length_m, rule.bin_m), turn_ends, [length_m]]))
+    edges = np.unique(np.concatenate([np.arange(0.0, length_m, rule.bin_m), turn_ends, [length_m]], dtype=np.float64))
     bins = len(edges) - 1
     h = boundary_margin(geom, edges, rule)
     allowed = (h[:, :-1] >= 0.0) | (h[:, 1:] >= 0.0)

@@ -145,7 +145,9 @@ def segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> tuple[Float
     return np.linalg.norm(a + u[:, None] * d - p, axis=1), u
 
 
-def match_course(p_plan: FloatArray, p_course: FloatArray, tol: float) -> tuple[FloatArray, FloatArray, int, float]:
+def match_course(
+    p_plan: FloatArray, p_course: FloatArray, tol: float
+) -> tuple[NDArray[np.intp], FloatArray, int, float]:
     """Match every course position to the plan's tool path, in order, each within ``tol``.
 
     Args:
