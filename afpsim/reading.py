@@ -213,8 +213,8 @@ def read_table(
     line_numbers = np.arange(2, 2 + len(cells), dtype=np.int64)
     out: dict[str, NDArray[Any]] = {}
     for j, col in enumerate(columns):
-        raw = [r[j] for r in cells]
-        out[col.name] = _parse_column(raw, col, lambda problem, i, c=j + 1: refuse(problem, int(i) + 2, c))
+        column_cells = [r[j] for r in cells]
+        out[col.name] = _parse_column(column_cells, col, lambda problem, i, c=j + 1: refuse(problem, int(i) + 2, c))
     return Table(source, out, line_numbers)
 
 
