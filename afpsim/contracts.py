@@ -25,6 +25,8 @@ MANIFOLD_FIGURE = "manifold.png"
 MANIFOLD_JSON = "manifold.json"
 SELFMOTION_FIGURE = "selfmotion.png"
 SELFMOTION_JSON = "selfmotion.json"
+SELFMOTION_FAMILY_FIGURE = "selfmotion_family.png"
+SELFMOTION_FAMILY_JSON = "selfmotion_family.json"
 COURSE_FIGURE = "course.png"
 BENCH_JSON = "bench.json"
 BENCH_MARKDOWN = "bench.md"
@@ -97,6 +99,8 @@ AFPSIM_FILES: tuple[str, ...] = (
     MANIFOLD_JSON,
     SELFMOTION_FIGURE,
     SELFMOTION_JSON,
+    SELFMOTION_FAMILY_FIGURE,
+    SELFMOTION_FAMILY_JSON,
     BENCH_JSON,
     BENCH_MARKDOWN,
     BENCH_FIGURE,

@@ -34,7 +34,7 @@ from typing import Any, NoReturn
 
 from afpsim._version import __version__
 from afpsim.config import Config, config_to_toml, load_config
-from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE, SELFMOTION_FIGURE
+from afpsim.contracts import DESIRED_PATH_FILE, MANIFOLD_FIGURE, SELFMOTION_FAMILY_FIGURE, SELFMOTION_FIGURE
 from afpsim.errors import AfpsimError, ConfigError, InfeasiblePathError
 from afpsim.files import (
     Interrupted,
@@ -162,8 +162,18 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _cmd_selfmotion(args: argparse.Namespace, cfg: Config) -> int:
-    from afpsim.app.selfmotion import write_selfmotion
+    from afpsim.app.selfmotion import write_selfmotion, write_selfmotion_family
 
+    if args.family:
+        fam = write_selfmotion_family(cfg, args.out, args.a0, args.axis_angle, args.curves)
+        sw = fam.switch
+        _say(
+            args,
+            f"wrote {Path(args.out) / SELFMOTION_FAMILY_FIGURE}: {len(fam.curves)} curves, r = {fam.r_min_m:g}.."
+            f"{fam.r_max_m:g} m; pattern switch at r = {', '.join(f'{x:.9f}' for x in sw.numerical_m) or 'none'} m "
+            f"(closed form {', '.join(f'{x:.9f}' for x in sw.closed_form_m) or 'none'} m)",
+        )
+        return 0
     summary = write_selfmotion(cfg, args.out, args.pose, args.seeds)
     dev = [v for v in summary.max_deviation.values() if v is not None]
     _say(
@@ -311,6 +321,12 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "selfmotion":
             p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
             p.add_argument("--seeds", type=int, default=None, metavar="N", help="random starts (default 16)")
+            p.add_argument("--family", action="store_true", help="the Fig. 3/4 family over r (needs a0 != 0)")
+            p.add_argument(
+                "--a0", type=float, default=None, metavar="M", help="--family: a0 [m] (default: machine file)"
+            )
+            p.add_argument("--axis-angle", type=float, default=None, metavar="DEG", help="--family: beta (default 60)")
+            p.add_argument("--curves", type=int, default=None, metavar="N", help="--family: curves over r (default 9)")
         if name == "manifold":
             p.add_argument("--pose", type=int, default=0, metavar="K", help="course sample index (default 0)")
         if name == "run":
