@@ -93,7 +93,7 @@ def write_selfmotion_family(
     """
     machine = machine_for(cfg)
     if a0 is not None:
-        if not math.isfinite(a0) or a0 < 0.0:
+        if not math.isfinite(a0) or a0 <= 0.0:
             raise ConfigError(f"--a0 {a0:g} is out of range; allowed: value > 0 [m]")
         mandrel = dataclasses.replace(machine.joints[0], a_prev=a0)
         machine = dataclasses.replace(machine, joints=(mandrel, *machine.joints[1:]))
