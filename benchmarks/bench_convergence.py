@@ -55,6 +55,11 @@ COURSES = (
 )
 """The bench courses of the study besides the default one (k3 +45 phi-175, which the default course is);
 the k2.5 hoop is where coarse to fine lost."""
+HELD = (
+    " Held, not refined: the objective sums the node penalties per stage, so more stages would make it another"
+    " objective (with the default min_band the stride follows the grid, and the route cost of the default course"
+    " goes 10.58 / 10.38 / 10.43 at 720 / 1440 / 2880 on 320 / 479 / 957 stages, not a convergent sequence)."
+)
 GAP = 0.005
 """The gap to the continuous limit a grid should stay within (0.5 %)."""
 
@@ -242,7 +247,7 @@ def main() -> None:
             "",
             'Keys varied: `plan.psi_samples = 720 k` and `plan.min_band = 4 k` (k = 1..16), `plan.search = "full"`; '
             "the DP stages held at the default grid's (column *stages*). The limit is a Richardson extrapolation "
-            "from the three finest levels; *default's gap* is the 720-sample value against it.",
+            "from the three finest levels; *default's gap* is the 720-sample value against it." + HELD,
             "",
             f"Evaluator check (objective of the unsmoothed route against the DP's route cost, relative): {checks}.",
             "",
