@@ -193,3 +193,9 @@ def test_a0_through_the_machine_file(tmp_path: Path) -> None:
     assert main(args) == 0
     data = json.loads((out / SELFMOTION_FAMILY_JSON).read_text())
     assert data["a0_m"] == 0.1 and data["r_min_m"] == pytest.approx(0.1)
+
+
+def test_family_options_need_family(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["selfmotion", "--a0", "0.1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--family" in err[0]

@@ -164,6 +164,8 @@ def _cmd_manifold(args: argparse.Namespace, cfg: Config) -> int:
 def _cmd_selfmotion(args: argparse.Namespace, cfg: Config) -> int:
     from afpsim.app.selfmotion import write_selfmotion, write_selfmotion_family
 
+    if not args.family and (args.a0, args.axis_angle, args.curves) != (None, None, None):
+        raise ConfigError("--a0, --axis-angle and --curves are options of --family; allowed: with --family")
     if args.family:
         fam = write_selfmotion_family(cfg, args.out, args.a0, args.axis_angle, args.curves)
         sw = fam.switch
