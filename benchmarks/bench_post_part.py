@@ -46,6 +46,7 @@ def _page(cfg_name: str, post: dict[str, Any], post_s: float, replay: dict[str, 
         f"| `part.nc` | {prog['bytes']} bytes, {prog['lines']} lines, {prog['motion_blocks']} G1 blocks |",
         "| blocks per phase | " + ", ".join(f"{k} {v}" for k, v in prog["blocks_by_phase"].items() if v) + " |",
         f"| tow events | {prog['tow_events']} |",
+        f"| largest tow-event move to a block point | {worst['event_shift_mm']:.3f} mm (`worst.event_shift_mm`) |",
         f"| worst lay-up chord | {worst['layup_chord_mm']:.4f} mm, {worst['layup_tool_axis_deg']:.4f} deg |",
         f"| worst transit deviation | {worst['joint_deviation_share_of_tolerance']:.3f} x the per-axis tolerance |",
         f"| post wall time | {post_s:.1f} s (lay-up placement {post['timings']['layup_place_s']:.1f} s, "
