@@ -90,10 +90,11 @@ def test_a_pool_that_stops_early_ends_its_workers_at_once() -> None:
     def stop(done: int, total: int) -> None:
         raise RuntimeError("stopped")
 
+    before = set(multiprocessing.active_children())
     start = time.monotonic()
     with pytest.raises(RuntimeError, match="stopped"):
         with executor("pool", workers=2) as run:
             run(time.sleep, [0.0, 60.0, 60.0, 60.0], stop)
     elapsed = time.monotonic() - start
     assert elapsed < 30.0, elapsed  # not the 60 s the running jobs would take
-    assert not [p for p in multiprocessing.active_children() if p.is_alive()]
+    assert not [p for p in multiprocessing.active_children() if p.is_alive() and p not in before]
