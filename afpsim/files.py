@@ -34,6 +34,7 @@ import stat
 import sys
 import tempfile
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import ExitStack, contextmanager, suppress
 from pathlib import Path
@@ -456,13 +457,27 @@ def _lock_path(real: Path) -> Path | None:
     return home / (LOCK_PREFIX + name)
 
 
+_HOLDER_WAIT_S = 1.0
+"""How long a refused command waits for the lock holder's pid to appear in the lock file."""
+
+
 def _holder(fd: int) -> str:
-    """The pid the holder of a lock file wrote into it, as the message names it."""
-    try:
-        text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
-    except OSError:
-        text = ""
-    return f"pid {text}" if text.isdigit() else "pid unknown"
+    """The pid the holder of a lock file wrote into it, as the message names it.
+
+    The holder writes its pid just after it takes the lock, so an empty file is
+    read again for up to :data:`_HOLDER_WAIT_S` before the pid is called unknown.
+    """
+    deadline = time.monotonic() + _HOLDER_WAIT_S
+    while True:
+        try:
+            text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+        except OSError:
+            text = ""
+        if text.isdigit():
+            return f"pid {text}"
+        if time.monotonic() >= deadline:
+            return "pid unknown"
+        time.sleep(0.01)
 
 
 def _acquire(target: Path) -> _Lock | None:
