@@ -97,4 +97,18 @@ def test_a_pool_that_stops_early_ends_its_workers_at_once() -> None:
             run(time.sleep, [0.0, 60.0, 60.0, 60.0], stop)
     elapsed = time.monotonic() - start
     assert elapsed < 30.0, elapsed  # not the 60 s the running jobs would take
-    assert not [p for p in multiprocessing.active_children() if p.is_alive() and p not in before]
+    assert not [p.pid for p in multiprocessing.active_children() if p not in before and _running(p.pid)]
+
+
+def _running(pid: int | None) -> bool:
+    """Whether the process table holds ``pid`` as a live (not dead or zombie) process.
+
+    multiprocessing's own ``is_alive`` can call a worker alive forever once the pool's
+    manager thread reaped it first, so the test asks the kernel.
+    """
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state not in ("Z", "X")

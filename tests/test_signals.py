@@ -100,7 +100,13 @@ def _stub_figure(monkeypatch: pytest.MonkeyPatch, then: Callable[[], None] | Non
 
 
 def _one_line(err: str) -> str:
-    lines = err.strip().splitlines()
+    """The one line afpsim wrote; a dependency's notice that the running Python is past its
+    end of life (rerun-sdk says so on import under Python 3.10) is the interpreter's, not the signal's."""
+    lines = [
+        line
+        for line in err.strip().splitlines()
+        if not (line.startswith("afpsim: warning: Python ") and "end-of-life" in line)
+    ]
     assert len(lines) == 1 and "Traceback" not in err and "Exception ignored" not in err, err
     return lines[0]
 

@@ -177,26 +177,14 @@ def executor(kind: str, workers: int = 0, address: str = "") -> Iterator[Runner[
                 ray.shutdown()
 
 
-_KILL_WAIT_S = 60.0
-"""How long a killed worker is waited for before the pool gives it up."""
-
-
 def _end_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop a pool now: cancel what has not started and kill the running workers.
-
-    The workers ignore SIGTERM (:func:`afpsim.files.worker_ignores_signals`) and hold no
-    output of their own, so they get SIGKILL at once; each is then waited for, since on a
-    loaded machine a killed process can take seconds to exit. The pool's manager thread
-    reaps the dead workers itself; it is joined first, so that it and this thread do not
-    both wait for one child (the loser of that race would see the reaped worker as alive).
-    """
-    # concurrent.futures has no public list of its processes or its manager thread
-    workers = list((getattr(pool, "_processes", None) or {}).values())
-    manager = getattr(pool, "_executor_manager_thread", None)
+    """Stop a pool now: cancel what has not started, terminate the running workers (kill the stubborn)."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # concurrent.futures has no public list
     pool.shutdown(wait=False, cancel_futures=True)
     for w in workers:
-        w.kill()
-    if manager is not None:
-        manager.join(timeout=_KILL_WAIT_S)
+        w.terminate()
     for w in workers:
-        w.join(timeout=_KILL_WAIT_S)
+        w.join(timeout=5.0)
+        if w.is_alive():
+            w.kill()
+            w.join(timeout=5.0)
